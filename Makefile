@@ -1,0 +1,59 @@
+# Parallax: `make` compiles every spec in specs/ into out/<name>/; `make test` installs and tests.
+SHELL := bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DELETE_ON_ERROR:
+.DEFAULT_GOAL := all
+MAKEFLAGS += --warn-undefined-variables --no-builtin-rules
+
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+APT_PROGRAMS := povray:povray openscad:openscad prusa-slicer:prusa-slicer xvfb-run:xvfb xauth:xauth chromium:chromium
+SPECS := $(wildcard specs/*.yaml)
+BUILT := $(patsubst specs/%.yaml,out/.stamps/%,$(SPECS))
+PYTEST_ARGS ?=
+
+.PHONY: all setup test test-fast bench experiments lint clean help
+
+all: $(BUILT) ## compile every specs/*.yaml into out/<name>/ (only what changed)
+
+out/.stamps/%: specs/%.yaml $(STAMP)
+	@mkdir -p out/.stamps out/.deps
+	$(PY) -m compiler build $< --out out --depfile out/.deps/$*.mk --stamp $@
+
+-include $(wildcard out/.deps/*.mk)
+
+setup: $(STAMP) ## create .venv, install the package with test extras and the Debian programs
+
+$(STAMP): pyproject.toml
+	@missing=""; for pair in $(APT_PROGRAMS); do prog=$${pair%%:*}; pkg=$${pair##*:}; \
+	  command -v $$prog >/dev/null 2>&1 || missing="$$missing $$pkg"; done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
+	  else echo "missing Debian packages:$$missing (run as root or install them)"; fi; fi
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test,step]'
+	@touch $@
+
+test: setup ## run the whole test suite (installs what it needs first)
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+test-fast: setup ## fast tests only (no external programs, no slow builds)
+	$(PY) -m pytest -q -m "not slow and not povray and not openscad and not prusaslicer and not step and not chromium"
+
+bench: setup ## renderer benchmark -> bench/results.json and bench/results.md
+	$(PY) -m pip install -q -e '.[bench]'
+	$(PY) bench/bench_render.py --out bench/results.json
+
+experiments: setup ## reproduce the paper's studies -> docs/results.md
+	$(PY) docs/experiments.py --out docs/results.md
+
+lint: setup ## ruff
+	$(PY) -m ruff check compiler tests bench
+
+clean: ## remove build outputs
+	rm -rf out
+
+help: ## list targets
+	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | sort

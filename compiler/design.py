@@ -1,0 +1,187 @@
+"""The compiled design: what every emitter, validator and report reads.
+
+A Design is frozen; its JSON form is canonical (sorted keys, fixed float format, no
+timestamps) so that the same spec and seed give byte-identical ``design.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .geometry import FACE_NAMES, Grid
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A coloured vertical segment of one side face of one bar.
+
+    Attributes
+    ----------
+    r, c : int, the bar.
+    face : int, one of geometry.FACE_PX, FACE_NX, FACE_PY, FACE_NY.
+    z0, z1 : float, mm above the anchor plane (0 <= z0 < z1 <= heights[r, c]).
+    color : tuple of 3 floats, sRGB in [0, 1].
+    palette_index : int, index into Design.palette, or -1 for full colour.
+    """
+
+    r: int
+    c: int
+    face: int
+    z0: float
+    z1: float
+    color: tuple[float, float, float]
+    palette_index: int = -1
+
+
+@dataclass(frozen=True)
+class ViewInfo:
+    """A view as emitted files need it (cameras, file names)."""
+
+    name: str
+    azimuth: float
+    elevation: float
+    weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class Design:
+    """A coloured heightfield of bars on a base plate (geometry.md frame).
+
+    Attributes
+    ----------
+    name : str, [a-z0-9_-]+ (validated by the spec loader).
+    grid : Grid, plate size, bar counts and base thickness.
+    heights : ndarray of shape (ny, nx), float64, mm above the base (>= h_min > 0).
+    colors : ndarray of shape (ny, nx, 3), float64, sRGB in [0, 1]; the colour of the bar's
+        top and of every side face not covered by a segment.
+    segments : tuple of Segment, side-face colour segments (may be empty).
+    palette : tuple of "#rrggbb" or None (full colour).
+    palette_index : ndarray of shape (ny, nx), int64, or None; index of each bar's colour.
+    base_color : tuple of 3 floats, sRGB colour of the base plate.
+    views : tuple of ViewInfo.
+    spec : dict, the resolved spec it came from (JSON-able).
+    seed : int.
+    metrics : dict, JSON-able.
+    """
+
+    name: str
+    grid: Grid
+    heights: np.ndarray
+    colors: np.ndarray
+    views: tuple[ViewInfo, ...] = ()
+    segments: tuple[Segment, ...] = ()
+    palette: tuple[str, ...] | None = None
+    palette_index: np.ndarray | None = None
+    base_color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    spec: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def w(self) -> float:
+        """Bar width in mm."""
+        return self.grid.w
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able dict (floats rounded to 1e-9 so the text is stable)."""
+        from . import __version__
+
+        g = self.grid
+        d: dict[str, Any] = {
+            "format": "parallax-design/1",
+            "name": self.name,
+            "size_mm": [g.size_x, g.size_y],
+            "bars": [g.nx, g.ny],
+            "bar_width_mm": g.w,
+            "base_mm": g.base,
+            "heights_mm": _r(self.heights),
+            "colors": _r(self.colors),
+            "base_color": _r(np.asarray(self.base_color)),
+            "views": [
+                {"name": v.name, "azimuth": v.azimuth, "elevation": v.elevation, "weight": v.weight}
+                for v in self.views
+            ],
+            "segments": [
+                {
+                    "bar": [s.r, s.c],
+                    "face": FACE_NAMES[s.face],
+                    "z_mm": _r(np.asarray([s.z0, s.z1])),
+                    "color": _r(np.asarray(s.color)),
+                    "palette_index": s.palette_index,
+                }
+                for s in self.segments
+            ],
+            "palette": list(self.palette) if self.palette is not None else None,
+            "palette_index": (
+                self.palette_index.astype(int).tolist() if self.palette_index is not None else None
+            ),
+            "spec": self.spec,
+            "seed": self.seed,
+            "versions": {"parallax": __version__, "numpy": np.__version__},
+            "metrics": self.metrics,
+        }
+        return d
+
+    def to_json(self) -> str:
+        """Canonical JSON text."""
+        return canonical_json(self.to_dict())
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> Design:
+        """Inverse of to_dict."""
+        nx, ny = d["bars"]
+        grid = Grid(float(d["size_mm"][0]), float(d["size_mm"][1]), int(nx), int(ny), float(d["base_mm"]))
+        segs = tuple(
+            Segment(
+                int(s["bar"][0]), int(s["bar"][1]), FACE_NAMES.index(s["face"]),
+                float(s["z_mm"][0]), float(s["z_mm"][1]), tuple(s["color"]), int(s["palette_index"]),
+            )
+            for s in d.get("segments", [])
+        )
+        pidx = d.get("palette_index")
+        return Design(
+            name=d["name"],
+            grid=grid,
+            heights=np.asarray(d["heights_mm"], dtype=np.float64),
+            colors=np.asarray(d["colors"], dtype=np.float64),
+            views=tuple(ViewInfo(v["name"], v["azimuth"], v["elevation"], v.get("weight", 1.0))
+                        for v in d.get("views", [])),
+            segments=segs,
+            palette=tuple(d["palette"]) if d.get("palette") else None,
+            palette_index=np.asarray(pidx, dtype=np.int64) if pidx is not None else None,
+            base_color=tuple(d.get("base_color", (1.0, 1.0, 1.0))),
+            spec=d.get("spec", {}),
+            seed=int(d.get("seed", 0)),
+            metrics=d.get("metrics", {}),
+        )
+
+    @staticmethod
+    def from_json(text: str) -> Design:
+        """Parse design.json text."""
+        return Design.from_dict(json.loads(text))
+
+
+def _r(a: np.ndarray) -> Any:
+    return np.round(np.asarray(a, dtype=np.float64), 9).tolist()
+
+
+def canonical_json(obj: Any) -> str:
+    """Deterministic JSON: sorted keys, compact separators, trailing newline."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False) + "\n"
+
+
+def check_design(d: Design, h_min: float | None = None, h_max: float | None = None) -> None:
+    """Internal invariants of a design (raises AssertionError)."""
+    g = d.grid
+    assert d.heights.shape == g.shape, f"heights {d.heights.shape}, expected {g.shape}"
+    assert d.colors.shape == (*g.shape, 3), f"colors {d.colors.shape}"
+    assert np.all(np.isfinite(d.heights)) and np.all(d.heights > 0), "heights must be finite, > 0"
+    assert np.all((d.colors >= 0) & (d.colors <= 1)), "colours must be in [0, 1]"
+    if h_min is not None:
+        assert d.heights.min() >= h_min - 1e-9, f"min height {d.heights.min()} < {h_min}"
+    if h_max is not None:
+        assert d.heights.max() <= h_max + 1e-9, f"max height {d.heights.max()} > {h_max}"

@@ -1,0 +1,106 @@
+"""The frame of ../shared/geometry.md as pure functions (no I/O).
+
+Millimetres; x right, y away from the front viewer, z up.  Bar (r, c) is the box
+x in [c*w, (c+1)*w], y in [size_y - (r+1)*w, size_y - r*w], z in [base, base + h[r, c]].
+Arrays are image-like: row 0 is the far edge (largest y), column 0 the left edge.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: face ids used by every renderer and emitter
+FACE_TOP, FACE_PX, FACE_NX, FACE_PY, FACE_NY = 0, 1, 2, 3, 4
+FACE_NAMES = ("top", "+x", "-x", "+y", "-y")
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Plate geometry.
+
+    Attributes
+    ----------
+    size_x, size_y : float, mm, footprint.
+    nx, ny : int, bars along x (columns) and y (rows).
+    base : float, mm, base plate thickness (the anchor plane is z = base).
+    """
+
+    size_x: float
+    size_y: float
+    nx: int
+    ny: int
+    base: float = 1.0
+
+    @property
+    def w(self) -> float:
+        """Bar width in mm."""
+        return self.size_x / self.nx
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Array shape (ny, nx) of heights."""
+        return (self.ny, self.nx)
+
+    def with_bars(self, nx: int, ny: int) -> Grid:
+        """Same plate, another bar grid."""
+        return Grid(self.size_x, self.size_y, nx, ny, self.base)
+
+
+def view_dir(azimuth: float, elevation: float) -> np.ndarray:
+    """Unit vector from the plate towards the viewer, shape (3,)."""
+    az, el = math.radians(azimuth), math.radians(elevation)
+    return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+
+
+def horizontal_dir(azimuth: float) -> tuple[float, float]:
+    """Unit (ux, uy) towards the viewer in the xy plane, with exact zeros at multiples of 90."""
+    a = float(azimuth) % 360.0
+    exact = {0.0: (1.0, 0.0), 90.0: (0.0, 1.0), 180.0: (-1.0, 0.0), 270.0: (0.0, -1.0)}
+    if a in exact:
+        return exact[a]
+    r = math.radians(a)
+    return (math.cos(r), math.sin(r))
+
+
+def tan_elevation(elevation: float) -> float:
+    """tan(el); +inf at 90 degrees."""
+    if elevation >= 90.0:
+        return math.inf
+    return math.tan(math.radians(elevation))
+
+
+def pixel_anchors(grid: Grid, height: int, width: int, s: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Ray anchors on the anchor plane, s x s stratified per pixel cell.
+
+    Returns
+    -------
+    x, y : ndarray of shape (height, width, s, s), float64, mm.
+        Pixel (i, j) sub-ray (a, b) is at x = (j + (b + 0.5)/s) * size_x / width,
+        y = size_y - (i + (a + 0.5)/s) * size_y / height.  With s = 1 these are
+        geometry.md's pixel anchors.
+    """
+    sub = (np.arange(s) + 0.5) / s
+    jj = np.arange(width)[None, :, None, None] + sub[None, None, None, :]
+    ii = np.arange(height)[:, None, None, None] + sub[None, None, :, None]
+    x = np.broadcast_to(jj * (grid.size_x / width), (height, width, s, s))
+    y = np.broadcast_to(grid.size_y - ii * (grid.size_y / height), (height, width, s, s))
+    return np.ascontiguousarray(x), np.ascontiguousarray(y)
+
+
+def bar_box(grid: Grid, r: int, c: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Box of bar (r, c) with height h as (lo, hi) corners, each shape (3,), mm."""
+    w = grid.w
+    lo = np.array([c * w, grid.size_y - (r + 1) * w, grid.base])
+    hi = np.array([(c + 1) * w, grid.size_y - r * w, grid.base + h])
+    return lo, hi
+
+
+def cell_of(grid: Grid, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(row, col) integer cell indices of plate points (may lie outside the grid)."""
+    w = grid.w
+    col = np.floor(x / w).astype(np.int64)
+    row = np.floor((grid.size_y - y) / w).astype(np.int64)
+    return row, col

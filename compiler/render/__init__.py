@@ -1,0 +1,1 @@
+"""Renderers: view geometry (rays), exact hard visibility, and the smooth one with its adjoint."""

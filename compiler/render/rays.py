@@ -1,0 +1,181 @@
+"""View geometry: every ray of a view and the cells it crosses (the paper's slice).
+
+A ray anchored at p on the anchor plane rises towards the viewer: at horizontal distance
+``s`` from p (towards the viewer) it is ``s * tan(el)`` above the anchor plane.  The cell
+it crosses between distances ``s_in`` and ``s_out`` blocks it iff that cell's bar is at least
+``s_in * tan(el)`` tall, and the ray sees the *farthest* (largest ``s``) blocking cell: the
+first one met coming from the viewer.  Cells farther than ``h_max / tan(el)`` can never
+block and are left out, so a ray crosses about ``(h_max / (w tan el)) (|cos az| + |sin az|)``
+cells.
+
+Cells are stored viewer-first: column 0 is the farthest cell from the anchor, the last
+column is the anchor cell (``s_in = 0``, which always blocks since h >= h_min > 0).
+Invalid slots (outside the footprint, beyond reach, or zero-length corner grazes) have
+``cell == n_cells`` so arrays can be indexed with one sentinel slot appended.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid, horizontal_dir, pixel_anchors, tan_elevation
+
+#: a slot is degenerate (a ray grazing a vertical corner edge) below this length, in bar widths
+_ZERO_LEN = 1e-9
+
+
+@dataclass(frozen=True)
+class ViewRays:
+    """All rays of one view on one grid.
+
+    Attributes
+    ----------
+    grid : Grid the cells index (the unit grid in periodic mode).
+    azimuth, elevation : float, degrees.
+    height, width, s : int, image rows, columns, and s x s rays per pixel.
+    cell : ndarray of shape (N, K), int32, flat bar index r * nx + c, or n_cells if invalid.
+    off : ndarray of shape (N, K), float64, mm, ``s_in * tan(el)``: a bar blocks iff h >= off.
+    off_out : ndarray of shape (N, K), float64, mm, ``s_out * tan(el)``: a blocking bar is hit
+        on its side (at that height above the anchor plane) iff h >= off_out, else on its top.
+    face : ndarray of shape (N, K), int8, the side face through which the ray enters the cell
+        coming from the viewer (geometry.FACE_*).
+    periodic : bool, cells wrap around the grid (repeating units).
+    """
+
+    grid: Grid
+    azimuth: float
+    elevation: float
+    height: int
+    width: int
+    s: int
+    cell: np.ndarray
+    off: np.ndarray
+    off_out: np.ndarray
+    face: np.ndarray
+    periodic: bool = False
+
+    @property
+    def n_rays(self) -> int:
+        """Number of rays N = height * width * s * s."""
+        return self.cell.shape[0]
+
+    @property
+    def n_cells(self) -> int:
+        """Number of bars (the sentinel index)."""
+        return self.grid.nx * self.grid.ny
+
+    @property
+    def crossings(self) -> int:
+        """Number of valid ray-cell slots."""
+        return int(np.count_nonzero(self.cell != self.n_cells))
+
+
+def _axis_crossings(p: np.ndarray, u: float, w: float, count: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Distances at which rays from p moving with speed u cross grid lines k*w.
+
+    Returns (first cell index, crossing distances (N, count), step sign).
+    """
+    if u > 0:
+        i0 = np.floor(p / w)
+        lines = (i0[:, None] + 1 + np.arange(count)[None, :]) * w
+        return i0.astype(np.int64), (lines - p[:, None]) / u, 1
+    if u < 0:
+        i0 = np.ceil(p / w) - 1
+        lines = (i0[:, None] - np.arange(count)[None, :]) * w
+        return i0.astype(np.int64), (lines - p[:, None]) / u, -1
+    return np.floor(p / w).astype(np.int64), np.empty((p.shape[0], 0)), 0
+
+
+def trace_view(
+    grid: Grid,
+    azimuth: float,
+    elevation: float,
+    h_max: float,
+    height: int | None = None,
+    width: int | None = None,
+    s: int = 2,
+    periodic: bool = False,
+    dtype: type = np.float64,
+) -> ViewRays:
+    """Trace every ray of a view through the grid.
+
+    Parameters
+    ----------
+    grid : Grid; in periodic mode the repeating unit, whose rays wrap around it.
+    azimuth, elevation : float, degrees; elevation in (0, 90].
+    h_max : float, mm, tallest possible bar (sets the reach of each ray).
+    height, width : int, image rows and columns (default: one pixel per bar).
+    s : int, s x s stratified rays per pixel cell.
+    dtype : float64 (default) or float32 for ``off`` / ``off_out``.
+    """
+    height = grid.ny if height is None else height
+    width = grid.nx if width is None else width
+    w = grid.w
+    px, py = pixel_anchors(grid, height, width, s)
+    px, py = px.ravel(), py.ravel()
+    n = px.size
+    tan_el = tan_elevation(elevation)
+    ux, uy = horizontal_dir(azimuth)
+    # rows grow towards -y, so in v = size_y - y the row step speed is -uy
+    vx, vv = ux, -uy
+    pv = grid.size_y - py
+    reach = 0.0 if math.isinf(tan_el) else h_max / tan_el
+    mx = int(math.floor(reach * abs(vx) / w)) + 2 if vx != 0 and reach > 0 else 0
+    mv = int(math.floor(reach * abs(vv) / w)) + 2 if vv != 0 and reach > 0 else 0
+    c0, sx, stepx = _axis_crossings(px, vx, w, mx)
+    r0, sv, stepv = _axis_crossings(pv, vv, w, mv)
+    dist = np.concatenate([sx, sv], axis=1)
+    is_x = np.concatenate([np.ones(sx.shape, bool), np.zeros(sv.shape, bool)], axis=1)
+    order = np.argsort(dist, axis=1, kind="stable")
+    dist = np.take_along_axis(dist, order, axis=1)
+    is_x = np.take_along_axis(is_x, order, axis=1)
+    # slot m >= 1 is entered at crossing m-1 and left at crossing m; slot 0 is the anchor cell
+    keep = int(np.count_nonzero((dist <= reach).any(axis=0))) if dist.size else 0
+    k = keep + 1
+    s_in = np.zeros((n, k))
+    s_in[:, 1:] = dist[:, :keep]
+    s_out = np.full((n, k), np.inf)
+    s_out[:, : min(k, dist.shape[1])] = dist[:, : min(k, dist.shape[1])]
+    nx_steps = np.zeros((n, k), np.int64)
+    nx_steps[:, 1:] = np.cumsum(is_x[:, :keep], axis=1)
+    nv_steps = np.arange(k)[None, :] - nx_steps
+    col = c0[:, None] + stepx * nx_steps
+    row = r0[:, None] + stepv * nv_steps
+    exit_x = np.zeros((n, k), bool)
+    exit_x[:, : min(k, is_x.shape[1])] = is_x[:, : min(k, is_x.shape[1])]
+    face = np.where(
+        exit_x, FACE_PX if ux > 0 else FACE_NX, FACE_PY if uy > 0 else FACE_NY
+    ).astype(np.int8)
+    if periodic:
+        row, col = row % grid.ny, col % grid.nx
+        inside = np.ones((n, k), bool)
+    else:
+        inside = (row >= 0) & (row < grid.ny) & (col >= 0) & (col < grid.nx)
+    valid = inside & (s_in <= reach) & ((s_out - s_in) > _ZERO_LEN * w)
+    valid[:, 0] |= inside[:, 0]
+    sentinel = grid.nx * grid.ny
+    cell = np.where(valid, row * grid.nx + col, sentinel).astype(np.int32)
+    if math.isinf(tan_el):
+        off = np.zeros((n, k), dtype)
+        off_out = np.full((n, k), np.inf, dtype)
+        face[:] = FACE_TOP
+    else:
+        off = (s_in * tan_el).astype(dtype)
+        off_out = (s_out * tan_el).astype(dtype)
+    # viewer-first: reverse the slot order
+    return ViewRays(
+        grid=grid,
+        azimuth=float(azimuth),
+        elevation=float(elevation),
+        height=height,
+        width=width,
+        s=s,
+        cell=np.ascontiguousarray(cell[:, ::-1]),
+        off=np.ascontiguousarray(off[:, ::-1]),
+        off_out=np.ascontiguousarray(off_out[:, ::-1]),
+        face=np.ascontiguousarray(face[:, ::-1]),
+        periodic=periodic,
+    )

@@ -1,0 +1,216 @@
+"""Differentiable renderer (the paper's formula) and its hand-written adjoint.
+
+For a ray with slots i = 1..K ordered from the viewer's side (rays.py), the back-traced
+boundary of slot i is ``y_i = h_i - off_i`` (mm; off_i = tan(el) * distance of the slot's
+near edge from the anchor), the running maximum is ``M_i = max_{j <= i} y_j`` and
+
+    colour = sum_i c_i * (a_{i-1} - a_i),   a_i = A(-M_i),  a_0 = 1,  a_K = 0,
+
+with a smooth Heaviside A of width k (mm).  With the hard step A(x) = [x > 0] this is the
+exact renderer: slot i is seen iff no earlier slot blocks (M_{i-1} <= 0) and it does
+(y_i > 0).  a_K = 0 because the anchor slot always blocks (h >= h_min > 0), which keeps
+the weights a partition of unity for any k.
+
+Each primitive is a forward returning ``(out, cache)`` next to its VJP ``(cache, d_out)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.special import erfc
+
+from .rays import ViewRays
+
+HEAVISIDES = ("tanh", "erfc", "circle", "circle-distance", "log")
+DETERMINISTIC = ("tanh", "erfc", "circle")
+_SQRT2 = np.sqrt(2.0)
+_SQRT_2PI = np.sqrt(2.0 * np.pi)
+_NEVER = -1e30
+
+
+# --- smooth Heaviside A(x / k) and its derivative -------------------------------------------
+
+
+def heaviside(x: np.ndarray, k: float, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """A(x) and dA/dx for a smooth step of width k (x and k in mm).
+
+    tanh: (1 + tanh(x/k)) / 2; erfc: the Gaussian CDF with sigma k; circle:
+    (1 + x / sqrt(x^2 + k^2)) / 2.  The stochastic kinds use the probabilities of circle
+    (circle-distance) and tanh (log) here; see :func:`sample_visibility`.
+    """
+    if kind in ("tanh", "log"):
+        t = np.tanh(x / k)
+        return 0.5 * (1.0 + t), 0.5 * (1.0 - t * t) / k
+    if kind == "erfc":
+        z = x / k
+        return 0.5 * erfc(-z / _SQRT2), np.exp(-0.5 * z * z) / (_SQRT_2PI * k)
+    if kind in ("circle", "circle-distance"):
+        r = np.sqrt(x * x + k * k)
+        return 0.5 * (1.0 + x / r), 0.5 * k * k / (r * r * r)
+    raise ValueError(f"unknown heaviside {kind!r}; expected one of {HEAVISIDES}")
+
+
+# --- primitive 1: gather heights and back-trace -----------------------------------------------
+
+
+def backtrace_fwd(h_flat: np.ndarray, rays: ViewRays) -> tuple[np.ndarray, Any]:
+    """y = h[cell] - off, shape (N, K); invalid slots get -1e30 (they never block; finite so
+    that every Heaviside, circle's x / sqrt(x^2 + k^2) included, stays finite)."""
+    h_ext = np.append(h_flat, _NEVER)
+    return h_ext[rays.cell] - rays.off, rays
+
+
+def backtrace_vjp(cache: ViewRays, d_y: np.ndarray) -> np.ndarray:
+    """d_h (n_cells,) from d_y (N, K): scatter-add over every slot that reads the bar."""
+    rays = cache
+    d = np.bincount(rays.cell.ravel(), weights=d_y.ravel(), minlength=rays.n_cells + 1)
+    return d[: rays.n_cells]
+
+
+# --- primitive 2: running maximum along each ray --------------------------------------------
+
+
+def cummax_fwd(y: np.ndarray) -> tuple[np.ndarray, Any]:
+    """M_i = max_{j <= i} y_j along axis 1, and the arg-max of each M_i."""
+    m = np.maximum.accumulate(y, axis=1)
+    k = y.shape[1]
+    at = np.where(y >= m, np.arange(k, dtype=np.int32)[None, :], 0)
+    arg = np.maximum.accumulate(at, axis=1)
+    return m, arg
+
+
+def cummax_vjp(cache: np.ndarray, d_m: np.ndarray) -> np.ndarray:
+    """d_y: each M_i passes its gradient to its arg-max."""
+    arg = cache
+    n, k = arg.shape
+    flat = (np.arange(n, dtype=np.int64)[:, None] * k + arg).ravel()
+    return np.bincount(flat, weights=d_m.ravel(), minlength=n * k).reshape(n, k)
+
+
+# --- primitive 3: visibility weights -----------------------------------------------------------
+
+
+def weights_fwd(m: np.ndarray, k: float, kind: str) -> tuple[np.ndarray, Any]:
+    """w_i = a_{i-1} - a_i with a_i = A(-M_i), a_0 = 1 and the anchor slot's a_K = 0."""
+    a, da = heaviside(-m, k, kind)
+    a[:, -1] = 0.0
+    da[:, -1] = 0.0
+    wgt = -np.diff(a, axis=1, prepend=1.0)
+    return wgt, da
+
+
+def weights_vjp(cache: np.ndarray, d_w: np.ndarray) -> np.ndarray:
+    """d_M from d_w: a_i enters w_i with -1 and w_{i+1} with +1; da/dM = -A'(-M)."""
+    da = cache
+    d_a = np.zeros_like(d_w)
+    d_a[:, :-1] = d_w[:, 1:] - d_w[:, :-1]
+    return -d_a * da
+
+
+# --- primitive 4: blend colours and average rays into pixels ----------------------------------
+
+
+def blend_fwd(wgt: np.ndarray, c_flat: np.ndarray, rays: ViewRays) -> tuple[np.ndarray, Any]:
+    """Pixel colours (H, W, 3) = mean over each pixel's rays of sum_i w_i c[cell_i]."""
+    c_ext = np.vstack([c_flat, np.zeros((1, 3))])
+    ray_rgb = np.stack([np.einsum("nk,nk->n", wgt, c_ext[rays.cell, ch]) for ch in range(3)], axis=1)
+    img = ray_rgb.reshape(rays.height, rays.width, rays.s * rays.s, 3).mean(axis=2)
+    return img, (wgt, c_ext, rays)
+
+
+def blend_vjp(cache: Any, d_img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(d_w (N, K), d_c (n_cells, 3)) from d_img (H, W, 3)."""
+    wgt, c_ext, rays = cache
+    ss = rays.s * rays.s
+    d_ray = np.repeat(d_img.reshape(-1, 3) / ss, ss, axis=0)
+    cell = rays.cell.ravel()
+    d_w = np.zeros_like(wgt)
+    d_c = np.zeros((rays.n_cells, 3))
+    for ch in range(3):
+        d_w += c_ext[rays.cell, ch] * d_ray[:, ch : ch + 1]
+        d_c[:, ch] += np.bincount(
+            cell, weights=(wgt * d_ray[:, ch : ch + 1]).ravel(), minlength=rays.n_cells + 1
+        )[: rays.n_cells]
+    return d_w, d_c
+
+
+# --- stochastic variants -------------------------------------------------------------------------
+
+
+def sample_weights(m: np.ndarray, k: float, kind: str, rng: np.random.Generator) -> tuple[np.ndarray, Any]:
+    """Hard weights from one uniform draw u per ray: a_i = [u < A(-M_i)].
+
+    Since A(-M_i) falls monotonically along the ray, this is a Bernoulli draw of each
+    slot's visibility with the smooth probabilities, consistent along the ray (equivalently,
+    a hard render with the blocking threshold jittered by a draw from A').  The VJP is the
+    straight-through one: the derivative of the expected weights (weights_vjp of the smooth A).
+    """
+    a, da = heaviside(-m, k, kind)
+    a[:, -1] = 0.0
+    da[:, -1] = 0.0
+    u = rng.random((m.shape[0], 1))
+    hard = (u < a).astype(np.float64)
+    return -np.diff(hard, axis=1, prepend=1.0), da
+
+
+# --- whole renderer ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SmoothCache:
+    """Everything render_smooth_vjp needs."""
+
+    rays: ViewRays
+    arg: np.ndarray
+    da: np.ndarray
+    blend: Any
+
+
+def render_smooth(
+    heights: np.ndarray,
+    colors: np.ndarray,
+    rays: ViewRays,
+    k: float,
+    kind: str = "tanh",
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, SmoothCache]:
+    """Smooth image of one view.
+
+    Parameters
+    ----------
+    heights : ndarray of shape (ny, nx) of rays.grid, mm above the base.
+    colors : ndarray of shape (ny, nx, 3), sRGB.
+    rays : ViewRays.
+    k : float, mm, width of the smooth Heaviside (k -> 0 gives the exact image).
+    kind : one of HEAVISIDES; the stochastic ones need ``rng``.
+
+    Returns
+    -------
+    image : ndarray of shape (rays.height, rays.width, 3).
+    cache : SmoothCache for render_smooth_vjp.
+    """
+    y, bt = backtrace_fwd(np.asarray(heights).ravel(), rays)
+    m, arg = cummax_fwd(y)
+    if kind in DETERMINISTIC:
+        wgt, da = weights_fwd(m, k, kind)
+    elif kind in ("circle-distance", "log"):
+        if rng is None:
+            raise ValueError(f"heaviside {kind!r} is stochastic and needs rng=")
+        wgt, da = sample_weights(m, k, kind, rng)
+    else:
+        raise ValueError(f"unknown heaviside {kind!r}; expected one of {HEAVISIDES}")
+    img, bl = blend_fwd(wgt, np.asarray(colors).reshape(-1, 3), rays)
+    return img, SmoothCache(rays=bt, arg=arg, da=da, blend=bl)
+
+
+def render_smooth_vjp(cache: SmoothCache, d_image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gradients (d_heights (ny, nx), d_colors (ny, nx, 3)) of <d_image, image>."""
+    d_w, d_c = blend_vjp(cache.blend, d_image)
+    d_m = weights_vjp(cache.da, d_w)
+    d_y = cummax_vjp(cache.arg, d_m)
+    d_h = backtrace_vjp(cache.rays, d_y)
+    g = cache.rays.grid
+    return d_h.reshape(g.shape), d_c.reshape(*g.shape, 3)
