@@ -1,0 +1,231 @@
+"""POV-Ray scene emitter: ``<name>.pov``, one file for every view, validation and photo.
+
+The scene (templates/scene.pov.tmpl) holds only numbers: box corners or mesh triangles in
+the geometry.md frame, sRGB colours, and one camera per view.  The validation camera is an
+*oblique* orthographic camera: POV-Ray starts the ray of image point (u, v) in [-1/2, 1/2]^2
+at ``location + u * right + v * up`` and sends it along ``direction``; with
+``right = (size_x, 0, 0)``, ``up = (0, size_y, 0)``, ``direction = -d`` and
+``location = c + L d`` (c the centre of the anchor plane), pixel (i, j)'s ray is exactly
+geometry.md's ``p + t d`` with p its anchor.  ``right`` and ``up`` are not perpendicular to
+``direction``; POV-Ray 3.7 uses them as given (no ``look_at``, so no re-orthogonalisation,
+and no handedness flip because image axes map straight onto plate axes).
+
+Geometry comes in one of two forms (``options["pov_geometry"]``):
+
+- ``"boxes"`` (default): the base and one box per bar, colours from the design; side
+  segments are object-pattern pigments on the bar's own box, so they are exactly coplanar
+  with the face they colour (no z-fighting).  Boxes are analytic and watertight, so no ray
+  slips between triangles.
+- ``"mesh"``: the triangles of ``compiler.mesh.build_mesh`` (the 3MF's single source of
+  truth) as a ``mesh2`` with per-triangle textures.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..design import Design
+from ..errors import BuildError
+from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, view_dir
+
+_TEMPLATE = Path(__file__).resolve().parents[2] / "templates" / "scene.pov.tmpl"
+_NAME = re.compile(r"^[a-z0-9_-]+$")
+#: half thickness of a segment's pigment region around its face, in bar widths
+_SEG_EPS = 1e-6
+
+
+def _f(x: float) -> str:
+    """A finite float as POV-Ray text (10 significant digits, no "-0")."""
+    x = float(x)
+    if not math.isfinite(x):
+        raise BuildError(f"POV-Ray scene: non-finite number {x!r}")
+    s = format(x, ".10g")
+    return "0" if s in ("-0", "0") else s
+
+
+def _v(a: Any) -> list[str]:
+    return [_f(t) for t in np.asarray(a, np.float64).ravel()]
+
+
+def camera_vectors(design: Design, azimuth: float, elevation: float) -> dict[str, np.ndarray]:
+    """Validation camera of one view (oblique orthographic).
+
+    Returns
+    -------
+    dict with ``location``, ``direction``, ``right``, ``up``: ndarray of shape (3,), mm.
+        ``location`` is the anchor-plane centre moved back along d far enough that every
+        ray starts above the tallest bar.
+    """
+    g = design.grid
+    d = view_dir(azimuth, elevation)
+    h_top = float(np.max(design.heights)) if design.heights.size else 0.0
+    back = (h_top + g.base + 10.0) / max(d[2], 1e-6) + 10.0
+    centre = np.array([g.size_x / 2, g.size_y / 2, g.base])
+    return {
+        "location": centre + back * d,
+        "direction": -d,
+        "right": np.array([g.size_x, 0.0, 0.0]),
+        "up": np.array([0.0, g.size_y, 0.0]),
+    }
+
+
+def photo_setup(design: Design) -> dict[str, Any]:
+    """Perspective photo numbers: look-at centre, distance, field of view, lights (mm)."""
+    g = design.grid
+    diag = math.hypot(g.size_x, g.size_y)
+    h_mean = float(np.mean(design.heights)) if design.heights.size else 0.0
+    dist = max(4.0 * diag, 250.0)
+    centre = np.array([g.size_x / 2, g.size_y / 2, g.base + h_mean / 2])
+    light = centre + np.array([-0.8, -1.2, 2.5]) * max(diag, 50.0) * 2.0
+    fill = centre + np.array([1.5, 1.0, 1.0]) * max(diag, 50.0) * 2.0
+    return {
+        "centre": _v(centre),
+        "dist": _f(dist),
+        "angle": _f(2.0 * math.degrees(math.atan(0.62 * diag / dist))),
+        "light": _v(light),
+        "light_size": _f(max(diag, 50.0)),
+        "fill": _v(fill),
+    }
+
+
+class _Textures:
+    """Deduplicated colour table (sRGB triples, 9 decimals)."""
+
+    def __init__(self) -> None:
+        self.index: dict[tuple[float, ...], int] = {}
+
+    def __call__(self, rgb: Any) -> int:
+        key = tuple(round(float(t), 9) for t in np.asarray(rgb, np.float64).ravel()[:3])
+        if not all(0.0 <= t <= 1.0 for t in key):
+            raise BuildError(f"POV-Ray scene: colour {key} outside [0, 1]")
+        return self.index.setdefault(key, len(self.index))
+
+    def rows(self) -> list[list[str]]:
+        return [_v(k) for k in self.index]
+
+
+def _segment_region(design: Design, seg: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Pigment region of a side segment: a box hugging its face, (lo, hi) corners in mm."""
+    g, w = design.grid, design.grid.w
+    x0, x1 = seg.c * w, (seg.c + 1) * w
+    y0, y1 = g.size_y - (seg.r + 1) * w, g.size_y - seg.r * w
+    z0, z1 = g.base + seg.z0, g.base + seg.z1
+    e = _SEG_EPS * w
+    plane = {FACE_PX: ("x", x1), FACE_NX: ("x", x0), FACE_PY: ("y", y1), FACE_NY: ("y", y0)}
+    if seg.face not in plane:
+        raise BuildError(f"POV-Ray scene: segment on face {seg.face} is not a side face")
+    axis, at = plane[seg.face]
+    if axis == "x":
+        return np.array([at - e, y0, z0]), np.array([at + e, y1, z1])
+    return np.array([x0, at - e, z0]), np.array([x1, at + e, z1])
+
+
+def scene_context(design: Design, mesh: Any = None, geometry: str = "boxes") -> dict[str, Any]:
+    """Everything the scene template needs, as numbers and lists of numbers.
+
+    Parameters
+    ----------
+    design : Design.
+    mesh : compiler.mesh.Mesh or None; required when ``geometry == "mesh"``.
+    geometry : "boxes" or "mesh".
+    """
+    g = design.grid
+    tex = _Textures()
+    base_t = tex(design.base_color)
+    views = []
+    for v in design.views:
+        cam = camera_vectors(design, v.azimuth, v.elevation)
+        views.append(
+            {"az": _f(v.azimuth), "el": _f(v.elevation), **{k: _v(a) for k, a in cam.items()}}
+        )
+    if not views:
+        raise BuildError("POV-Ray scene: the design has no views")
+    ctx: dict[str, Any] = {
+        "nx": g.nx, "ny": g.ny, "size_x": _f(g.size_x), "size_y": _f(g.size_y),
+        "base": _f(g.base), "views": views, "photo": photo_setup(design),
+        "boxes": geometry == "boxes", "base_texture": base_t, "bars": [], "segmented": [],
+        "triangles": [], "vertices": [], "seg_eps": _f(_SEG_EPS * g.w),
+    }
+    if geometry == "boxes":
+        by_bar: dict[tuple[int, int], list[Any]] = {}
+        for s in design.segments:
+            by_bar.setdefault((s.r, s.c), []).append(s)
+        w = g.w
+        for r in range(g.ny):
+            for c in range(g.nx):
+                lo = [c * w, g.size_y - (r + 1) * w, g.base]
+                hi = [(c + 1) * w, g.size_y - r * w, g.base + design.heights[r, c]]
+                color = design.colors[r, c]
+                if (r, c) in by_bar:
+                    segs = []
+                    for s in sorted(by_bar[(r, c)], key=lambda s: (s.face, s.z0, s.z1)):
+                        tex(s.color)  # range check
+                        slo, shi = _segment_region(design, s)
+                        segs.append({"lo": _v(slo), "hi": _v(shi), "color": _v(s.color)})
+                    tex(color)
+                    ctx["segmented"].append(
+                        {"lo": _v(lo), "hi": _v(hi), "color": _v(color), "segs": segs}
+                    )
+                else:
+                    ctx["bars"].append({"lo": _v(lo), "hi": _v(hi), "t": tex(color)})
+    elif geometry == "mesh":
+        if mesh is None:
+            raise BuildError("POV-Ray scene: geometry 'mesh' needs a mesh")
+        fc = np.asarray(mesh.face_colors, np.float64)
+        faces = np.asarray(mesh.faces, np.int64)
+        ctx["vertices"] = [_v(p) for p in np.asarray(mesh.vertices, np.float64)]
+        ctx["triangles"] = [
+            [int(a), int(b), int(c), tex(col)] for (a, b, c), col in zip(faces, fc, strict=True)
+        ]
+    else:
+        raise BuildError(f"POV-Ray scene: unknown geometry {geometry!r} (use 'boxes' or 'mesh')")
+    ctx["textures"] = tex.rows()
+    return ctx
+
+
+def render_scene(design: Design, mesh: Any = None, geometry: str = "boxes") -> str:
+    """The ``.pov`` text of a design (deterministic)."""
+    import jinja2
+
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(_TEMPLATE.parent)),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+        autoescape=False,
+    )
+    return env.get_template(_TEMPLATE.name).render(**scene_context(design, mesh, geometry))
+
+
+def write_scene(design: Design, out_dir: Path, mesh: Any = None, geometry: str = "boxes") -> Path:
+    """Write ``out_dir/<name>.pov`` and return its path."""
+    if not _NAME.match(design.name):
+        raise BuildError(f"POV-Ray scene: design name {design.name!r} is not [a-z0-9_-]+")
+    path = Path(out_dir) / f"{design.name}.pov"
+    path.write_text(render_scene(design, mesh, geometry), encoding="utf-8", newline="\n")
+    return path
+
+
+def emit(ctx: Any) -> list[Path]:
+    """Emitter entry point (compiler.emit.EMITTERS["pov"]).
+
+    Parameters
+    ----------
+    ctx : EmitContext with ``design``, ``out_dir``, ``mesh`` (callable returning a
+        compiler.mesh.Mesh, only called for ``options["pov_geometry"] == "mesh"``) and
+        ``options`` (dict).
+
+    Returns
+    -------
+    list of Path: ``[out_dir/<name>.pov]``.
+    """
+    options = dict(getattr(ctx, "options", None) or {})
+    geometry = str(options.get("pov_geometry", "boxes"))
+    mesh = ctx.mesh() if geometry == "mesh" else None
+    return [write_scene(ctx.design, Path(ctx.out_dir), mesh, geometry)]

@@ -1,0 +1,317 @@
+"""Independent check of a design: POV-Ray renders the emitted scene, we compare.
+
+For each view the scene ``<name>.pov`` is rendered by Debian's POV-Ray 3.7 with the
+validation camera (emit/pov.py) at ``s`` times the view's sample grid, without
+anti-aliasing, and box-averaged down in NumPy: the ``s x s`` samples of pixel (i, j) are
+exactly the stratified rays ``render.rays.trace_view(..., s=s)`` shoots, so POV-Ray and
+the exact renderer see the same rays and must agree to quantisation (8-bit PNG) unless one
+of them is wrong.  Photo renders (perspective, area light, table) and a sweep GIF are
+optional extras for people.
+
+POV-Ray runs as a subprocess with a timeout, in the output folder, with a private HOME whose
+``povray.conf`` restricts file I/O to reading its include folder and writing the current
+folder, and forbids shell-outs.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .design import Design
+from .errors import BuildError
+
+_POVRAY_CONF = """[File I/O Security]
+restricted
+[Shellout Security]
+forbidden
+[Permitted Paths]
+read* = /usr/share/povray-3.7/include
+read+write = .
+"""
+
+#: defaults of the ``options`` dict (spec ``validate:`` section or pipeline options)
+DEFAULTS: dict[str, Any] = {
+    "supersample": 3,
+    "timeout_s": 300.0,
+    "photo": True,
+    "sweep": True,
+    "photo_size": (480, 360),
+    "sweep_size": (240, 180),
+    "sweep_frames": 24,
+    "sweep_ms": 120,
+    "threads": 0,
+}
+
+
+def weighted_mse(image: np.ndarray, target: np.ndarray, alpha: np.ndarray) -> float:
+    """Alpha-weighted MSE over pixels and channels, sRGB in [0, 1] (geometry.md).
+
+    Parameters
+    ----------
+    image, target : ndarray of shape (H, W, 3), sRGB in [0, 1].
+    alpha : ndarray of shape (H, W), per-pixel weight in [0, 1].
+    """
+    wsum = float(np.sum(alpha))
+    if wsum <= 0:
+        return 0.0
+    err = np.sum((np.asarray(image) - np.asarray(target)) ** 2, axis=2)
+    return float(np.sum(alpha * err) / (3.0 * wsum))
+
+
+def psnr(mse: float) -> float:
+    """PSNR in dB for a peak of 1; capped at 100 dB for mse == 0 (JSON has no inf)."""
+    return 100.0 if mse <= 1e-10 else float(-10.0 * math.log10(mse))
+
+
+def agreement(a: np.ndarray, b: np.ndarray, tol: float = 2.0 / 255.0) -> dict[str, float]:
+    """How closely two renders of one view agree.
+
+    Returns
+    -------
+    dict: ``agree_mad`` (mean |a - b| over pixels and channels), ``agree_frac_2_255``
+        (share of pixels whose largest channel difference is <= tol), ``agree_max``.
+    """
+    diff = np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64))
+    worst = diff.max(axis=2)
+    return {
+        "agree_mad": float(diff.mean()),
+        "agree_frac_2_255": float(np.mean(worst <= tol + 1e-12)),
+        "agree_max": float(worst.max()),
+    }
+
+
+def _povray() -> str:
+    exe = shutil.which("povray")
+    if exe is None:
+        raise BuildError(
+            "POV-Ray is not installed: validation renders need the 'povray' program "
+            "(Debian: apt-get install povray), or switch validation off"
+        )
+    return exe
+
+
+class PovRunner:
+    """Runs POV-Ray on one scene in one folder with restricted I/O.
+
+    Parameters
+    ----------
+    scene : Path of the ``.pov`` file; POV-Ray runs in its folder.
+    timeout_s : float, per render.
+    threads : int, render threads (0 = POV-Ray's default, all cores).
+    """
+
+    def __init__(self, scene: Path, timeout_s: float = 300.0, threads: int = 0) -> None:
+        self.exe = _povray()
+        self.scene = Path(scene).resolve()
+        self.cwd = self.scene.parent
+        self.timeout_s = float(timeout_s)
+        self.threads = int(threads)
+        self._home = tempfile.TemporaryDirectory(prefix="parallax-povray-")
+        conf = Path(self._home.name) / ".povray" / "3.7"
+        conf.mkdir(parents=True)
+        (conf / "povray.conf").write_text(_POVRAY_CONF)
+        self.seconds = 0.0
+
+    def close(self) -> None:
+        """Remove the private HOME."""
+        self._home.cleanup()
+
+    def __enter__(self) -> PovRunner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def render(
+        self, out_rel: str, width: int, height: int, declares: dict[str, float], aa: bool = False
+    ) -> np.ndarray:
+        """Render to ``cwd/out_rel`` (PNG) and return it as float sRGB, shape (height, width, 3)."""
+        from PIL import Image
+
+        args = [
+            self.exe, "-D", "-V", "-GA", "+FN8", f"+W{int(width)}", f"+H{int(height)}",
+            f"+I{self.scene.name}", f"+O{out_rel}", "+A0.05 +R3" if aa else "-A",
+        ]
+        args = [a for part in args for a in part.split(" ")]
+        if self.threads > 0:
+            args.append(f"+WT{self.threads}")
+        args += [f"Declare={k}={_num(v)}" for k, v in sorted(declares.items())]
+        env = {k: v for k, v in os.environ.items() if k not in ("POVINI", "POVRAYOPT")}
+        env["HOME"] = self._home.name
+        t0 = time.perf_counter()
+        try:
+            proc = subprocess.run(
+                args, cwd=self.cwd, env=env, capture_output=True, text=True,
+                timeout=self.timeout_s, check=False,
+            )
+        except subprocess.TimeoutExpired as e:
+            raise BuildError(
+                f"POV-Ray timed out after {self.timeout_s:g} s rendering {self.scene.name} "
+                f"({width}x{height}, {declares})"
+            ) from e
+        self.seconds += time.perf_counter() - t0
+        out = self.cwd / out_rel
+        if proc.returncode != 0 or not out.exists():
+            tail = "\n".join((proc.stderr or "").strip().splitlines()[-8:])
+            raise BuildError(
+                f"POV-Ray failed on {self.scene.name} (exit {proc.returncode}, {declares}):\n{tail}"
+            )
+        with Image.open(out) as im:
+            return np.asarray(im.convert("RGB"), np.float64) / 255.0
+
+
+def _num(v: float) -> str:
+    s = format(float(v), ".10g")
+    assert math.isfinite(float(v)), f"non-finite declare {v}"
+    return s
+
+
+def box_average(image: np.ndarray, s: int) -> np.ndarray:
+    """Average s x s blocks: (H*s, W*s, 3) -> (H, W, 3)."""
+    hs, ws, ch = image.shape
+    return image.reshape(hs // s, s, ws // s, s, ch).mean(axis=(1, 3))
+
+
+def _save_png(path: Path, image: np.ndarray) -> None:
+    from PIL import Image
+
+    a = np.clip(np.rint(np.asarray(image) * 255.0), 0, 255).astype(np.uint8)
+    Image.fromarray(a, "RGB").save(path, optimize=False)
+
+
+def exact_image(design: Design, azimuth: float, elevation: float, height: int, width: int,
+                s: int) -> np.ndarray:
+    """Exact render of a view on a (height, width) grid with s x s rays per pixel."""
+    from .render.exact import render_exact
+    from .render.rays import trace_view
+
+    rays = trace_view(design.grid, azimuth, elevation, float(np.max(design.heights)),
+                      height=height, width=width, s=s)
+    return render_exact(design.heights, design.colors, rays, design.segments)
+
+
+def sweep_path(views: list[tuple[float, float]], frames: int) -> list[tuple[float, float]]:
+    """Camera (azimuth, elevation) per frame on a closed path through every view.
+
+    Consecutive views are joined by the shorter way round in azimuth and linearly in
+    elevation; frames are spread evenly over the loop, frame 0 at the first view.
+    """
+    if len(views) == 1:
+        az, el = views[0]
+        return [((az - 30.0 + 60.0 * k / max(frames - 1, 1)), el) for k in range(frames)]
+    legs = []
+    for k in range(len(views)):
+        (a0, e0), (a1, e1) = views[k], views[(k + 1) % len(views)]
+        da = (a1 - a0 + 180.0) % 360.0 - 180.0
+        legs.append((a0, e0, da, e1 - e0))
+    out = []
+    for f in range(frames):
+        t = f * len(legs) / frames
+        k = min(int(t), len(legs) - 1)
+        u = t - k
+        a0, e0, da, de = legs[k]
+        out.append(((a0 + u * da) % 360.0, min(e0 + u * de, 89.0)))
+    return out
+
+
+def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None = None) -> dict:
+    """Render every view with POV-Ray and compare it with the exact render and the target.
+
+    Parameters
+    ----------
+    design : Design; its views are matched to targets by name.
+    targets : tuple of compiler.problem.ViewTarget (rgb (H, W, 3), alpha (H, W)).
+    out_dir : Path holding ``<name>.pov`` (written by emit/pov.py if missing).
+    options : dict, see ``DEFAULTS`` (``supersample``, ``timeout_s``, ``photo``, ``sweep``,
+        sizes, ``sweep_frames``, ``threads``, and ``pov_geometry`` for a missing scene).
+
+    Returns
+    -------
+    dict
+        ``{"views": {name: {mse_exact, psnr_exact, mse_pov, psnr_pov, agree_mad,
+        agree_frac_2_255, agree_max, width, height, supersample, pov_seconds}},
+        "povray": {"seconds", "supersample", "photo_seconds", "sweep_seconds"}}``.
+        Writes ``renders/<view>.png`` (POV-Ray), ``renders/<view>-exact.png``,
+        ``renders/<view>-photo.png`` and ``renders/sweep.gif`` (when enabled).
+    """
+    opt = {**DEFAULTS, **(options or {})}
+    out_dir = Path(out_dir)
+    scene = out_dir / f"{design.name}.pov"
+    if not scene.exists():
+        from .emit.pov import write_scene
+
+        write_scene(design, out_dir, geometry=str(opt.get("pov_geometry", "boxes")))
+    renders = out_dir / "renders"
+    renders.mkdir(exist_ok=True)
+    s = int(opt["supersample"])
+    if s < 1:
+        raise BuildError(f"validate: supersample must be >= 1, got {s}")
+    index = {v.name: k for k, v in enumerate(design.views)}
+    result: dict[str, Any] = {"views": {}, "povray": {"supersample": s}}
+    with PovRunner(scene, float(opt["timeout_s"]), int(opt["threads"])) as pov:
+        for t in targets:
+            if t.name not in index:
+                raise BuildError(f"validate: view {t.name!r} is not a view of the design")
+            k = index[t.name]
+            hgt, wid = t.rgb.shape[:2]
+            t0 = pov.seconds
+            tmp = f"renders/.{t.name}-x{s}.png"
+            big = pov.render(tmp, wid * s, hgt * s, {"VIEW": k, "MODE": 0})
+            (out_dir / tmp).unlink()
+            img_pov = box_average(big, s)
+            img_exact = exact_image(design, t.azimuth, t.elevation, hgt, wid, s)
+            _save_png(renders / f"{t.name}.png", img_pov)
+            _save_png(renders / f"{t.name}-exact.png", img_exact)
+            mse_e = weighted_mse(img_exact, t.rgb, t.alpha)
+            mse_p = weighted_mse(img_pov, t.rgb, t.alpha)
+            result["views"][t.name] = {
+                "mse_exact": mse_e, "psnr_exact": psnr(mse_e),
+                "mse_pov": mse_p, "psnr_pov": psnr(mse_p),
+                **agreement(img_exact, img_pov),
+                "width": wid, "height": hgt, "supersample": s,
+                "pov_seconds": pov.seconds - t0,
+            }
+        result["povray"]["seconds"] = pov.seconds
+        if opt["photo"]:
+            t0 = pov.seconds
+            pw, ph = opt["photo_size"]
+            for k, v in enumerate(design.views):
+                pov.render(f"renders/{v.name}-photo.png", pw, ph, {"VIEW": k, "MODE": 1}, aa=True)
+            result["povray"]["photo_seconds"] = pov.seconds - t0
+        if opt["sweep"]:
+            t0 = pov.seconds
+            _sweep(design, pov, renders, opt)
+            result["povray"]["sweep_seconds"] = pov.seconds - t0
+    return result
+
+
+def _sweep(design: Design, pov: PovRunner, renders: Path, opt: dict) -> Path:
+    """Render the sweep frames and write ``renders/sweep.gif``."""
+    from PIL import Image
+
+    sw, sh = opt["sweep_size"]
+    path = sweep_path([(v.azimuth, v.elevation) for v in design.views], int(opt["sweep_frames"]))
+    frames = []
+    for f, (az, el) in enumerate(path):
+        rel = f"renders/.sweep-{f:03d}.png"
+        img = pov.render(rel, sw, sh, {"VIEW": 0, "MODE": 1, "PAZ": az, "PEL": el})
+        (pov.cwd / rel).unlink()
+        frames.append(Image.fromarray(np.rint(img * 255).astype(np.uint8), "RGB"))
+    pal = [fr.quantize(colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+           for fr in frames]
+    out = renders / "sweep.gif"
+    pal[0].save(out, save_all=True, append_images=pal[1:], duration=int(opt["sweep_ms"]),
+                loop=0, optimize=False)
+    return out
+
+
+__all__ = ["DEFAULTS", "agreement", "psnr", "sweep_path", "validate", "weighted_mse"]
