@@ -1,0 +1,135 @@
+"""Target images: PNG/JPEG -> ``ViewTarget`` on each view's sample grid.
+
+An image is read as sRGB (embedded ICC profiles are not applied), centre-cropped to the
+footprint's aspect ratio and area-resampled by exact box averaging: every output pixel is
+the alpha-weighted mean of the source area it covers, fractional source pixels included,
+so a pixel half covered by transparent pixels keeps the colour of its opaque half and gets
+alpha 0.5 (premultiplied-safe).  Unreadable files are SpecErrors naming ``views[i].image``.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from PIL import Image, ImageOps, UnidentifiedImageError
+
+from .errors import SpecError
+from .problem import ViewTarget
+from .spec import Spec, View, hex_to_rgb
+
+FORMATS = ("PNG", "JPEG")
+#: rows of the source converted to float at a time (bounds memory for large photos)
+_CHUNK = 256
+
+
+def load_targets(spec: Spec) -> tuple[ViewTarget, ...]:
+    """One ViewTarget per view of the spec, in order."""
+    return tuple(load_target(spec, i, v) for i, v in enumerate(spec.views))
+
+
+def load_target(spec: Spec, index: int, view: View) -> ViewTarget:
+    """The ViewTarget of ``spec.views[index]``: rgb (H, W, 3) and alpha (H, W), float64."""
+    shape = spec.view_shape(view)
+    if view.image is None:
+        assert view.color is not None, "a view has an image or a colour"
+        rgb = np.broadcast_to(np.array(hex_to_rgb(view.color)), (*shape, 3)).copy()
+        alpha = np.ones(shape)
+    else:
+        key = f"views[{index}].image"
+        src = read_rgba(spec, key)
+        rgb, alpha = box_resample(src, shape, spec.grid.size_x / spec.grid.size_y)
+        if not np.any(alpha > 0):
+            raise spec.error(key, f"image {view.image_text!r} is fully transparent")
+    return ViewTarget(name=view.name, azimuth=view.azimuth, elevation=view.elevation,
+                      rgb=rgb, alpha=alpha, weight=view.weight)
+
+
+def read_rgba(spec: Spec, key: str) -> np.ndarray:
+    """The image at ``key`` as (h, w, 4) float32 straight (not premultiplied) RGBA in [0, 1]."""
+    index = int(key.split("[")[1].split("]")[0])
+    view = spec.views[index]
+    path = view.image
+    assert path is not None
+    try:
+        with warnings.catch_warnings():
+            # an oversized photo is read anyway; Pillow's hard bomb limit still applies
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                fmt = im.format
+                if fmt not in FORMATS:
+                    raise spec.error(key, f"{view.image_text!r} is a {fmt} image; "
+                                     "expected PNG or JPEG")
+                im.load()
+                im = ImageOps.exif_transpose(im)
+                return _to_rgba(im)
+    except SpecError:
+        raise
+    except (UnidentifiedImageError, Image.DecompressionBombError) as e:
+        raise spec.error(key, f"{view.image_text!r} is not a readable PNG or JPEG image "
+                         f"({type(e).__name__})") from None
+    except (OSError, ValueError, SyntaxError, EOFError) as e:
+        raise spec.error(key, f"cannot read image {view.image_text!r}: {e}") from None
+
+
+def _to_rgba(im: Image.Image) -> np.ndarray:
+    if im.mode in ("I;16", "I;16B", "I;16L", "I"):
+        grey = np.asarray(im, dtype=np.float32) / 65535.0
+        grey = np.clip(grey, 0.0, 1.0)
+        return np.stack([grey, grey, grey, np.ones_like(grey)], axis=-1)
+    if im.mode == "F":
+        grey = np.clip(np.asarray(im, dtype=np.float32), 0.0, 1.0)
+        return np.stack([grey, grey, grey, np.ones_like(grey)], axis=-1)
+    if im.mode != "RGBA":
+        im = im.convert("RGBA")
+    return np.asarray(im, dtype=np.uint8).astype(np.float32) / 255.0
+
+
+def crop_box(h: int, w: int, aspect: float) -> tuple[float, float, float, float]:
+    """Centre crop (y0, y1, x0, x1) in fractional source pixels, (x1-x0)/(y1-y0) = aspect."""
+    if w / h > aspect:
+        cw = h * aspect
+        return 0.0, float(h), (w - cw) / 2.0, (w + cw) / 2.0
+    ch = w / aspect
+    return (h - ch) / 2.0, (h + ch) / 2.0, 0.0, float(w)
+
+
+def overlap_matrix(n_out: int, lo: float, hi: float, n_src: int) -> np.ndarray:
+    """(n_out, n_src): length of source pixel k inside output cell i; cells tile [lo, hi]."""
+    edges = lo + (hi - lo) * np.arange(n_out + 1) / n_out
+    a0, a1 = edges[:-1, None], edges[1:, None]
+    k = np.arange(n_src)[None, :]
+    return np.clip(np.minimum(a1, k + 1.0) - np.maximum(a0, k), 0.0, None)
+
+
+def box_resample(rgba: np.ndarray, shape: tuple[int, int],
+                 aspect: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centre-crop to ``aspect`` (width / height) and box-average to ``shape`` = (H, W).
+
+    Parameters
+    ----------
+    rgba : ndarray of shape (h, w, 4), straight RGBA in [0, 1].
+    shape : (H, W) of the sample grid.
+    aspect : float, size_x / size_y of the footprint.
+
+    Returns
+    -------
+    rgb : ndarray of shape (H, W, 3), float64, alpha-weighted mean colour (0 where alpha is 0).
+    alpha : ndarray of shape (H, W), float64, mean alpha.
+    """
+    h, w = rgba.shape[:2]
+    H, W = shape
+    y0, y1, x0, x1 = crop_box(h, w, aspect)
+    ay = overlap_matrix(H, y0, y1, h)
+    ax = overlap_matrix(W, x0, x1, w)
+    acc = np.zeros((H, w, 4))
+    for r in range(0, h, _CHUNK):
+        block = rgba[r:r + _CHUNK].astype(np.float64)
+        premult = np.concatenate([block[..., :3] * block[..., 3:], block[..., 3:]], axis=-1)
+        acc += np.einsum("ik,kjc->ijc", ay[:, r:r + _CHUNK], premult)
+    out = np.einsum("ijc,lj->ilc", acc, ax)
+    area = ay.sum(axis=1)[:, None] * ax.sum(axis=1)[None, :]
+    alpha = out[..., 3] / area
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rgb = np.where(out[..., 3:] > 0, out[..., :3] / out[..., 3:], 0.0)
+    return np.clip(rgb, 0.0, 1.0), np.clip(alpha, 0.0, 1.0)

@@ -1,0 +1,543 @@
+"""The build: a named list of stages from a spec file to a published ``out/<name>/``.
+
+    load spec -> load targets -> optimise -> design -> exact metrics -> quality gate
+    -> mesh -> emit -> validate -> report -> publish
+
+The first two stages only read (bad input leaves nothing behind).  Everything after is
+written into ``out_root/.tmp-<name>-<pid>-<random>/`` and published by an atomic directory
+exchange (``renameat2(RENAME_EXCHANGE)``; where that is unavailable, by two renames that the
+next build repairs), so a build killed at any moment leaves either the old or the new complete
+``out_root/<name>/``.  Stale temporary folders of crashed builds are removed by the next build
+of the same name.  The library never prints: stage messages go to the ``parallax`` logger.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import errno
+import logging
+import math
+import os
+import secrets
+import shutil
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .design import Design, Segment, ViewInfo, canonical_json, check_design
+from .errors import BuildError, SpecError
+from .problem import ViewTarget
+from .spec import Spec, hex_to_rgb, load_spec, to_problem
+
+log = logging.getLogger("parallax")
+
+TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
+#: a perfect match would have infinite PSNR; MSE is floored here so metrics stay JSON numbers
+MSE_FLOOR = 1e-12
+
+
+class QualityError(BuildError):
+    """A build whose design missed a quality gate (exit status 1)."""
+
+
+@dataclass(frozen=True)
+class BuildResult:
+    """What one successful build produced."""
+
+    name: str
+    spec_file: str
+    out_dir: Path
+    deps: tuple[Path, ...]
+    files: tuple[str, ...]
+    metrics: dict[str, Any]
+    timings: dict[str, float]
+
+
+@dataclass
+class _Build:
+    """Artifacts of one build, filled in stage by stage (each stage's docstring says which)."""
+
+    spec_path: Path
+    out_root: Path
+    overrides: dict[str, Any]
+    progress: Any
+    spec: Spec | None = None
+    targets: tuple[ViewTarget, ...] = ()
+    tmp: Path | None = None
+    outcome: Any = None
+    design: Design | None = None
+    metrics: dict[str, Any] = field(default_factory=dict)
+    mesh: Any = None
+    files: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------- reading stages
+
+
+def prepare(spec_path: str | Path, overrides: dict[str, Any] | None = None,
+            ) -> tuple[Spec, tuple[ViewTarget, ...]]:
+    """Load and validate a spec and its images (no side effects; ``check`` uses only this)."""
+    from .images import load_targets
+
+    spec = load_spec(spec_path)
+    ov = {k: v for k, v in (overrides or {}).items() if v is not None}
+    spec = spec.with_overrides(seed=ov.get("seed"), effort=ov.get("effort"))
+    return spec, load_targets(spec)
+
+
+def _stage_spec(b: _Build) -> None:
+    """-> spec (SpecError on any user mistake; nothing written)."""
+    ov = {k: v for k, v in b.overrides.items() if v is not None}
+    b.spec = load_spec(b.spec_path).with_overrides(seed=ov.get("seed"), effort=ov.get("effort"))
+
+
+def _stage_targets(b: _Build) -> None:
+    """-> targets, one per view (SpecError for unreadable images; nothing written)."""
+    from .images import load_targets
+
+    assert b.spec is not None
+    b.targets = load_targets(b.spec)
+    for t, v in zip(b.targets, b.spec.views, strict=True):
+        assert t.rgb.shape == (*b.spec.view_shape(v), 3), f"target {t.name}: {t.rgb.shape}"
+        assert t.alpha.shape == t.rgb.shape[:2] and np.all(np.isfinite(t.rgb))
+
+
+def _stage_workspace(b: _Build) -> None:
+    """-> tmp: a fresh temporary folder beside the final one (stale ones of crashes removed)."""
+    assert b.spec is not None
+    root = b.out_root
+    if root.exists() and not root.is_dir():
+        raise SpecError("--out must be a directory", file=str(root))
+    root.mkdir(parents=True, exist_ok=True)
+    recover(root, b.spec.name)
+    tmp = root / f".tmp-{b.spec.name}-{os.getpid()}-{secrets.token_hex(4)}"
+    tmp.mkdir()
+    b.tmp = tmp
+
+
+# ----------------------------------------------------------------------------- compute stages
+
+
+def _stage_optimise(b: _Build) -> None:
+    """-> outcome (compiler.optimize.optimize)."""
+    from .optimize import optimize
+
+    assert b.spec is not None
+    problem, cfg = to_problem(b.spec, b.targets)
+    b.outcome = optimize(problem, cfg, b.progress)
+    if hasattr(b.progress, "close"):
+        b.progress.close()
+    g = b.spec.grid
+    shapes = [g.shape] + ([(g.ny // b.spec.repeat[1], g.nx // b.spec.repeat[0])]
+                          if b.spec.repeat else [])
+    h = np.asarray(b.outcome.heights)
+    assert h.shape in shapes, f"optimiser returned heights {h.shape}, expected one of {shapes}"
+
+
+def _stage_design(b: _Build) -> None:
+    """-> design (tiled over the grid when the spec repeats a unit), checked by check_design."""
+    spec, out = b.spec, b.outcome
+    assert spec is not None
+    g = spec.grid
+    heights = np.asarray(out.heights, np.float64)
+    colors = np.asarray(out.colors, np.float64)
+    pidx = None if out.palette_index is None else np.asarray(out.palette_index, np.int64)
+    segments = tuple(out.segments or ())
+    if heights.shape != g.shape:
+        uy, ux = heights.shape
+        reps = (g.ny // uy, g.nx // ux)
+        heights = np.tile(heights, reps)
+        colors = np.tile(colors, (*reps, 1))
+        pidx = None if pidx is None else np.tile(pidx, reps)
+        segments = tuple(replace(s, r=s.r + i * uy, c=s.c + j * ux)
+                         for i in range(reps[0]) for j in range(reps[1]) for s in segments)
+    assert all(isinstance(s, Segment) for s in segments), "segments must be design.Segment"
+    b.design = Design(
+        name=spec.name, grid=g, heights=heights, colors=colors,
+        views=tuple(ViewInfo(v.name, v.azimuth, v.elevation, v.weight) for v in spec.views),
+        segments=segments, palette=spec.printer.palette, palette_index=pidx,
+        base_color=hex_to_rgb(spec.base_color), spec=spec.to_dict(),
+        seed=spec.optimize.seed, metrics={},
+    )
+    check_design(b.design, *spec.surface.height_mm)
+    if pidx is not None:
+        assert spec.printer.palette is not None and pidx.shape == g.shape
+        assert pidx.min() >= 0 and pidx.max() < len(spec.printer.palette), "palette index range"
+
+
+def exact_view_metrics(design: Design, target: ViewTarget, h_max: float, s: int,
+                       ) -> tuple[dict[str, float], np.ndarray]:
+    """MSE / PSNR of the exact render of one view against its target, and the render.
+
+    MSE is the alpha-weighted mean over pixels and channels of the squared sRGB difference;
+    PSNR = 10 log10(1 / MSE), with MSE floored at MSE_FLOOR.
+    """
+    from .render.exact import render_exact
+    from .render.rays import trace_view
+
+    H, W = target.alpha.shape
+    reach = max(h_max, float(design.heights.max()))
+    rays = trace_view(design.grid, target.azimuth, target.elevation, reach,
+                      height=H, width=W, s=s)
+    image = render_exact(design.heights, design.colors, rays, design.segments)
+    mse = weighted_mse(image, target.rgb, target.alpha)
+    return {"mse_exact": mse, "psnr_exact": psnr(mse)}, image
+
+
+def weighted_mse(image: np.ndarray, rgb: np.ndarray, alpha: np.ndarray) -> float:
+    """Alpha-weighted MSE over pixels and the three channels, [0, 1] units."""
+    err = ((np.asarray(image) - rgb) ** 2).mean(axis=-1)
+    return float((err * alpha).sum() / max(alpha.sum(), 1e-300))
+
+
+def psnr(mse: float) -> float:
+    """10 log10(1 / mse) dB (mse floored at MSE_FLOOR)."""
+    return 10.0 * math.log10(1.0 / max(mse, MSE_FLOOR))
+
+
+def _stage_exact_metrics(b: _Build) -> None:
+    """-> metrics["views"][name]: mse_exact, psnr_exact (render.exact, metrics_supersample)."""
+    spec, design = b.spec, b.design
+    assert spec is not None and design is not None
+    views: dict[str, dict[str, Any]] = {}
+    total = wsum = 0.0
+    for t in b.targets:
+        m, _ = exact_view_metrics(design, t, spec.surface.height_mm[1],
+                                  spec.render.metrics_supersample)
+        views[t.name] = {k: _num(v) for k, v in m.items()}
+        total += t.weight * m["mse_exact"]
+        wsum += t.weight
+    out = b.outcome
+    b.metrics = {
+        "views": views,
+        "mse_exact": _num(total / wsum),
+        "stopped_by_time": bool(getattr(out, "stopped_by_time", False)),
+        "optimizer": _deterministic(getattr(out, "stats", {}) or {}),
+        "skipped": {},
+    }
+    if b.metrics["stopped_by_time"]:
+        b.metrics["note"] = ("stopped by optimize.time_limit_s: this build is not "
+                             "guaranteed to be reproducible")
+    for m in views.values():
+        assert math.isfinite(m["mse_exact"]) and 0 <= m["mse_exact"] <= 1, m
+
+
+def _stage_quality(b: _Build) -> None:
+    """Quality gates: raise QualityError naming every view below its min_psnr."""
+    spec = b.spec
+    assert spec is not None
+    missed = []
+    for v in spec.views:
+        need = v.min_psnr if v.min_psnr is not None else spec.min_psnr
+        got = b.metrics["views"][v.name]["psnr_exact"]
+        b.metrics["views"][v.name]["min_psnr"] = need
+        if need is not None and got < need:
+            missed.append(f"view '{v.name}' PSNR {got:.2f} dB < required {need:g} dB "
+                          f"(missed by {need - got:.2f} dB)")
+    if missed:
+        raise QualityError(f"{spec.file}: quality gate failed: " + "; ".join(missed))
+
+
+def _stage_mesh(b: _Build) -> None:
+    """-> mesh (compiler.mesh.build_mesh), checked by check_mesh; skipped with no outputs."""
+    assert b.spec is not None
+    if not b.spec.outputs:
+        return
+    from .mesh import build_mesh, check_mesh
+
+    b.mesh = build_mesh(b.design)
+    check_mesh(b.mesh)
+
+
+def _stage_emit(b: _Build) -> None:
+    """-> files: every requested output through compiler.emit.EMITTERS."""
+    from .emit import EMITTERS, EmitContext, Skipped
+
+    spec, tmp = b.spec, b.tmp
+    assert spec is not None and tmp is not None
+    mesh = b.mesh
+    for fmt in spec.outputs:
+        ctx = EmitContext(design=b.design, out_dir=tmp, mesh=lambda: mesh,
+                          options={"format": fmt,
+                                   "metrics_supersample": spec.render.metrics_supersample})
+        try:
+            paths = EMITTERS[fmt](ctx)
+        except Skipped as e:
+            b.metrics["skipped"][fmt] = str(getattr(e, "reason", e))
+            log.warning("%s: %s output skipped: %s", spec.name, fmt, b.metrics["skipped"][fmt])
+            continue
+        for p in paths:
+            rel = _inside(tmp, Path(p))
+            assert (tmp / rel).is_file() and (tmp / rel).stat().st_size > 0, f"{fmt}: {rel} empty"
+            b.files.append(rel)
+
+
+def _stage_validate(b: _Build) -> None:
+    """-> metrics["views"][name] += POV-Ray metrics (compiler.validate.validate), renders/*.png."""
+    spec, tmp = b.spec, b.tmp
+    assert spec is not None and tmp is not None
+    if "pov" not in spec.outputs or "pov" in b.metrics["skipped"]:
+        b.metrics["skipped"]["validate"] = "no POV-Ray scene (pov not in outputs)"
+        return
+    from .validate import validate
+
+    result = validate(b.design, b.targets, tmp,
+                      {"metrics_supersample": spec.render.metrics_supersample})
+    for name, m in (result or {}).items():
+        if name in b.metrics["views"] and isinstance(m, dict):
+            b.metrics["views"][name].update({k: _num(v) for k, v in m.items()})
+        else:
+            b.metrics.setdefault("validate", {})[str(name)] = _deterministic(m)
+    for v in spec.views:
+        png = tmp / "renders" / f"{v.name}.png"
+        assert png.is_file(), f"validate did not write {png.name}"
+        b.files.append(f"renders/{v.name}.png")
+
+
+def _stage_report(b: _Build) -> None:
+    """-> design.json, metrics.json (canonical JSON) and report.html (compiler.report)."""
+    tmp, design = b.tmp, b.design
+    assert tmp is not None and design is not None
+    b.design = design = replace(design, metrics=b.metrics)
+    (tmp / "design.json").write_text(design.to_json(), encoding="utf-8")
+    (tmp / "metrics.json").write_text(canonical_json(b.metrics), encoding="utf-8")
+    b.files += ["design.json", "metrics.json"]
+    from .report import write_report
+
+    history = list(getattr(b.outcome, "history", []) or [])
+    path = write_report(design, b.targets, b.metrics, history, tmp)
+    b.files.append(_inside(tmp, Path(path)))
+
+
+def _stage_publish(b: _Build) -> None:
+    """timings.json, then exchange the temporary folder with out_root/<name> atomically."""
+    spec, tmp = b.spec, b.tmp
+    assert spec is not None and tmp is not None
+    b.timings["total"] = sum(b.timings.values())
+    (tmp / "timings.json").write_text(
+        canonical_json({k: round(v, 3) for k, v in b.timings.items()}), encoding="utf-8")
+    _fsync_tree(tmp)
+    final = b.out_root / spec.name
+    assert final.parent == b.out_root, "the name cannot escape the output folder"
+    publish(tmp, final)
+    b.tmp = None
+
+
+STAGES = (
+    ("load spec", _stage_spec),
+    ("load targets", _stage_targets),
+    ("workspace", _stage_workspace),
+    ("optimise", _stage_optimise),
+    ("design", _stage_design),
+    ("exact metrics", _stage_exact_metrics),
+    ("quality gate", _stage_quality),
+    ("mesh", _stage_mesh),
+    ("emit", _stage_emit),
+    ("validate", _stage_validate),
+    ("report", _stage_report),
+    ("publish", _stage_publish),
+)
+
+
+def compile_spec(spec_path: str | Path, out_root: str | Path, *, quiet: bool = True,
+                 overrides: dict[str, Any] | None = None, progress: Any = None) -> BuildResult:
+    """Build one spec into ``out_root/<name>/``.
+
+    Raises SpecError (bad input: nothing written), QualityError or BuildError (exit 1: the
+    earlier ``out_root/<name>/`` is left as it was).
+    """
+    from .progress import Progress
+
+    b = _Build(Path(spec_path), Path(out_root), dict(overrides or {}), progress)
+    if b.progress is None:
+        b.progress = Progress(Path(spec_path).stem, enabled=False if quiet else None)
+    try:
+        for name, stage in STAGES:
+            t0 = time.perf_counter()
+            log.debug("%s: %s", spec_path, name)
+            try:
+                stage(b)
+            except (SpecError, BuildError):
+                raise
+            except AssertionError as e:
+                raise BuildError(f"{spec_path}: stage '{name}' produced an invalid result: {e}"
+                                 ) from e
+            except Exception as e:
+                raise BuildError(f"{spec_path}: stage '{name}' failed: "
+                                 f"{type(e).__name__}: {e}") from e
+            b.timings[name] = time.perf_counter() - t0
+            log.debug("%s: %s done in %.2f s", spec_path, name, b.timings[name])
+    finally:
+        if hasattr(b.progress, "close"):
+            b.progress.close()
+        if b.tmp is not None:
+            shutil.rmtree(b.tmp, ignore_errors=True)
+    assert b.spec is not None
+    return BuildResult(name=b.spec.name, spec_file=str(spec_path),
+                       out_dir=b.out_root / b.spec.name, deps=dependencies(b.spec),
+                       files=tuple(sorted({*b.files, "timings.json"})),
+                       metrics=b.metrics, timings=dict(b.timings))
+
+
+# ----------------------------------------------------------------------------- publishing
+
+
+def publish(tmp: Path, final: Path) -> None:
+    """Make ``tmp`` be ``final``; whatever moment this is killed at, one complete folder is
+    ``final`` or (two-rename fallback only) is recoverable by ``recover``."""
+    if not final.exists():
+        os.rename(tmp, final)
+        return
+    if _exchange(tmp, final):
+        shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the old build
+        return
+    old = final.parent / f".old-{final.name}-{os.getpid()}-{secrets.token_hex(4)}"
+    os.rename(final, old)
+    os.rename(tmp, final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def recover(root: Path, name: str) -> None:
+    """Repair what a killed build of ``name`` left in ``root``: restore an old folder moved
+    aside by an interrupted two-rename publish, remove temporary folders of dead builds."""
+    final = root / name
+    for p in sorted(root.glob(f".old-{name}-*")):
+        if _owner(p, ".old-", name) is None:
+            continue
+        if not final.exists():
+            os.rename(p, final)
+        else:
+            shutil.rmtree(p, ignore_errors=True)
+    for p in sorted(root.glob(f".tmp-{name}-*")):
+        pid = _owner(p, ".tmp-", name)
+        if pid is not None and not _alive(pid):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _owner(p: Path, prefix: str, name: str) -> int | None:
+    """pid of a '<prefix><name>-<pid>-<hex>' folder, None if the name is another design's."""
+    parts = p.name[len(prefix):].rsplit("-", 2)
+    if len(parts) != 3 or parts[0] != name or not parts[1].isdigit():
+        return None
+    return int(parts[1])
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Atomically swap two directories (Linux renameat2); False if not supported here."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EXDEV):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _fsync_tree(root: Path) -> None:
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            with open(p, "rb") as f:
+                os.fsync(f.fileno())
+
+
+# ----------------------------------------------------------------------------- make support
+
+
+def dependencies(spec: Spec) -> tuple[Path, ...]:
+    """Files a build depends on: the spec, its images, the templates."""
+    deps = [Path(spec.file)] + [v.image for v in spec.views if v.image is not None]
+    if TEMPLATES.is_dir():
+        deps += sorted(p for p in TEMPLATES.iterdir() if p.is_file())
+    seen: dict[str, Path] = {}
+    for d in deps:
+        seen.setdefault(str(d), d)
+    return tuple(seen.values())
+
+
+def write_depfile(depfile: str | Path, target: str, deps: tuple[Path, ...]) -> None:
+    """gcc -MD -MP style make rule ``target: deps`` plus an empty rule per dependency
+    (a deleted image then triggers a rebuild instead of a make error)."""
+    names = [_make_escape(_rel(d)) for d in deps]
+    lines = [f"{_make_escape(target)}: \\"] + [f"  {n} \\" for n in names[:-1]] + [f"  {names[-1]}"]
+    text = "\n".join(lines) + "\n\n" + "".join(f"{n}:\n" for n in names)
+    _atomic_write(Path(depfile), text)
+
+
+def touch_stamp(stamp: str | Path) -> None:
+    """Create or update the make stamp file."""
+    p = Path(stamp)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.touch()
+    os.utime(p)
+
+
+def _rel(p: Path) -> str:
+    r = os.path.relpath(os.path.abspath(p))
+    return r if not r.startswith("..") else os.path.abspath(p)
+
+
+def _make_escape(s: str) -> str:
+    return s.replace("$", "$$").replace("#", "\\#").replace(" ", "\\ ").replace(":", "\\:")
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _inside(root: Path, p: Path) -> str:
+    full = os.path.abspath(p if p.is_absolute() else root / p)
+    rel = os.path.relpath(full, os.path.abspath(root))
+    assert not rel.startswith(".."), f"{p} is outside the build folder"
+    return rel
+
+
+def _num(v: Any) -> Any:
+    if isinstance(v, bool) or v is None:
+        return v
+    if isinstance(v, int | np.integer):
+        return int(v)
+    if isinstance(v, float | np.floating):
+        f = float(v)
+        return round(f, 12) if math.isfinite(f) else None
+    return v
+
+
+def _deterministic(d: Any) -> Any:
+    """JSON-able copy of optimiser stats without wall-clock entries (those go to timings)."""
+    if isinstance(d, dict):
+        return {str(k): _deterministic(v) for k, v in sorted(d.items(), key=lambda kv: str(kv[0]))
+                if not any(w in str(k).lower() for w in ("time", "wall", "second", "elapsed"))}
+    if isinstance(d, list | tuple):
+        return [_deterministic(v) for v in d]
+    if isinstance(d, np.ndarray):
+        return _deterministic(d.tolist())
+    return _num(d) if isinstance(d, int | float | bool | np.generic) or d is None else str(d)
