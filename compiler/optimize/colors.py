@@ -1,0 +1,93 @@
+"""Exact colour steps: for fixed heights, the best colour of every bar (or face segment).
+
+With hard visibility each ray of each view sees exactly one bar, so the colours that
+minimise the summed squared error over rays are weighted means of the targets over the rays
+that see each bar (and, with a palette, the palette entry of least summed squared error).
+Per-ray weights are the view weight times the pixel's alpha over the view's normaliser, so
+these are the same weights as the loss (geometry.md's MSE), applied per ray.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..problem import ViewTarget
+from ..render.exact import Hits, render_exact, trace_hits
+from ..render.rays import ViewRays
+
+
+def ray_targets(rays: ViewRays, target: ViewTarget, weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-ray target colour (N, 3) and loss weight (N,) for one view."""
+    ss = rays.s * rays.s
+    wsum = float(target.alpha.sum())
+    rgb = np.repeat(target.rgb.reshape(-1, 3), ss, axis=0)
+    scale = weight / (3.0 * wsum * ss) if wsum > 0 else 0.0
+    wr = np.repeat(target.alpha.ravel(), ss) * scale
+    return rgb, wr
+
+
+def color_sums(
+    heights: np.ndarray, rays_list: list[ViewRays], targets: list[ViewTarget], weights: np.ndarray,
+    hits: list[Hits] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sufficient statistics per bar: (sum w, sum w T (n, 3), sum w |T|^2)."""
+    n = heights.size
+    den = np.zeros(n)
+    num = np.zeros((n, 3))
+    sq = np.zeros(n)
+    for i, (rays, target, wv) in enumerate(zip(rays_list, targets, weights, strict=True)):
+        ht = hits[i] if hits is not None else trace_hits(heights, rays)
+        rgb, wr = ray_targets(rays, target, wv)
+        den += np.bincount(ht.cell, weights=wr, minlength=n)
+        for ch in range(3):
+            num[:, ch] += np.bincount(ht.cell, weights=wr * rgb[:, ch], minlength=n)
+        sq += np.bincount(ht.cell, weights=wr * (rgb * rgb).sum(axis=1), minlength=n)
+    return den, num, sq
+
+
+def best_colors(
+    heights: np.ndarray,
+    colors: np.ndarray,
+    rays_list: list[ViewRays],
+    targets: list[ViewTarget],
+    weights: np.ndarray,
+    palette: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Exact colour step.
+
+    Returns
+    -------
+    colors : ndarray (ny, nx, 3); bars no ray sees keep their colour (or nearest palette entry).
+    palette_index : ndarray (ny, nx) int64, or None without a palette.
+    """
+    den, num, _ = color_sums(heights, rays_list, targets, weights)
+    cur = colors.reshape(-1, 3).copy()
+    seen = den > 0
+    if palette is None:
+        cur[seen] = num[seen] / den[seen, None]
+        return np.clip(cur, 0.0, 1.0).reshape(colors.shape), None
+    pal = np.asarray(palette, np.float64)
+    # sum_rays w |P - T|^2 = den |P|^2 - 2 P.num + const
+    cost = den[:, None] * (pal * pal).sum(axis=1)[None, :] - 2.0 * num @ pal.T
+    # unseen bars: nearest palette colour to their current colour
+    near = ((cur[:, None, :] - pal[None, :, :]) ** 2).sum(axis=2)
+    idx = np.where(seen, np.argmin(cost, axis=1), np.argmin(near, axis=1))
+    return pal[idx].reshape(colors.shape), idx.reshape(heights.shape).astype(np.int64)
+
+
+def exact_mse(
+    heights: np.ndarray,
+    colors: np.ndarray,
+    rays_list: list[ViewRays],
+    targets: list[ViewTarget],
+    weights: np.ndarray,
+    segments: tuple = (),
+) -> tuple[float, list[float]]:
+    """Weighted total and per-view alpha-weighted MSE of the exact render."""
+    per = []
+    for rays, target in zip(rays_list, targets, strict=True):
+        img = render_exact(heights, colors, rays, segments)
+        wsum = float(target.alpha.sum())
+        d = (img - target.rgb) ** 2
+        per.append(float((target.alpha[..., None] * d).sum() / (3.0 * wsum)) if wsum > 0 else 0.0)
+    return float(np.dot(weights, per)), per
