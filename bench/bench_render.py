@@ -1,0 +1,312 @@
+"""Benchmark of the smooth renderer + hand-written adjoint against a JAX autograd version.
+
+``make bench`` runs ``bench_render.py --out bench/results.json``; see bench/README.md for
+what is measured and how.  Every measurement runs in its own subprocess (pinned with
+taskset, thread counts set through the environment) so that peak memory and thread limits
+do not leak from one configuration to the next.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+GRIDS = (32, 64, 128, 256)
+VIEWS = (2, 4)
+ELEVATIONS = (30.0, 60.0)
+THREADS = (1, 2)
+IMPLS = ("parallax", "jax")
+S = 2
+K_MM = 0.05
+#: view azimuths (degrees): spread around the plate, none axis-aligned
+AZIMUTHS = {2: (250.0, 70.0), 4: (250.0, 340.0, 70.0, 160.0)}
+H_RANGE = (0.3, 4.0)  # bar widths
+
+
+# --- worker: one configuration, one implementation ------------------------------------------
+
+
+def _status_kb(key: str) -> int:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(key + ":"):
+                return int(line.split()[1])
+    raise KeyError(key)
+
+
+def _reset_peak() -> bool:
+    """Reset the kernel's resident-set high-water mark (VmHWM) of this process."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_rss_kb(fn) -> tuple[int, bool]:
+    """Resident-set growth (kB) while fn runs once, above the resident set before it.
+
+    glibc keeps freed heap pages and raises its mmap threshold after large frees, so
+    memory freed by earlier work would be silently reused and not show up.  Before
+    measuring, trim the heap and pin the mmap threshold (mallopt), so that every large
+    buffer of fn is a fresh mapping that is counted, the same way for NumPy and XLA.
+    """
+    import ctypes
+
+    libc = ctypes.CDLL("libc.so.6")
+    m_mmap_threshold = -3
+    libc.mallopt(m_mmap_threshold, 128 * 1024)
+    libc.malloc_trim(0)
+    baseline = _status_kb("VmRSS")
+    exact = _reset_peak()
+    fn()
+    return _status_kb("VmHWM") - baseline, exact
+
+
+def _median_time(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def worker(cfg: dict) -> dict:
+    import numpy as np
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from compiler.geometry import Grid
+    from compiler.render.rays import trace_view
+    from compiler.render.smooth import render_smooth, render_smooth_vjp
+
+    n, n_views, el, threads = cfg["grid"], cfg["views"], cfg["elevation"], cfg["threads"]
+    w = 1.0
+    grid = Grid(n * w, n * w, n, n)
+    rng = np.random.default_rng(1234 + n)
+    heights = rng.uniform(*H_RANGE, grid.shape) * w
+    colors = rng.uniform(0.0, 1.0, (*grid.shape, 3))
+    rays = [trace_view(grid, az, el, H_RANGE[1] * w, s=S) for az in AZIMUTHS[n_views]]
+    adjoint = rng.normal(size=(n_views, n, n, 3))
+    crossings = sum(r.crossings for r in rays)
+    repeats = cfg["repeats"]
+
+    def px_forward():
+        return [render_smooth(heights, colors, r, K_MM, "tanh")[0] for r in rays]
+
+    def px_one(v):
+        img, cache = render_smooth(heights, colors, rays[v], K_MM, "tanh")
+        return img, render_smooth_vjp(cache, adjoint[v])
+
+    if cfg["impl"] == "parallax":
+        if threads > 1:
+            from concurrent.futures import ThreadPoolExecutor
+
+            pool = ThreadPoolExecutor(threads)
+
+            def forward():
+                return list(pool.map(
+                    lambda r: render_smooth(heights, colors, r, K_MM, "tanh")[0], rays))
+
+            def forward_adjoint():
+                out = list(pool.map(px_one, range(n_views)))
+                return sum(o[1][0] for o in out), sum(o[1][1] for o in out)
+        else:
+            forward = px_forward
+
+            def forward_adjoint():
+                out = [px_one(v) for v in range(n_views)]
+                return sum(o[1][0] for o in out), sum(o[1][1] for o in out)
+    else:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+        import jax_model
+
+        fwd, fwd_adj, (cell, off) = jax_model.make_model(rays, K_MM)
+        h_j = jax.numpy.asarray(heights.ravel())
+        c_j = jax.numpy.asarray(colors.reshape(-1, 3))
+        adj_j = jax.numpy.asarray(adjoint)
+        fwd_c = fwd.lower(h_j, c_j, cell, off).compile()
+        fwd_adj_c = fwd_adj.lower(h_j, c_j, adj_j, cell, off).compile()
+        if n <= 64:  # same model: compare with parallax once
+            img, d_h, d_c = fwd_adj_c(h_j, c_j, adj_j, cell, off)
+            ref = [px_one(v) for v in range(n_views)]
+            np.testing.assert_allclose(np.asarray(img), np.stack([o[0] for o in ref]),
+                                       atol=1e-9)
+            np.testing.assert_allclose(np.asarray(d_h).reshape(grid.shape),
+                                       sum(o[1][0] for o in ref), rtol=1e-7, atol=1e-7)
+            del img, d_h, d_c, ref
+
+        def forward():
+            return fwd_c(h_j, c_j, cell, off).block_until_ready()
+
+        def forward_adjoint():
+            return jax.block_until_ready(fwd_adj_c(h_j, c_j, adj_j, cell, off))
+
+    forward()  # warm-up (caches, page faults); JAX is already compiled
+    forward_adjoint()
+    t_fwd = _median_time(forward, repeats)
+    t_fa = _median_time(forward_adjoint, repeats)
+    peak_kb, exact_peak = _peak_rss_kb(forward_adjoint)
+    traced_mb = None
+    if cfg["impl"] == "parallax":
+        import tracemalloc  # NumPy reports its buffers to tracemalloc; XLA's are invisible
+
+        tracemalloc.start()
+        forward_adjoint()
+        traced_mb = tracemalloc.get_traced_memory()[1] / 2**20
+        tracemalloc.stop()
+    return {
+        "impl": cfg["impl"],
+        "grid": n,
+        "views": n_views,
+        "s": S,
+        "elevation": el,
+        "threads": threads,
+        "forward_s": t_fwd,
+        "forward_adjoint_s": t_fa,
+        "peak_mb": peak_kb / 1024.0,
+        "peak_tracemalloc_mb": traced_mb,
+        "ns_per_crossing": t_fa / crossings * 1e9,
+        "crossings": crossings,
+        "repeats": repeats,
+        "peak_exact": exact_peak,
+    }
+
+
+# --- driver ---------------------------------------------------------------------------------
+
+
+def _env(threads: int) -> dict:
+    env = dict(os.environ)
+    t = str(threads)
+    env.update(OMP_NUM_THREADS=t, OPENBLAS_NUM_THREADS=t, MKL_NUM_THREADS=t,
+               JAX_PLATFORMS="cpu", TF_CPP_MIN_LOG_LEVEL="2")
+    if threads == 1:
+        env["XLA_FLAGS"] = ("--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1 "
+                            "--xla_force_host_platform_device_count=1")
+    else:
+        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={threads}"
+    return env
+
+
+def run_one(cfg: dict) -> dict:
+    cores = ",".join(str(i) for i in range(cfg["threads"]))
+    cmd = ["taskset", "-c", cores, sys.executable, __file__, "--worker", json.dumps(cfg)]
+    out = subprocess.run(cmd, env=_env(cfg["threads"]), capture_output=True, text=True,
+                         check=False, cwd=Path(__file__).parent, timeout=600)
+    if out.returncode != 0:
+        raise RuntimeError(f"worker failed for {cfg}:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _fmt_ms(x: float) -> str:
+    return f"{x * 1e3:.1f}"
+
+
+def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
+    by = {(r["impl"], r["grid"], r["views"], r["elevation"], r["threads"]): r for r in records}
+    lines = [
+        "# Smooth renderer benchmark: parallax (NumPy, hand-written adjoint) vs JAX (jit, autograd)",
+        "",
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}; float64; s = {S}; heights uniform in "
+        f"[{H_RANGE[0]}, {H_RANGE[1]}] bar widths; tanh, k = {K_MM} mm (bar width 1 mm). "
+        f"Times are medians of >= 5 runs after warm-up; whole run {wall_s:.0f} s.",
+        "",
+        "fwd / f+a: forward, forward + adjoint for all views (ms). peak: MB above the resident "
+        "set after inputs were built. ns/x: forward+adjoint ns per ray-cell crossing. "
+        "ratio: jax / parallax (> 1 means parallax is faster or smaller).",
+        "",
+        "| grid | views | el | thr | px fwd | jax fwd | px f+a | jax f+a | f+a ratio "
+        "| px peak | jax peak | mem ratio | px ns/x | jax ns/x |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for thr in THREADS:
+        for views in VIEWS:
+            for el in ELEVATIONS:
+                for n in GRIDS:
+                    p, j = by.get(("parallax", n, views, el, thr)), by.get(("jax", n, views, el, thr))
+                    if p is None or j is None:
+                        continue
+                    lines.append(
+                        f"| {n} | {views} | {el:g} | {thr} | {_fmt_ms(p['forward_s'])} | "
+                        f"{_fmt_ms(j['forward_s'])} | {_fmt_ms(p['forward_adjoint_s'])} | "
+                        f"{_fmt_ms(j['forward_adjoint_s'])} | "
+                        f"{j['forward_adjoint_s'] / p['forward_adjoint_s']:.2f} | "
+                        f"{p['peak_mb']:.0f} | {j['peak_mb']:.0f} | "
+                        f"{j['peak_mb'] / max(p['peak_mb'], 1e-9):.2f} | "
+                        f"{p['ns_per_crossing']:.0f} | {j['ns_per_crossing']:.0f} |")
+    lines += ["", "## Targets", ""]
+    for thr in THREADS:
+        for el in ELEVATIONS:
+            p, j = by.get(("parallax", 128, 4, el, thr)), by.get(("jax", 128, 4, el, thr))
+            if p and j:
+                ratio = j["forward_adjoint_s"] / p["forward_adjoint_s"]
+                lines.append(
+                    f"- 128x128 x 4 views, el {el:g}, {thr} thread(s): f+a jax/parallax = "
+                    f"{ratio:.2f} (target >= 2: {'met' if ratio >= 2 else 'MISSED'}); peak "
+                    f"{p['peak_mb']:.0f} MB vs jax {j['peak_mb']:.0f} MB "
+                    f"({'met' if p['peak_mb'] <= j['peak_mb'] else 'MISSED'})")
+    for thr in THREADS:
+        for views in VIEWS:
+            for el in ELEVATIONS:
+                ns = [by[("parallax", n, views, el, thr)]["ns_per_crossing"] for n in GRIDS
+                      if ("parallax", n, views, el, thr) in by]
+                if ns:
+                    spread = max(ns) / min(ns)
+                    lines.append(
+                        f"- ns/crossing 32..256, {views} views, el {el:g}, {thr} thread(s): "
+                        f"{' / '.join(f'{x:.0f}' for x in ns)}, max/min {spread:.2f} "
+                        f"(target <= 1.5: {'met' if spread <= 1.5 else 'MISSED'})")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--out", type=Path, default=Path("bench/results.json"))
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--grids", type=int, nargs="*", default=list(GRIDS))
+    ap.add_argument("--quick", action="store_true", help="one config per grid, 1 thread")
+    args = ap.parse_args(argv)
+    if args.worker:
+        print(json.dumps(worker(json.loads(args.worker))))
+        return 0
+    t0 = time.perf_counter()
+    records = []
+    threads = (1,) if args.quick else THREADS
+    views_list = (4,) if args.quick else VIEWS
+    els = (30.0,) if args.quick else ELEVATIONS
+    for thr in threads:
+        for views in views_list:
+            for el in els:
+                for n in args.grids:
+                    for impl in IMPLS:
+                        cfg = {"impl": impl, "grid": n, "views": views, "elevation": el,
+                               "threads": thr, "repeats": 7 if n <= 128 else 5}
+                        rec = run_one(cfg)
+                        records.append(rec)
+                        print(f"{impl:8s} n={n:3d} v={views} el={el:g} thr={thr}: "
+                              f"fwd {rec['forward_s'] * 1e3:8.1f} ms  f+a "
+                              f"{rec['forward_adjoint_s'] * 1e3:8.1f} ms  peak "
+                              f"{rec['peak_mb']:7.1f} MB  {rec['ns_per_crossing']:6.0f} ns/x",
+                              flush=True)
+    wall = time.perf_counter() - t0
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(records, indent=1) + "\n")
+    write_markdown(records, args.out.with_suffix(".md"), wall)
+    print(f"wrote {args.out} and {args.out.with_suffix('.md')} in {wall:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
