@@ -1,0 +1,95 @@
+"""Emitter registry (trimesh ``exchange/export.py`` style).
+
+``EMITTERS[fmt](ctx) -> list[Path]`` writes ``<name>.<ext>`` and its extras into
+``ctx.out_dir``.  Each entry names its module by string and imports it only when called,
+so ``import compiler.emit`` stays cheap and a missing optional dependency (build123d for
+STEP) fails with its own error only when that format is requested.
+
+A format that is skipped (e.g. too large) raises ``Skipped(format, reason)``; the pipeline
+records it in ``metrics.json`` and writes the other formats.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..design import Design
+
+
+class Skipped(Exception):
+    """A format was not written, with the reason (naming size and the option to change).
+
+    Attributes
+    ----------
+    format : str, the EMITTERS key.
+    reason : str, one sentence for metrics.json and the log.
+    """
+
+    def __init__(self, format: str, reason: str):
+        super().__init__(f"{format}: {reason}")
+        self.format = format
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class EmitContext:
+    """What an emitter gets.
+
+    Attributes
+    ----------
+    design : Design.
+    out_dir : Path, existing folder to write into.
+    mesh : callable returning the (cached) compiler.mesh.Mesh of the design; when None,
+        one is built on first call and cached in this context.
+    options : dict, emitter options (``format`` and per-format keys).
+    """
+
+    design: Design
+    out_dir: Path
+    mesh: Callable[[], Any] | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "out_dir", Path(self.out_dir))
+        if self.mesh is None:
+            cache: list[Any] = []
+            design = self.design
+
+            def _mesh() -> Any:
+                if not cache:
+                    from ..mesh import build_mesh
+
+                    cache.append(build_mesh(design))
+                return cache[0]
+
+            object.__setattr__(self, "mesh", _mesh)
+
+
+class _Lazy:
+    """An emitter given as ``"module:function"``, imported on first call."""
+
+    def __init__(self, target: str):
+        self.target = target
+
+    def __call__(self, ctx: EmitContext) -> list[Path]:
+        module, _, name = self.target.partition(":")
+        fn = getattr(importlib.import_module(module), name)
+        return list(fn(ctx))
+
+    def __repr__(self) -> str:
+        return f"_Lazy({self.target!r})"
+
+
+#: format key -> emitter; ``spec.outputs`` selects keys
+EMITTERS: dict[str, Callable[[EmitContext], list[Path]]] = {
+    "scad": _Lazy("compiler.emit.scad:emit"),
+    "step": _Lazy("compiler.emit.step:emit"),
+    "3mf": _Lazy("compiler.emit.threemf:emit"),
+    "stl": _Lazy("compiler.emit.stl:emit"),
+    "obj": _Lazy("compiler.emit.obj:emit"),
+    "pov": _Lazy("compiler.emit.pov:emit"),
+}
