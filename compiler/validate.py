@@ -45,8 +45,8 @@ DEFAULTS: dict[str, Any] = {
     "photo": True,
     "sweep": True,
     "photo_size": (480, 360),
-    "sweep_size": (240, 180),
-    "sweep_frames": 24,
+    "sweep_size": (200, 150),
+    "sweep_frames": 16,
     "sweep_ms": 120,
     "threads": 0,
 }
@@ -303,7 +303,7 @@ def _sweep(design: Design, pov: PovRunner, renders: Path, opt: dict) -> Path:
     frames = []
     for f, (az, el) in enumerate(path):
         rel = f"renders/.sweep-{f:03d}.png"
-        img = pov.render(rel, sw, sh, {"VIEW": 0, "MODE": 1, "PAZ": az, "PEL": el})
+        img = pov.render(rel, sw, sh, {"VIEW": 0, "MODE": 1, "PAZ": az, "PEL": el, "LIGHT_N": 3})
         (pov.cwd / rel).unlink()
         frames.append(Image.fromarray(np.rint(img * 255).astype(np.uint8), "RGB"))
     pal = [fr.quantize(colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)

@@ -1,0 +1,235 @@
+"""The design report: ``report.html`` from templates/report.html.tmpl.
+
+The page is self-contained: every image is a file beside it in ``renders/`` (relative
+links; no network), the plots are inline SVG.  The template receives numbers, lists and
+validated names only (autoescaped anyway); every layout decision is made here.
+"""
+
+from __future__ import annotations
+
+import math
+import urllib.parse
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .design import Design
+
+_TEMPLATE = Path(__file__).resolve().parents[1] / "templates" / "report.html.tmpl"
+
+#: viridis-like ramp for the height map (sRGB anchors, low to high)
+_RAMP = np.array([
+    [0.267, 0.005, 0.329], [0.231, 0.322, 0.545], [0.129, 0.569, 0.549],
+    [0.369, 0.788, 0.384], [0.993, 0.906, 0.144],
+])
+
+
+def height_image(heights: np.ndarray) -> np.ndarray:
+    """Height map as sRGB, shape (ny, nx, 3): viridis-like ramp from min to max height."""
+    h = np.asarray(heights, np.float64)
+    lo, hi = float(h.min()), float(h.max())
+    t = np.zeros_like(h) if hi <= lo else (h - lo) / (hi - lo)
+    x = t * (len(_RAMP) - 1)
+    k = np.clip(np.floor(x).astype(int), 0, len(_RAMP) - 2)
+    u = (x - k)[..., None]
+    return _RAMP[k] * (1 - u) + _RAMP[k + 1] * u
+
+
+def _save_png(path: Path, image: np.ndarray) -> None:
+    from PIL import Image
+
+    a = np.clip(np.rint(np.asarray(image, np.float64) * 255.0), 0, 255).astype(np.uint8)
+    Image.fromarray(a, "RGB").save(path, optimize=False)
+
+
+def _rgba_png(path: Path, rgb: np.ndarray, alpha: np.ndarray) -> None:
+    from PIL import Image
+
+    a = np.concatenate([np.asarray(rgb, np.float64), np.asarray(alpha, np.float64)[..., None]], 2)
+    a = np.clip(np.rint(a * 255.0), 0, 255).astype(np.uint8)
+    Image.fromarray(a, "RGBA").save(path, optimize=False)
+
+
+def curve_plot(history: list[dict], width: int = 640, height: int = 240) -> dict[str, Any]:
+    """SVG geometry of the loss and exact-MSE curves (log10 y when all values are > 0).
+
+    Returns
+    -------
+    dict with ``width``, ``height``, ``series`` (list of {name, color, points "x,y ..."}),
+    ``yticks`` / ``xticks`` (lists of {pos, label}) and ``log`` (bool); empty series when
+    the history has no numbers.
+    """
+    pad_l, pad_r, pad_t, pad_b = 64, 12, 12, 28
+    names = (("loss", "#1f77b4"), ("exact_mse", "#d62728"))
+    pts: dict[str, list[tuple[float, float]]] = {n: [] for n, _ in names}
+    for i, rec in enumerate(history or []):
+        x = float(i)
+        for n, _ in names:
+            v = rec.get(n)
+            if isinstance(v, (int, float)) and math.isfinite(v):
+                pts[n].append((x, float(v)))
+    vals = [v for n in pts for _, v in pts[n]]
+    out: dict[str, Any] = {"width": width, "height": height, "series": [], "yticks": [],
+                           "xticks": [], "log": False, "pad_l": pad_l, "pad_t": pad_t,
+                           "inner_w": width - pad_l - pad_r, "inner_h": height - pad_t - pad_b}
+    if not vals:
+        return out
+    log = min(vals) > 0
+    f = (lambda v: math.log10(v)) if log else (lambda v: v)
+    ys = [f(v) for v in vals]
+    y0, y1 = min(ys), max(ys)
+    if y1 - y0 < 1e-12:
+        y0, y1 = y0 - 0.5, y1 + 0.5
+    n_x = max(len(history) - 1, 1)
+    iw, ih = out["inner_w"], out["inner_h"]
+
+    def sx(x: float) -> float:
+        return pad_l + iw * x / n_x
+
+    def sy(v: float) -> float:
+        return pad_t + ih * (1.0 - (f(v) - y0) / (y1 - y0))
+
+    for n, color in names:
+        if pts[n]:
+            text = " ".join(f"{sx(x):.2f},{sy(v):.2f}" for x, v in pts[n])
+            out["series"].append({"name": n, "color": color, "points": text})
+    for k in range(5):
+        yv = y0 + (y1 - y0) * k / 4
+        label = f"{10 ** yv:.3g}" if log else f"{yv:.3g}"
+        out["yticks"].append({"pos": f"{pad_t + ih * (1 - k / 4):.2f}", "label": label})
+    for k in range(5):
+        out["xticks"].append({"pos": f"{pad_l + iw * k / 4:.2f}", "label": f"{n_x * k / 4:.0f}"})
+    out["log"] = log
+    return out
+
+
+def _triangles(design: Design, metrics: dict) -> dict[str, Any]:
+    """Triangle counts: from metrics["mesh"] when the pipeline recorded them, else built."""
+    mesh_info = metrics.get("mesh") if isinstance(metrics, dict) else None
+    if isinstance(mesh_info, dict) and "triangles" in mesh_info:
+        return {"total": mesh_info["triangles"], "per_part": mesh_info.get("per_part", [])}
+    try:
+        from .mesh import build_mesh, split_by_palette
+    except ImportError:
+        return {"total": None, "per_part": []}
+    mesh = build_mesh(design)
+    parts = []
+    if design.palette is not None:
+        parts = [{"index": int(i), "triangles": len(m.faces)} for i, m in split_by_palette(mesh)]
+    return {"total": len(mesh.faces), "per_part": parts}
+
+
+def _files(out_dir: Path) -> list[dict[str, Any]]:
+    rows = []
+    for p in sorted(out_dir.rglob("*")):
+        if p.is_file() and not any(part.startswith(".") for part in p.relative_to(out_dir).parts):
+            rel = p.relative_to(out_dir).as_posix()
+            rows.append({"name": rel, "href": urllib.parse.quote(rel), "bytes": p.stat().st_size,
+                         "size": _human(p.stat().st_size)})
+    return rows
+
+
+def _human(n: int) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if n < 1024 or unit == "GB":
+            return f"{n} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024  # type: ignore[assignment]
+    return f"{n} B"
+
+
+def _view_metrics(metrics: dict) -> dict[str, dict]:
+    """Per-view metrics from validate()'s ``{"views": {...}}`` or a flat {name: {...}}."""
+    if isinstance(metrics, dict) and isinstance(metrics.get("views"), dict):
+        return metrics["views"]
+    return {k: v for k, v in (metrics or {}).items() if isinstance(v, dict)}
+
+
+def write_report(design: Design, targets: tuple, metrics: dict, history: list[dict],
+                 out_dir: Path) -> Path:
+    """Write ``out_dir/report.html`` (and its images in ``out_dir/renders/``).
+
+    Parameters
+    ----------
+    design : Design.
+    targets : tuple of compiler.problem.ViewTarget.
+    metrics : dict, validate()'s result (``{"views": {name: {...}}, ...}``) or a flat
+        per-view dict; ``metrics["mesh"]["triangles"]`` is used when present.
+    history : list of dict with ``step``, ``loss`` and optionally ``exact_mse``.
+    out_dir : Path of the build folder.
+
+    Returns
+    -------
+    Path of report.html.
+    """
+    import jinja2
+
+    out_dir = Path(out_dir)
+    renders = out_dir / "renders"
+    renders.mkdir(parents=True, exist_ok=True)
+    _save_png(renders / "heightmap.png", height_image(design.heights))
+    _save_png(renders / "colormap.png", design.colors)
+    per_view = _view_metrics(metrics)
+    g = design.grid
+    scale = max(1, round(256 / max(g.nx, g.ny)))
+    rows = []
+    for t in targets:
+        _rgba_png(renders / f"{t.name}-target.png", t.rgb, t.alpha)
+        m = per_view.get(t.name, {})
+        hgt, wid = t.rgb.shape[:2]
+        cells = []
+        for label, fname, key in (("target", f"{t.name}-target.png", None),
+                                  ("exact", f"{t.name}-exact.png", "exact"),
+                                  ("POV-Ray", f"{t.name}.png", "pov"),
+                                  ("photo", f"{t.name}-photo.png", None)):
+            if not (renders / fname).exists():
+                cells.append({"label": label, "src": None, "pixelated": False, "mse": None,
+                              "psnr": None})
+                continue
+            cell: dict[str, Any] = {"label": label, "src": "renders/" + urllib.parse.quote(fname),
+                                    "pixelated": label != "photo", "mse": None, "psnr": None}
+            if key and f"mse_{key}" in m:
+                cell["mse"] = f"{m[f'mse_{key}']:.5f}"
+                cell["psnr"] = f"{m[f'psnr_{key}']:.2f}"
+            cells.append(cell)
+        rows.append({
+            "name": t.name, "azimuth": f"{t.azimuth:g}", "elevation": f"{t.elevation:g}",
+            "size": f"{wid} x {hgt}", "cells": cells,
+            "agree": (f"{100 * m['agree_frac_2_255']:.2f}% of pixels within 2/255, "
+                      f"mean |diff| {255 * m['agree_mad']:.3f}/255"
+                      if "agree_frac_2_255" in m else None),
+            "img_w": int(wid * max(1, round(256 / max(wid, hgt)))),
+        })
+    h = design.heights
+    info = [
+        ("grid", f"{g.nx} x {g.ny} bars"),
+        ("plate", f"{g.size_x:g} x {g.size_y:g} mm, base {g.base:g} mm"),
+        ("bar width", f"{g.w:.4g} mm"),
+        ("height range", f"{h.min():.3f} .. {h.max():.3f} mm above the base"),
+        ("side segments", str(len(design.segments))),
+        ("colours", f"palette of {len(design.palette)}" if design.palette else "full colour"),
+        ("seed", str(design.seed)),
+    ]
+    tri = _triangles(design, metrics)
+    info.append(("triangles", f"{tri['total']:,}" if tri["total"] is not None else "n/a"))
+    for part in tri["per_part"]:
+        info.append((f"triangles, palette {part['index']}", f"{part['triangles']:,}"))
+    pov = metrics.get("povray", {}) if isinstance(metrics, dict) else {}
+    if "seconds" in pov:
+        info.append(("POV-Ray validation", f"{pov['seconds']:.1f} s, {pov['supersample']}x"
+                     f"{pov['supersample']} samples per pixel"))
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(_TEMPLATE.parent)), autoescape=True,
+        undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
+    )
+    path = out_dir / "report.html"
+    # list files before writing the page, then add the page itself
+    files = _files(out_dir)
+    html = env.get_template(_TEMPLATE.name).render(
+        name=design.name, info=info, views=rows, plot=curve_plot(history),
+        maps={"w": g.nx * scale, "h": g.ny * scale, "h_min": f"{h.min():.2f}",
+              "h_max": f"{h.max():.2f}"},
+        sweep=(renders / "sweep.gif").exists(), files=files,
+    )
+    path.write_text(html, encoding="utf-8", newline="\n")
+    return path
