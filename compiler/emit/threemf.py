@@ -1,0 +1,218 @@
+"""3MF emitter: ``<name>.3mf`` written with lib3mf, made byte-deterministic, plus STLs.
+
+* Full colour: one mesh object (the closed 2-manifold of compiler.mesh.build_mesh) with
+  per-triangle colours in a 3MF materials-extension colour group, units millimetre.
+* Palette: one object whose triangles are the filament solids of
+  compiler.mesh.split_by_palette, one after another, each coloured in its filament colour,
+  plus the slicers' own metadata, because PrusaSlicer ignores colour groups
+  (../shared/ECOSYSTEM.md): ``Metadata/Slic3r_PE_model.config`` declares one volume
+  (triangle range) per filament with ``extruder`` = position in the palette + 1, and
+  ``Metadata/model_settings.config`` says the same for Bambu Studio / OrcaSlicer.
+* Determinism: lib3mf writes into a memory buffer, which is re-zipped with sorted entries
+  (``[Content_Types].xml`` first), a fixed 1980 timestamp and fixed compression.
+* Extras (stl.write_stls): ``<name>.stl`` and, with a palette, ``<name>-<k>-<rrggbb>.stl``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import io
+import re
+import uuid
+import zipfile
+from pathlib import Path
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+_NAME_RE = re.compile(r"[a-z0-9_-]+")
+_HEX_RE = re.compile(r"#[0-9a-fA-F]{6}")
+
+#: names of the slicer metadata parts
+PRUSA_CONFIG = "Metadata/Slic3r_PE_model.config"
+BAMBU_CONFIG = "Metadata/model_settings.config"
+
+
+def _rgb8(rgb: np.ndarray) -> np.ndarray:
+    """sRGB floats (..., 3) in [0, 1] -> uint8 (..., 3)."""
+    return np.clip(np.rint(np.asarray(rgb, np.float64) * 255.0), 0, 255).astype(np.uint8)
+
+
+def _set_mesh(wrapper: Any, obj: Any, vertices: np.ndarray, faces: np.ndarray) -> None:
+    """Bulk SetGeometry through the C API (the Python wrapper builds per-item ctypes)."""
+    import lib3mf
+
+    v = np.ascontiguousarray(vertices, dtype="<f4")
+    f = np.ascontiguousarray(faces, dtype="<u4")
+    vbuf = (lib3mf.Position * len(v)).from_buffer_copy(v.tobytes())
+    fbuf = (lib3mf.Triangle * len(f)).from_buffer_copy(f.tobytes())
+    wrapper.checkError(obj, wrapper.lib.lib3mf_meshobject_setgeometry(
+        obj._handle, ctypes.c_uint64(len(v)), vbuf, ctypes.c_uint64(len(f)), fbuf))
+
+
+def _set_colours(wrapper: Any, model: Any, obj: Any, rgb8: np.ndarray) -> None:
+    """One colour group with the distinct colours; per-triangle properties point into it."""
+    import lib3mf
+
+    table, inv = np.unique(rgb8.reshape(-1, 3), axis=0, return_inverse=True)
+    group = model.AddColorGroup()
+    ids = np.array([group.AddColor(wrapper.RGBAToColor(int(r), int(g), int(b), 255))
+                    for r, g, b in table], dtype=np.uint32)
+    rid = group.GetResourceID()
+    props = np.empty((len(inv), 4), dtype="<u4")
+    props[:, 0] = rid
+    props[:, 1:] = ids[inv.reshape(-1)][:, None]
+    buf = (lib3mf.TriangleProperties * len(props)).from_buffer_copy(props.tobytes())
+    wrapper.checkError(obj, wrapper.lib.lib3mf_meshobject_setalltriangleproperties(
+        obj._handle, ctypes.c_uint64(len(props)), buf))
+    obj.SetObjectLevelProperty(rid, int(ids[inv.reshape(-1)[0]]))
+
+
+def _model_bytes(name: str, vertices: np.ndarray, faces: np.ndarray,
+                 rgb8: np.ndarray) -> tuple[bytes, int]:
+    """lib3mf model with one coloured mesh object -> (3MF bytes, object resource id)."""
+    import lib3mf
+
+    wrapper = lib3mf.get_wrapper()
+    model = wrapper.CreateModel()
+    model.SetUnit(lib3mf.ModelUnit.MilliMeter)
+    obj = model.AddMeshObject()
+    obj.SetName(name)
+    _set_mesh(wrapper, obj, vertices, faces)
+    _set_colours(wrapper, model, obj, rgb8)
+    item = model.AddBuildItem(obj, wrapper.GetIdentityTransform())
+    # lib3mf draws random production-extension UUIDs; derive them from the content instead
+    digest = hashlib.sha256(name.encode() + np.ascontiguousarray(vertices).tobytes()
+                            + np.ascontiguousarray(faces).tobytes() + rgb8.tobytes()).hexdigest()
+    space = uuid.UUID(digest[:32])
+    obj.SetUUID(str(uuid.uuid5(space, "object")))
+    item.SetUUID(str(uuid.uuid5(space, "item")))
+    model.SetBuildUUID(str(uuid.uuid5(space, "build")))
+    writer = model.QueryWriter("3mf")
+    need = ctypes.c_uint64(0)
+    wrapper.checkError(writer, wrapper.lib.lib3mf_writer_writetobuffer(
+        writer._handle, ctypes.c_uint64(0), need, None))
+    buf = (ctypes.c_uint8 * need.value)()
+    wrapper.checkError(writer, wrapper.lib.lib3mf_writer_writetobuffer(
+        writer._handle, ctypes.c_uint64(need.value), need, buf))
+    return bytes(buf), int(obj.GetResourceID())
+
+
+def rezip(data: bytes, extra: dict[str, bytes] | None = None) -> bytes:
+    """Deterministic zip: entries sorted (``[Content_Types].xml`` first), 1980 timestamps,
+    deflate level 6, fixed attributes; ``extra`` entries added."""
+    entries: dict[str, bytes] = {}
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        for n in z.namelist():
+            entries[n] = z.read(n)
+    entries.update(extra or {})
+    order = sorted(entries, key=lambda n: (n != "[Content_Types].xml", n))
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as z:
+        for n in order:
+            info = zipfile.ZipInfo(n, date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            info.create_system = 3
+            z.writestr(info, entries[n], compress_type=zipfile.ZIP_DEFLATED, compresslevel=6)
+    return out.getvalue()
+
+
+def _prusa_config(object_id: int, name: str, volumes: list[tuple[int, int, str, int]]) -> bytes:
+    """PrusaSlicer's per-volume metadata: (first triangle, last triangle, name, extruder)."""
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<config>",
+             f' <object id="{object_id}" instances_count="1">',
+             f'  <metadata type="object" key="name" value={quoteattr(name)}/>']
+    for first, last, vname, extruder in volumes:
+        lines += [
+            f'  <volume firstid="{first}" lastid="{last}">',
+            f'   <metadata type="volume" key="name" value={quoteattr(vname)}/>',
+            '   <metadata type="volume" key="volume_type" value="ModelPart"/>',
+            f'   <metadata type="volume" key="extruder" value="{extruder}"/>',
+            '   <mesh edges_fixed="0" degenerate_facets="0" facets_removed="0" '
+            'facets_reversed="0" backwards_edges="0"/>',
+            "  </volume>",
+        ]
+    lines += [" </object>", "</config>", ""]
+    return "\n".join(lines).encode("utf-8")
+
+
+def _bambu_config(object_id: int, name: str, volumes: list[tuple[int, int, str, int]]) -> bytes:
+    """Bambu Studio / OrcaSlicer per-part metadata, same volumes as _prusa_config."""
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<config>",
+             f'  <object id="{object_id}">',
+             f'    <metadata key="name" value={quoteattr(name)}/>',
+             f'    <metadata key="extruder" value="{volumes[0][3] if volumes else 1}"/>']
+    for k, (first, last, vname, extruder) in enumerate(volumes):
+        lines += [
+            f'    <part id="{k + 1}" subtype="normal_part">',
+            f'      <metadata key="name" value={quoteattr(vname)}/>',
+            f'      <metadata key="extruder" value="{extruder}"/>',
+            f'      <mesh_stat face_count="{last - first + 1}" edges_fixed="0" '
+            'degenerate_facets="0" facets_removed="0" facets_reversed="0" '
+            'backwards_edges="0"/>',
+            "    </part>",
+        ]
+    lines += ["  </object>", "</config>", ""]
+    return "\n".join(lines).encode("utf-8")
+
+
+def threemf_bytes(design: Any, mesh: Any) -> bytes:
+    """The 3MF file of a design as bytes (deterministic).
+
+    Parameters
+    ----------
+    design : Design; with a palette, the object is made of filament parts.
+    mesh : Mesh of the design (compiler.mesh.build_mesh), used for full colour.
+    """
+    from ..mesh import split_by_palette
+
+    name = design.name
+    if not _NAME_RE.fullmatch(name):
+        raise ValueError(f"design name {name!r} does not match [a-z0-9_-]+")
+    parts = split_by_palette(mesh) if design.palette else []
+    if not parts:
+        data, _ = _model_bytes(name, mesh.vertices, mesh.faces, _rgb8(mesh.face_colors))
+        return rezip(data)
+    for p in design.palette:
+        if not _HEX_RE.fullmatch(p):
+            raise ValueError(f"palette colour {p!r} is not #rrggbb")
+    verts, faces, cols, volumes = [], [], [], []
+    nv = nf = 0
+    for k, part in parts:
+        verts.append(part.vertices)
+        faces.append(part.faces + nv)
+        cols.append(_rgb8(part.face_colors))
+        hexc = design.palette[k].lstrip("#").lower()
+        volumes.append((nf, nf + part.n_triangles - 1, f"{name}-{k}-{hexc}", k + 1))
+        nv += len(part.vertices)
+        nf += part.n_triangles
+    data, oid = _model_bytes(name, np.vstack(verts), np.vstack(faces), np.vstack(cols))
+    return rezip(data, {PRUSA_CONFIG: _prusa_config(oid, name, volumes),
+                        BAMBU_CONFIG: _bambu_config(oid, name, volumes)})
+
+
+def emit(ctx: Any) -> list[Path]:
+    """Emitter entry point (``EMITTERS["3mf"]``).
+
+    Parameters
+    ----------
+    ctx : EmitContext (design, out_dir, mesh, options).  ``options["3mf_stl"]`` (bool,
+        default True) also writes the STL files of stl.write_stls.
+
+    Returns
+    -------
+    list of Path: ``<name>.3mf``, then the STLs.
+    """
+    from .stl import write_stls
+
+    d = ctx.design
+    mesh = ctx.mesh()
+    path = Path(ctx.out_dir) / f"{d.name}.3mf"
+    path.write_bytes(threemf_bytes(d, mesh))
+    paths = [path]
+    if ctx.options.get("3mf_stl", True):
+        paths += write_stls(ctx)
+    return paths
