@@ -6,11 +6,15 @@ face and the hit height, and the image; many azimuths (axis-aligned and arbitrar
 odd multiple of 45 so that no sub-ray passes exactly through a grid corner), elevations
 10..90, images coarser and finer than the bar grid, non-square grids, and the periodic mode
 against the centre tile of a 3 x 3 tiling.  Bars, faces and colours must be equal exactly;
-hit heights to 1e-9 mm (two formulas for the same number).  No reference files.
+hit heights to 1e-9 mm (two formulas for the same number).  Also: the smooth renderer with
+a tiny Heaviside width k matches the exact image (MSE < 1e-4 on pixels whose rays are not
+within 20 k of a visibility edge) for tanh, erfc and circle, and its error falls as k -> 0.
+No reference files.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -22,6 +26,7 @@ from reference_render import RefHits, render_reference, render_reference_tile
 from compiler.geometry import Grid
 from compiler.render.exact import render_exact, trace_hits
 from compiler.render.rays import trace_view
+from compiler.render.smooth import DETERMINISTIC, backtrace_fwd, cummax_fwd, render_smooth
 
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
@@ -134,3 +139,39 @@ def test_crossings_count_cells_within_reach():
             x = j + (b + 0.5) / 2
             per_anchor.append(sum(1 for c in range(4) if c + 1 > x and c - x <= 2.6 + 1e-12))
     assert rays.crossings == 2 * sum(per_anchor)
+
+
+def _edge_margin(heights, rays) -> np.ndarray:
+    """Per pixel, the smallest |M_i| over its rays' slots: its distance (mm) to a visibility
+    edge, where the hard and the smooth step differ most."""
+    y, _ = backtrace_fwd(heights.ravel(), rays)
+    m, _ = cummax_fwd(y)
+    margin = np.where(rays.cell == rays.n_cells, np.inf, np.abs(m)).min(axis=1)
+    return margin.reshape(rays.height, rays.width, -1).min(axis=2)
+
+
+@pytest.mark.parametrize("kind", DETERMINISTIC)
+@pytest.mark.parametrize(("az", "el"), [(250.0, 30.0), (20.0, 55.0), (137.0, 15.0), (0.0, 80.0)])
+def test_smooth_tiny_k_matches_exact(kind, az, el):
+    grid = Grid(12.0, 12.0, 12, 12)
+    heights, colors = random_field(9, 12, 12, 1.0, 0.3, 4.0)
+    rays = trace_view(grid, az, el, 4.0, s=2)
+    exact = render_exact(heights, colors, rays)
+    k = 1e-4
+    away = _edge_margin(heights, rays) > 20 * k
+    assert away.mean() > 0.9
+    img = render_smooth(heights, colors, rays, k, kind)[0]
+    assert np.mean((img - exact)[away] ** 2) < 1e-4
+    assert np.abs(img - exact)[away].max() < 1e-2
+
+
+@pytest.mark.parametrize("kind", DETERMINISTIC)
+def test_smooth_tends_to_exact_as_k_shrinks(kind):
+    grid = Grid(10.0, 10.0, 10, 10)
+    heights, colors = random_field(4, 10, 10, 1.0, 0.3, 4.0)
+    rays = trace_view(grid, 250.0, 30.0, 4.0, s=2)
+    exact = render_exact(heights, colors, rays)
+    mse = [float(np.mean((render_smooth(heights, colors, rays, k, kind)[0] - exact) ** 2))
+           for k in (1.0, 0.3, 0.1, 0.03, 0.01, 1e-3, 1e-5)]
+    assert all(b < a for a, b in itertools.pairwise(mse)), mse
+    assert mse[-1] < 1e-4
