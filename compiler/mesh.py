@@ -53,6 +53,7 @@ class Mesh:
     face_colors: np.ndarray
     face_palette: np.ndarray
     design: Design | None = field(default=None, repr=False)
+    _cache: dict = field(default_factory=dict, repr=False)
 
     @property
     def n_triangles(self) -> int:
@@ -496,8 +497,12 @@ def split_by_palette(source: Mesh | Design) -> list[tuple[int, Mesh]]:
     -------
     list of (palette index, Mesh); empty for a full-colour design.
     """
-    design = source.design if isinstance(source, Mesh) else source
-    if design is None or not design.palette or design.palette_index is None:
+    if isinstance(source, Mesh):
+        if "split" not in source._cache:
+            source._cache["split"] = split_by_palette(source.design) if source.design else []
+        return list(source._cache["split"])
+    design = source
+    if not design.palette or design.palette_index is None:
         return []
     g = design.grid
     ny, nx = g.shape
