@@ -38,6 +38,9 @@ log = logging.getLogger("parallax")
 TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
 #: a perfect match would have infinite PSNR; MSE is floored here so metrics stay JSON numbers
 MSE_FLOOR = 1e-12
+#: outputs that are written from the triangle mesh
+MESH_FORMATS = {"3mf", "obj", "step"}
+#: validate() options set by the pipeline (POV-Ray samples exactly the metrics' rays)
 
 
 class QualityError(BuildError):
@@ -189,6 +192,14 @@ def exact_view_metrics(design: Design, target: ViewTarget, h_max: float, s: int,
     return {"mse_exact": mse, "psnr_exact": psnr(mse)}, image
 
 
+def save_png(path: Path, image: np.ndarray) -> None:
+    """8-bit sRGB PNG of an (H, W, 3) image in [0, 1] (deterministic bytes)."""
+    from PIL import Image
+
+    data = np.rint(np.clip(image, 0.0, 1.0) * 255.0).astype(np.uint8)
+    Image.fromarray(data, "RGB").save(path, "PNG", optimize=False)
+
+
 def weighted_mse(image: np.ndarray, rgb: np.ndarray, alpha: np.ndarray) -> float:
     """Alpha-weighted MSE over pixels and the three channels, [0, 1] units."""
     err = ((np.asarray(image) - rgb) ** 2).mean(axis=-1)
@@ -204,16 +215,20 @@ def _stage_exact_metrics(b: _Build) -> None:
     """-> metrics["views"][name]: mse_exact, psnr_exact (render.exact, metrics_supersample)."""
     spec, design = b.spec, b.design
     assert spec is not None and design is not None
+    assert b.tmp is not None
     views: dict[str, dict[str, Any]] = {}
     total = wsum = 0.0
+    (b.tmp / "renders").mkdir(exist_ok=True)
     for t in b.targets:
-        m, _ = exact_view_metrics(design, t, spec.surface.height_mm[1],
-                                  spec.render.metrics_supersample)
+        m, image = exact_view_metrics(design, t, spec.surface.height_mm[1],
+                                      spec.render.metrics_supersample)
+        save_png(b.tmp / "renders" / f"{t.name}-exact.png", image)
         views[t.name] = {k: _num(v) for k, v in m.items()}
         total += t.weight * m["mse_exact"]
         wsum += t.weight
     out = b.outcome
     b.metrics = {
+        **b.metrics,
         "views": views,
         "mse_exact": _num(total / wsum),
         "stopped_by_time": bool(getattr(out, "stopped_by_time", False)),
@@ -244,25 +259,43 @@ def _stage_quality(b: _Build) -> None:
 
 
 def _stage_mesh(b: _Build) -> None:
-    """-> mesh (compiler.mesh.build_mesh), checked by check_mesh; skipped with no outputs."""
+    """-> mesh: a cached compiler.mesh.build_mesh, checked by check_mesh when first built;
+    built right here when a mesh format (3mf, obj, step) is requested."""
     assert b.spec is not None
-    if not b.spec.outputs:
-        return
-    from .mesh import build_mesh, check_mesh
+    cache: list[Any] = []
 
-    b.mesh = build_mesh(b.design)
-    check_mesh(b.mesh)
+    def mesh() -> Any:
+        if not cache:
+            from .mesh import build_mesh, check_mesh
+
+            m = build_mesh(b.design)
+            check_mesh(m)
+            cache.append(m)
+            b.metrics["mesh"] = {"triangles": len(m.faces), "vertices": len(m.vertices)}
+            if b.design is not None and b.design.palette is not None:
+                from .mesh import split_by_palette
+
+                b.metrics["mesh"]["per_part"] = [
+                    {"index": int(i), "triangles": len(part.faces)}
+                    for i, part in split_by_palette(m)]
+        return cache[0]
+
+    b.mesh = mesh
+    if set(b.spec.outputs) & MESH_FORMATS:
+        mesh()
 
 
 def _stage_emit(b: _Build) -> None:
     """-> files: every requested output through compiler.emit.EMITTERS."""
-    from .emit import EMITTERS, EmitContext, Skipped
-
     spec, tmp = b.spec, b.tmp
     assert spec is not None and tmp is not None
+    if not spec.outputs:
+        return
+    from .emit import EMITTERS, EmitContext, Skipped
+
     mesh = b.mesh
     for fmt in spec.outputs:
-        ctx = EmitContext(design=b.design, out_dir=tmp, mesh=lambda: mesh,
+        ctx = EmitContext(design=b.design, out_dir=tmp, mesh=mesh,
                           options={"format": fmt,
                                    "metrics_supersample": spec.render.metrics_supersample})
         try:
@@ -286,17 +319,26 @@ def _stage_validate(b: _Build) -> None:
         return
     from .validate import validate
 
-    result = validate(b.design, b.targets, tmp,
-                      {"metrics_supersample": spec.render.metrics_supersample})
-    for name, m in (result or {}).items():
-        if name in b.metrics["views"] and isinstance(m, dict):
-            b.metrics["views"][name].update({k: _num(v) for k, v in m.items()})
+    opts = {**spec.validate, "supersample": spec.render.metrics_supersample}
+    result = validate(b.design, b.targets, tmp, opts) or {}
+    for name, m in result.get("views", {}).items():
+        assert name in b.metrics["views"], f"validate returned an unknown view {name!r}"
+        for k, v in m.items():
+            if _is_timing(k):
+                b.timings[f"validate {name} {k}"] = float(v)
+            elif k not in ("mse_exact", "psnr_exact"):
+                b.metrics["views"][name][k] = _num(v)
+            else:
+                # validate's exact render must agree with the exact-metrics stage
+                b.metrics["views"][name][f"{k}_validate"] = _num(v)
+    for k, v in result.get("povray", {}).items():
+        if _is_timing(k):
+            b.timings[f"povray {k}"] = float(v)
         else:
-            b.metrics.setdefault("validate", {})[str(name)] = _deterministic(m)
+            b.metrics.setdefault("povray", {})[k] = _deterministic(v)
     for v in spec.views:
         png = tmp / "renders" / f"{v.name}.png"
-        assert png.is_file(), f"validate did not write {png.name}"
-        b.files.append(f"renders/{v.name}.png")
+        assert png.is_file(), f"validate did not write renders/{png.name}"
 
 
 def _stage_report(b: _Build) -> None:
@@ -378,9 +420,11 @@ def compile_spec(spec_path: str | Path, out_root: str | Path, *, quiet: bool = T
         if b.tmp is not None:
             shutil.rmtree(b.tmp, ignore_errors=True)
     assert b.spec is not None
-    return BuildResult(name=b.spec.name, spec_file=str(spec_path),
-                       out_dir=b.out_root / b.spec.name, deps=dependencies(b.spec),
-                       files=tuple(sorted({*b.files, "timings.json"})),
+    out_dir = b.out_root / b.spec.name
+    return BuildResult(name=b.spec.name, spec_file=str(spec_path), out_dir=out_dir,
+                       deps=dependencies(b.spec),
+                       files=tuple(sorted(str(p.relative_to(out_dir)) for p in out_dir.rglob("*")
+                                          if p.is_file())),
                        metrics=b.metrics, timings=dict(b.timings))
 
 
@@ -531,11 +575,15 @@ def _num(v: Any) -> Any:
     return v
 
 
+def _is_timing(key: str) -> bool:
+    return any(w in str(key).lower() for w in ("time", "wall", "second", "elapsed"))
+
+
 def _deterministic(d: Any) -> Any:
     """JSON-able copy of optimiser stats without wall-clock entries (those go to timings)."""
     if isinstance(d, dict):
         return {str(k): _deterministic(v) for k, v in sorted(d.items(), key=lambda kv: str(kv[0]))
-                if not any(w in str(k).lower() for w in ("time", "wall", "second", "elapsed"))}
+                if not _is_timing(k)}
     if isinstance(d, list | tuple):
         return [_deterministic(v) for v in d]
     if isinstance(d, np.ndarray):

@@ -22,6 +22,7 @@ from .errors import SpecError
 from .geometry import Grid
 
 NAME_RE = re.compile(r"[a-z0-9_-]+")
+_FLOAT12 = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?")
 HEX_RE = re.compile(r"#([0-9a-fA-F]{6}|[0-9a-fA-F]{3})")
 EFFORTS = ("draft", "normal", "best")
 OUTPUTS = ("scad", "step", "3mf", "obj", "pov")
@@ -36,7 +37,7 @@ MAX_BARS = 1024
 MAX_RESOLUTION = 2048
 
 TOP_KEYS = ("name", "surface", "printer", "views", "repeat", "optimize", "outputs",
-            "base_color", "render", "quality")
+            "base_color", "render", "quality", "validate")
 SURFACE_KEYS = ("size_mm", "bars", "height_mm", "base_mm")
 PRINTER_KEYS = ("dpi", "palette", "layer_mm")
 VIEW_KEYS = ("name", "azimuth", "elevation", "image", "color", "weight", "resolution", "min_psnr")
@@ -44,11 +45,13 @@ REPEAT_KEYS = ("unit",)
 OPTIMIZE_KEYS = ("seed", "effort", "time_limit_s", "k_mm", *OPTION_CHOICES, *OPTION_BOOLS)
 RENDER_KEYS = ("supersample", "metrics_supersample")
 QUALITY_KEYS = ("min_psnr",)
+VALIDATE_KEYS = ("photo", "sweep", "timeout_s", "pov_geometry")
+POV_GEOMETRIES = ("boxes", "mesh")
 #: every mapping of the language and its keys (schema.json is tested against this table)
 SECTIONS: dict[str, tuple[str, ...]] = {
     "": TOP_KEYS, "surface": SURFACE_KEYS, "printer": PRINTER_KEYS, "views[]": VIEW_KEYS,
     "repeat": REPEAT_KEYS, "optimize": OPTIMIZE_KEYS, "render": RENDER_KEYS,
-    "quality": QUALITY_KEYS,
+    "quality": QUALITY_KEYS, "validate": VALIDATE_KEYS,
 }
 REQUIRED = {"": ("surface", "views"), "surface": SURFACE_KEYS, "views[]": ("azimuth", "elevation"),
             "repeat": ("unit",)}
@@ -135,6 +138,7 @@ class Spec:
     base_color: str = "#ffffff"
     render: RenderSpec = RenderSpec()
     min_psnr: float | None = None
+    validate: dict[str, Any] = field(default_factory=dict)
     locs: dict[str, tuple[int, int]] = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -194,6 +198,7 @@ class Spec:
             "render": {"supersample": self.render.supersample,
                        "metrics_supersample": self.render.metrics_supersample},
             "quality": {"min_psnr": self.min_psnr},
+            "validate": dict(self.validate),
         }
         return out
 
@@ -211,7 +216,7 @@ class _Reader:
 
     def fail(self, node: yaml.Node | None, path: str, message: str,
              hint: str | None = None) -> SpecError:
-        line = col = None
+        line, col = self.locs.get(path, (None, None))
         if node is not None:
             line, col = node.start_mark.line + 1, node.start_mark.column + 1
         return SpecError(message, file=self.file, key_path=path or None, line=line, column=col,
@@ -250,6 +255,8 @@ class _Reader:
 
     def number(self, node: yaml.Node, path: str) -> float:
         v = self.scalar(node, path)
+        if isinstance(v, str) and node.style is None and _FLOAT12.fullmatch(v):
+            v = float(v)  # YAML 1.2 floats such as 1e-3, which YAML 1.1 reads as text
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.fail(node, path, f"must be a number, got {_show(v)}")
         if not math.isfinite(v):
@@ -361,10 +368,15 @@ def load_spec(path: str | Path) -> Spec:
 def parse_spec(text: str, *, file: str = "<spec>", base_dir: Path = Path("."),
                stem: str | None = None) -> Spec:
     """Validate spec text; image paths are resolved against ``base_dir``."""
-    loader = yaml.SafeLoader(text)
+    try:
+        loader = yaml.SafeLoader(text)
+    except yaml.reader.ReaderError as e:
+        raise _reader_error(e, text, file) from None
     try:
         try:
             root = loader.get_single_node()
+        except yaml.reader.ReaderError as e:
+            raise _reader_error(e, text, file) from None
         except yaml.MarkedYAMLError as e:
             mark = e.problem_mark or e.context_mark
             msg = f"YAML syntax error: {e.problem or e.context}"
@@ -382,6 +394,15 @@ def parse_spec(text: str, *, file: str = "<spec>", base_dir: Path = Path("."),
             raise SpecError("YAML nested too deeply", file=file) from None
     finally:
         loader.dispose()
+
+
+def _reader_error(e: yaml.reader.ReaderError, text: str, file: str) -> SpecError:
+    before = text[: e.position]
+    line = before.count("\n") + 1
+    col = e.position - (before.rfind("\n") + 1) + 1
+    ch = f"U+{e.character:04X}" if isinstance(e.character, int) else repr(e.character)
+    return SpecError(f"character {ch} is not allowed in YAML", file=file,
+                     line=line, column=col, hint="remove control characters")
 
 
 def _read_spec(rd: _Reader, root: yaml.Node, base_dir: Path, stem: str | None) -> Spec:
@@ -408,6 +429,12 @@ def _read_spec(rd: _Reader, root: yaml.Node, base_dir: Path, stem: str | None) -
             if n % u:
                 raise rd.fail(rep["unit"].value[i], f"repeat.unit[{i}]",
                               f"{u} does not divide the grid's {n} bars along {axis}")
+        tiles = (surface.bars[0] // repeat[0], surface.bars[1] // repeat[1])
+        for i, v in enumerate(views):
+            if v.resolution and (v.resolution[0] % tiles[0] or v.resolution[1] % tiles[1]):
+                raise rd.fail(None, f"views[{i}].resolution",
+                              f"{list(v.resolution)} must be divisible by the {tiles[0]} x "
+                              f"{tiles[1]} tiles of the repeat unit")
     optimize = _read_optimize(rd, top.get("optimize"))
     outputs = OUTPUTS
     if "outputs" in top:
@@ -434,9 +461,21 @@ def _read_spec(rd: _Reader, root: yaml.Node, base_dir: Path, stem: str | None) -
         q = rd.mapping(top["quality"], "quality", "quality")
         if "min_psnr" in q:
             min_psnr = rd.number(q["min_psnr"], "quality.min_psnr")
+    validate: dict[str, Any] = {}
+    if "validate" in top:
+        vm = rd.mapping(top["validate"], "validate", "validate")
+        for key, vnode in vm.items():
+            p = f"validate.{key}"
+            if key in ("photo", "sweep"):
+                validate[key] = rd.boolean(vnode, p)
+            elif key == "timeout_s":
+                validate[key] = rd.positive(vnode, p)
+            else:
+                validate[key] = rd.choice(vnode, p, POV_GEOMETRIES)
     return Spec(file=rd.file, name=name, surface=surface, views=views, printer=printer,
                 repeat=repeat, optimize=optimize, outputs=outputs, base_color=base_color,
-                render=render, min_psnr=min_psnr, locs=dict(rd.locs))
+                render=render, min_psnr=min_psnr, validate=dict(sorted(validate.items())),
+                locs=dict(rd.locs))
 
 
 def _read_surface(rd: _Reader, node: yaml.Node) -> Surface:

@@ -1,0 +1,20 @@
+# Two ArUco markers (DICT_4X4_50, ids 7 and 23) that a phone can read from the front and from
+# behind.  8 x 8 marker cells (quiet zone included) of 4 bars each.
+name: aruco-markers
+surface:
+  size_mm: [48, 48]
+  bars: [32, 32]
+  height_mm: [0.3, 5.0]
+  base_mm: 1.0
+views:
+  - name: id7
+    azimuth: 270
+    elevation: 50
+    image: images/aruco-7.png
+  - name: id23
+    azimuth: 90
+    elevation: 50
+    image: images/aruco-23.png
+optimize:
+  seed: 0
+  effort: draft
