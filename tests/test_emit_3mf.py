@@ -1,0 +1,233 @@
+"""3MF / STL / OBJ emitter tests and the emitter registry.
+
+3MF is compared by meaning, not bytes (STYLE.md 5): it is read back with lib3mf (the
+reader a slicer uses) and checked for units, vertex and triangle counts, the colour of
+every triangle, bounding box [0, size_x] x [0, size_y] x [0, base + max h], volume and
+closedness; the palette variant for its slicer metadata (one volume per filament, each a
+closed solid, extruder k + 1).  STL and OBJ are parsed back.  Determinism: writing twice
+gives the same bytes.  No reference files; nothing to regenerate.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_mesh import independent_edge_check, random_design
+
+from compiler.emit import EMITTERS, EmitContext, Skipped
+from compiler.emit.stl import read_stl
+from compiler.emit.threemf import BAMBU_CONFIG, PRUSA_CONFIG
+from compiler.mesh import Mesh, build_mesh, check_mesh, design_volume, hex_to_rgb
+
+
+def read_3mf(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """lib3mf read-back: (vertices (V,3), triangles (F,3), rgb8 per triangle (F,3),
+    unit as lib3mf.ModelUnit value)."""
+    import lib3mf
+
+    wrapper = lib3mf.get_wrapper()
+    model = wrapper.CreateModel()
+    model.QueryReader("3mf").ReadFromFile(str(path))
+    objs = model.GetMeshObjects()
+    assert objs.MoveNext()
+    obj = objs.GetCurrentMeshObject()
+    assert not objs.MoveNext(), "expected exactly one mesh object"
+    verts = np.array([list(p.Coordinates) for p in obj.GetVertices()], dtype=np.float64)
+    tris = np.array([list(t.Indices) for t in obj.GetTriangleIndices()], dtype=np.int64)
+    props = obj.GetAllTriangleProperties()
+    groups = {}
+    rgb = np.zeros((len(tris), 3), dtype=np.int64)
+    for k, p in enumerate(props):
+        assert p.PropertyIDs[0] == p.PropertyIDs[1] == p.PropertyIDs[2]
+        if p.ResourceID not in groups:
+            groups[p.ResourceID] = model.GetColorGroupByID(p.ResourceID)
+        c = groups[p.ResourceID].GetColor(p.PropertyIDs[0])
+        rgb[k] = (c.Red, c.Green, c.Blue)
+    unit = int(model.GetUnit())
+    return verts, tris, rgb, unit
+
+
+def _write(d, tmp_path: Path, fmt: str) -> list[Path]:
+    return EMITTERS[fmt](EmitContext(d, tmp_path))
+
+
+def _rgb8(x):
+    return np.clip(np.rint(np.asarray(x) * 255), 0, 255).astype(np.int64)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_3mf_full_colour_round_trip(tmp_path, seed):
+    d = random_design(np.random.default_rng(seed), 7, 5, checker=seed == 1, n_segments=8)
+    paths = _write(d, tmp_path, "3mf")
+    assert [p.name for p in paths] == ["t.3mf", "t.stl"]
+    mesh = build_mesh(d)
+    verts, tris, rgb, unit = read_3mf(paths[0])
+    import lib3mf
+
+    assert unit == lib3mf.ModelUnit.MilliMeter
+    assert verts.shape == mesh.vertices.shape and tris.shape == mesh.faces.shape
+    np.testing.assert_array_equal(tris, mesh.faces)
+    np.testing.assert_array_equal(rgb, _rgb8(mesh.face_colors))
+    g = d.grid
+    np.testing.assert_allclose(verts.min(axis=0), [0, 0, 0], atol=1e-5)
+    np.testing.assert_allclose(verts.max(axis=0),
+                               [g.size_x, g.size_y, g.base + d.heights.max()], atol=1e-5)
+    back = Mesh(verts, tris, rgb / 255.0, np.full(len(tris), -1))
+    independent_edge_check(verts, tris)
+    check_mesh(back, design_volume(d), rtol=1e-5)
+    with zipfile.ZipFile(paths[0]) as z:
+        assert z.namelist()[0] == "[Content_Types].xml"
+        assert PRUSA_CONFIG not in z.namelist()
+
+
+@pytest.mark.parametrize("checker", [False, True])
+def test_3mf_palette_parts_and_slicer_metadata(tmp_path, checker):
+    d = random_design(np.random.default_rng(4), 8, 8, palette=True, checker=checker,
+                      n_segments=6, name="pal")
+    paths = _write(d, tmp_path, "3mf")
+    used = sorted({*d.palette_index.ravel().tolist(), 0})
+    hexes = [d.palette[k].lstrip("#") for k in used]
+    assert [p.name for p in paths] == (["pal.3mf", "pal.stl"]
+                                       + [f"pal-{k}-{h}.stl" for k, h in zip(used, hexes, strict=True)])
+    verts, tris, rgb, _ = read_3mf(paths[0])
+    with zipfile.ZipFile(paths[0]) as z:
+        prusa = z.read(PRUSA_CONFIG).decode()
+        bambu = z.read(BAMBU_CONFIG).decode()
+    vols = [(int(a), int(b), int(e)) for a, b, e in re.findall(
+        r'<volume firstid="(\d+)" lastid="(\d+)">.*?key="extruder" value="(\d+)"', prusa, re.S)]
+    assert [e for _, _, e in vols] == [k + 1 for k in used]
+    assert vols[0][0] == 0 and vols[-1][1] == len(tris) - 1
+    assert all(vols[i][1] + 1 == vols[i + 1][0] for i in range(len(vols) - 1))
+    assert re.findall(r'<part id="\d+" subtype="normal_part">\s*<metadata key="name" '
+                      r'value="[^"]+"/>\s*<metadata key="extruder" value="(\d+)"', bambu) \
+        == [str(k + 1) for k in used]
+    total = 0.0
+    for (a, b, _), k in zip(vols, used, strict=True):
+        part = tris[a:b + 1]
+        # each volume is a closed solid of its own, in its filament colour
+        keep = np.unique(part)
+        remap = np.full(len(verts), -1)
+        remap[keep] = np.arange(len(keep))
+        m = Mesh(verts[keep], remap[part], rgb[a:b + 1] / 255.0, np.full(len(part), k))
+        rep = check_mesh(m, pieces=None, rtol=1e-5)
+        total += rep["volume"]
+        np.testing.assert_array_equal(rgb[a:b + 1], np.broadcast_to(
+            _rgb8(hex_to_rgb(d.palette[k])), (len(part), 3)))
+    assert total == pytest.approx(design_volume(d), rel=1e-5)
+
+
+def test_stl_whole_and_per_filament(tmp_path):
+    d = random_design(np.random.default_rng(5), 6, 6, palette=True, name="s")
+    paths = _write(d, tmp_path, "3mf")
+    mesh = build_mesh(d)
+    tri, normal = read_stl(paths[1].read_bytes())
+    assert len(tri) == mesh.n_triangles
+    np.testing.assert_allclose(tri, mesh.vertices[mesh.faces], atol=1e-5)
+    vol = np.einsum("ij,ij->i", tri[:, 0].astype(float),
+                    np.cross(tri[:, 1].astype(float), tri[:, 2].astype(float))).sum() / 6
+    assert vol == pytest.approx(design_volume(d), rel=1e-5)
+    assert np.allclose(np.linalg.norm(normal, axis=1), 1, atol=1e-5)
+    total = 0.0
+    for p in paths[2:]:
+        t, _ = read_stl(p.read_bytes())
+        t = t.astype(float)
+        total += np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6
+        assert p.read_bytes()[:80].startswith(b"binary STL")
+    assert total == pytest.approx(design_volume(d), rel=1e-5)
+
+
+def test_obj_and_mtl(tmp_path):
+    d = random_design(np.random.default_rng(6), 5, 4, n_segments=5, name="o")
+    po, pm = _write(d, tmp_path, "obj")
+    assert (po.name, pm.name) == ("o.obj", "o.mtl")
+    mesh = build_mesh(d)
+    obj = po.read_text().splitlines()
+    mtl = pm.read_text().splitlines()
+    assert "mtllib o.mtl" in obj
+    v = np.array([[float(x) for x in ln.split()[1:]] for ln in obj if ln.startswith("v ")])
+    np.testing.assert_allclose(v, mesh.vertices, atol=1e-6)
+    kd = {}
+    name = None
+    for ln in mtl:
+        if ln.startswith("newmtl "):
+            name = ln.split()[1]
+            assert re.fullmatch(r"[A-Za-z0-9_]+", name)
+        elif ln.startswith("Kd "):
+            kd[name] = np.array([float(x) for x in ln.split()[1:]])
+    faces, colour = [], []
+    cur = None
+    for ln in obj:
+        if ln.startswith("usemtl "):
+            cur = ln.split()[1]
+        elif ln.startswith("f "):
+            faces.append([int(x) - 1 for x in ln.split()[1:]])
+            colour.append(kd[cur])
+    faces = np.array(faces)
+    assert len(faces) == mesh.n_triangles
+    independent_edge_check(v, faces)
+    # each face keeps its colour: compare as sets of (sorted triangle, colour)
+    want = {(tuple(sorted(f)), tuple(_rgb8(c)))
+            for f, c in zip(mesh.faces.tolist(), mesh.face_colors, strict=True)}
+    got = {(tuple(sorted(f)), tuple(_rgb8(c)))
+           for f, c in zip(faces.tolist(), colour, strict=True)}
+    assert want == got
+    assert len(kd) == len(np.unique(_rgb8(mesh.face_colors), axis=0))
+
+
+@pytest.mark.parametrize("palette", [False, True])
+def test_outputs_are_byte_deterministic(tmp_path, palette):
+    d = random_design(np.random.default_rng(8), 9, 6, palette=palette, checker=True,
+                      n_segments=6, name="det")
+    digests = []
+    for run in range(2):
+        out = tmp_path / f"run{run}"
+        out.mkdir()
+        paths = _write(d, out, "3mf") + _write(d, out, "obj")
+        digests.append({p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in paths})
+    assert digests[0] == digests[1]
+
+
+def test_3mf_zip_entries_have_fixed_dates(tmp_path):
+    d = random_design(np.random.default_rng(0), 3, 3, name="z")
+    with zipfile.ZipFile(_write(d, tmp_path, "3mf")[0]) as z:
+        infos = z.infolist()
+    assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in infos)
+    names = [i.filename for i in infos]
+    assert names == ["[Content_Types].xml", *sorted(names[1:])]
+
+
+def test_bad_name_is_refused(tmp_path):
+    d = random_design(np.random.default_rng(0), 2, 2, name="Bad Name")
+    for fmt in ("3mf", "obj"):
+        with pytest.raises(ValueError, match="does not match"):
+            _write(d, tmp_path, fmt)
+
+
+def test_registry_is_lazy_and_complete():
+    assert {"scad", "step", "3mf", "obj", "pov"} <= set(EMITTERS)
+    code = ("import sys, compiler.emit as e; "
+            "heavy = [m for m in ('lib3mf', 'manifold3d', 'build123d', 'OCP', "
+            "'compiler.emit.threemf', 'compiler.emit.scad') if m in sys.modules]; "
+            "print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.strip() == "[]"
+
+
+def test_skipped_carries_format_and_reason():
+    e = Skipped("step", "16384 solids > step_max_bars 4096; raise options.step_max_bars")
+    assert e.format == "step" and "step_max_bars" in e.reason and str(e).startswith("step:")
+
+
+def test_context_builds_and_caches_mesh(tmp_path):
+    d = random_design(np.random.default_rng(0), 3, 3)
+    ctx = EmitContext(d, str(tmp_path))
+    assert isinstance(ctx.out_dir, Path)
+    assert ctx.mesh() is ctx.mesh()
