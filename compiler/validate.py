@@ -246,10 +246,12 @@ def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None
     opt = {**DEFAULTS, **(options or {})}
     out_dir = Path(out_dir)
     scene = out_dir / f"{design.name}.pov"
-    if not scene.exists():
-        from .emit.pov import write_scene
+    from .emit.pov import scene_geometry, write_scene
 
-        write_scene(design, out_dir, geometry=str(opt.get("pov_geometry", "boxes")))
+    wanted = opt.get("pov_geometry")
+    if not scene.exists() or (wanted is not None and scene_geometry(scene) != wanted):
+        # no scene yet, or one emitted with the other geometry form than asked for
+        write_scene(design, out_dir, geometry=str(wanted or "boxes"))
     renders = out_dir / "renders"
     renders.mkdir(exist_ok=True)
     s = int(opt["supersample"])

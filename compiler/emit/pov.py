@@ -131,7 +131,7 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "boxes") -> 
     Parameters
     ----------
     design : Design.
-    mesh : compiler.mesh.Mesh or None; required when ``geometry == "mesh"``.
+    mesh : compiler.mesh.Mesh or None; for ``geometry == "mesh"`` it is built when None.
     geometry : "boxes" or "mesh".
     """
     g = design.grid
@@ -149,7 +149,7 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "boxes") -> 
         "nx": g.nx, "ny": g.ny, "size_x": _f(g.size_x), "size_y": _f(g.size_y),
         "base": _f(g.base), "views": views, "photo": photo_setup(design),
         "boxes": geometry == "boxes", "base_texture": base_t, "bars": [], "segmented": [],
-        "triangles": [], "vertices": [], "seg_eps": _f(_SEG_EPS * g.w),
+        "triangles": [], "vertices": [], "seg_eps": _f(_SEG_EPS * g.w), "geometry": geometry,
     }
     if geometry == "boxes":
         by_bar: dict[tuple[int, int], list[Any]] = {}
@@ -175,7 +175,9 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "boxes") -> 
                     ctx["bars"].append({"lo": _v(lo), "hi": _v(hi), "t": tex(color)})
     elif geometry == "mesh":
         if mesh is None:
-            raise BuildError("POV-Ray scene: geometry 'mesh' needs a mesh")
+            from ..mesh import build_mesh
+
+            mesh = build_mesh(design)
         fc = np.asarray(mesh.face_colors, np.float64)
         faces = np.asarray(mesh.faces, np.int64)
         ctx["vertices"] = [_v(p) for p in np.asarray(mesh.vertices, np.float64)]
@@ -229,3 +231,13 @@ def emit(ctx: Any) -> list[Path]:
     geometry = str(options.get("pov_geometry", "boxes"))
     mesh = ctx.mesh() if geometry == "mesh" else None
     return [write_scene(ctx.design, Path(ctx.out_dir), mesh, geometry)]
+
+
+def scene_geometry(path: Path) -> str | None:
+    """The geometry form ("boxes" or "mesh") recorded in a written scene's header."""
+    with open(path, encoding="utf-8") as fh:
+        for _, line in zip(range(8), fh, strict=False):
+            m = re.match(r"^// geometry: (boxes|mesh)$", line.strip())
+            if m:
+                return m.group(1)
+    return None

@@ -1,0 +1,277 @@
+"""POV-Ray scene and validation: the independent ray tracer sees what the exact renderer sees.
+
+Checks compiler/emit/pov.py and compiler/validate.py:
+
+- the scene text is numbers only (no #include, no file I/O directives), deterministic, and
+  its validation camera sends pixel (i, j)'s ray exactly along geometry.md's line p + t d;
+- (marker ``povray``) POV-Ray renders of random small designs, with side segments, at many
+  azimuths (multiples of 90 and arbitrary ones) and elevations (including 90), agree with
+  compiler.render.exact on >= 99% of pixels within 2/255 (both geometry forms: boxes and
+  the compiler.mesh triangles), with no pixels excluded;
+- known answers straight from geometry.md, rendered by POV-Ray alone: a thin flat plate
+  painted with the target reproduces it from every view, and a flat top at height
+  k * w * tan(el) shows the image shifted by k bars along the azimuth;
+- photo renders and the sweep GIF are written when enabled and skipped when not;
+- the 64 x 64, 4-view validation takes less than 60 s.
+
+No reference files; designs come from seeded numpy Generators.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import shutil
+import time
+
+import numpy as np
+import pytest
+
+from compiler.design import Design, Segment, ViewInfo
+from compiler.emit import EmitContext
+from compiler.emit.pov import camera_vectors, emit, render_scene, write_scene
+from compiler.errors import BuildError
+from compiler.geometry import FACE_PX, Grid, pixel_anchors, view_dir
+from compiler.problem import ViewTarget
+from compiler.render.exact import render_exact
+from compiler.render.rays import trace_view
+from compiler.validate import PovRunner, agreement, box_average, sweep_path, validate
+
+needs_povray = pytest.mark.skipif(shutil.which("povray") is None, reason="POV-Ray not installed")
+
+#: (azimuth, elevation) pairs: axis-aligned, arbitrary (not multiples of 45), and straight up
+VIEWS = [(0.0, 90.0), (270.0, 45.0), (33.0, 40.0), (137.5, 25.0), (200.0, 62.0),
+         (90.0, 15.0), (311.7, 73.0), (180.0, 30.0)]
+
+
+def random_design(rng: np.random.Generator, nx: int = 8, ny: int = 6, n_seg: int = 6,
+                  views: list[tuple[float, float]] | None = None) -> Design:
+    """A random design with side segments (w = 5 mm)."""
+    g = Grid(5.0 * nx, 5.0 * ny, nx, ny, 1.5)
+    h = rng.uniform(0.4, 9.0, g.shape)
+    colors = rng.uniform(0.0, 1.0, (*g.shape, 3))
+    segs = []
+    for _ in range(n_seg):
+        r, c = int(rng.integers(ny)), int(rng.integers(nx))
+        z1 = float(h[r, c]) * rng.uniform(0.3, 1.0)
+        segs.append(Segment(r, c, int(rng.integers(1, 5)), 0.1 * z1, z1,
+                            tuple(float(t) for t in rng.uniform(0, 1, 3))))
+    vs = tuple(ViewInfo(f"v{k}", az, el) for k, (az, el) in enumerate(views or VIEWS))
+    return Design("rand", g, h, colors, views=vs, segments=tuple(segs),
+                  base_color=(0.5, 0.5, 0.5))
+
+
+def targets_for(design: Design, rng: np.random.Generator, hw: tuple[int, int] | None = None
+                ) -> tuple[ViewTarget, ...]:
+    hgt, wid = hw or design.grid.shape
+    return tuple(ViewTarget(v.name, v.azimuth, v.elevation, rng.uniform(0, 1, (hgt, wid, 3)),
+                            np.ones((hgt, wid))) for v in design.views)
+
+
+# ---------------------------------------------------------------- scene text (no POV-Ray)
+
+def test_scene_is_numbers_only_and_deterministic():
+    d = random_design(np.random.default_rng(1))
+    text = render_scene(d)
+    assert text == render_scene(d)
+    text = re.sub(r"//[^\n]*", "", text)  # comments may mention anything
+    for banned in ("#include", "#fopen", "#read", "#write", "#system", "#debug", "#exec"):
+        assert banned not in text
+    # every string literal would be a way in: there are none
+    assert '"' not in text
+    assert text.count("camera {") == len(d.views) + 1  # + the photo camera
+    assert text.count("object { box") == len(d.segments)
+
+
+def test_bad_name_and_non_finite_numbers_are_refused(tmp_path):
+    d = random_design(np.random.default_rng(2))
+    with pytest.raises(BuildError, match=r"not \[a-z0-9_-\]\+"):
+        write_scene(Design('x"; #system', d.grid, d.heights, d.colors, views=d.views), tmp_path)
+    h = d.heights.copy()
+    h[0, 0] = np.nan
+    with pytest.raises(BuildError, match="non-finite"):
+        render_scene(Design("x", d.grid, h, d.colors, views=d.views))
+
+
+@pytest.mark.parametrize(("az", "el"), VIEWS)
+def test_camera_rays_are_geometry_md_rays(az, el):
+    """POV-Ray's orthographic ray for image point (u, v) in [-1/2, 1/2]^2 starts at
+    location + u right + v up and travels along direction: it must be p + t d."""
+    d = random_design(np.random.default_rng(3))
+    g = d.grid
+    cam = camera_vectors(d, az, el)
+    hgt, wid = 5, 7
+    px, py = pixel_anchors(g, hgt, wid)
+    ii, jj = np.meshgrid(np.arange(hgt), np.arange(wid), indexing="ij")
+    u, v = (jj + 0.5) / wid - 0.5, 0.5 - (ii + 0.5) / hgt
+    origin = cam["location"] + u[..., None] * cam["right"] + v[..., None] * cam["up"]
+    dv = view_dir(az, el)
+    np.testing.assert_allclose(cam["direction"], -dv, atol=1e-15)
+    anchor = np.stack([px[..., 0, 0], py[..., 0, 0], np.full(px.shape[:2], g.base)], -1)
+    t = (origin - anchor) @ dv
+    np.testing.assert_allclose(origin, anchor + t[..., None] * dv, atol=1e-9)
+    # every ray starts above the tallest bar
+    assert np.all(origin[..., 2] > g.base + d.heights.max())
+
+
+def test_emit_context(tmp_path):
+    d = random_design(np.random.default_rng(4))
+    paths = emit(EmitContext(design=d, out_dir=tmp_path, options={"format": "pov"}))
+    assert paths == [tmp_path / "rand.pov"]
+    assert "// geometry: boxes" in paths[0].read_text()
+    paths = emit(EmitContext(design=d, out_dir=tmp_path, options={"pov_geometry": "mesh"}))
+    assert "mesh2 {" in paths[0].read_text()
+
+
+def test_missing_povray_is_a_clear_build_error(tmp_path, monkeypatch):
+    d = random_design(np.random.default_rng(5), views=[(0.0, 90.0)])
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(BuildError, match=r"POV-Ray is not installed.*apt-get install povray"):
+        validate(d, targets_for(d, np.random.default_rng(0)), tmp_path, {"photo": False})
+
+
+def test_sweep_path_passes_every_view():
+    views = [(0.0, 90.0), (270.0, 45.0), (33.0, 40.0), (137.5, 25.0)]
+    path = sweep_path(views, 16)
+    assert len(path) == 16
+    for k, (az, el) in enumerate(views):
+        a, e = path[4 * k]
+        assert abs((a - az + 180) % 360 - 180) < 1e-9
+        assert abs(e - min(el, 89.0)) < 1e-9
+
+
+def test_agreement_counts_pixels():
+    a = np.zeros((2, 2, 3))
+    b = a.copy()
+    b[0, 0, 1] = 3 / 255
+    m = agreement(a, b)
+    assert m["agree_frac_2_255"] == 0.75
+    assert math.isclose(m["agree_mad"], 3 / 255 / 12)
+
+
+# ---------------------------------------------------------------- POV-Ray renders
+
+@pytest.mark.povray
+@needs_povray
+@pytest.mark.parametrize("geometry", ["boxes", "mesh"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_povray_agrees_with_exact_renderer(tmp_path, seed, geometry):
+    rng = np.random.default_rng(seed)
+    d = random_design(rng, nx=7 + seed, ny=6, n_seg=8)
+    hw = [None, (12, 14), (9, 11)][seed]  # one pixel per bar, finer, and coarser than bars
+    m = validate(d, targets_for(d, rng, hw), tmp_path,
+                 {"photo": False, "sweep": False, "pov_geometry": geometry, "supersample": 4})
+    assert f"// geometry: {geometry}" in (tmp_path / "rand.pov").read_text()
+    for name, v in m["views"].items():
+        assert v["agree_frac_2_255"] >= 0.99, (name, v)
+        assert v["agree_mad"] < 1 / 255, (name, v)
+        assert (tmp_path / "renders" / f"{name}.png").is_file()
+
+
+@pytest.mark.povray
+@needs_povray
+def test_segments_are_visible_in_povray(tmp_path):
+    """A tall bar in front with a red segment on its +x face, seen from +x."""
+    g = Grid(30.0, 10.0, 3, 1, 1.0)
+    h = np.array([[1.0, 8.0, 1.0]])
+    colors = np.full((1, 3, 3), 0.2)
+    seg = Segment(0, 1, FACE_PX, 2.0, 6.0, (1.0, 0.0, 0.0))
+    d = Design("seg", g, h, colors, views=(ViewInfo("side", 0.0, 30.0),), segments=(seg,))
+    hw = (4, 24)
+    rays = trace_view(g, 0.0, 30.0, 8.0, height=hw[0], width=hw[1], s=3)
+    with_seg = render_exact(h, colors, rays, d.segments)
+    without = render_exact(h, colors, rays)
+    assert np.abs(with_seg - without).max() > 0.5  # the segment shows in this view
+    t = ViewTarget("side", 0.0, 30.0, with_seg, np.ones(hw))
+    m = validate(d, (t,), tmp_path, {"photo": False, "sweep": False})
+    assert m["views"]["side"]["agree_frac_2_255"] == 1.0
+    assert m["views"]["side"]["psnr_pov"] > 45
+
+
+@pytest.mark.povray
+@needs_povray
+def test_flat_plate_reproduces_target_from_every_view(tmp_path):
+    """geometry.md: a flat top at the anchor plane painted with the image reproduces it.
+    Bars are >= h_min > 0, so the top is 1e-5 mm up: a shift far below one pixel."""
+    rng = np.random.default_rng(7)
+    g = Grid(40.0, 32.0, 10, 8, 2.0)
+    img = rng.uniform(0, 1, (*g.shape, 3))
+    d = Design("flat", g, np.full(g.shape, 1e-5), img,
+               views=tuple(ViewInfo(f"v{k}", az, el) for k, (az, el) in enumerate(VIEWS)))
+    tg = tuple(ViewTarget(v.name, v.azimuth, v.elevation, img, np.ones(g.shape))
+               for v in d.views)
+    m = validate(d, tg, tmp_path, {"photo": False, "sweep": False, "supersample": 2})
+    for name, v in m["views"].items():
+        assert v["mse_pov"] < (0.5 / 255) ** 2, (name, v)  # 8-bit rounding only
+        assert v["mse_exact"] < 1e-20, (name, v)
+
+
+@pytest.mark.povray
+@needs_povray
+@pytest.mark.parametrize(("az", "shift"), [(0.0, (0, 2)), (90.0, (-2, 0)), (180.0, (0, -2)),
+                                           (270.0, (2, 0))])
+def test_flat_top_shift_known_answer(tmp_path, az, shift):
+    """A flat top at h = k w tan(el) is seen k bars away along the azimuth: pixel (i, j)
+    shows bar (i + di, j + dj).  POV-Ray alone, compared with the painted colours."""
+    rng = np.random.default_rng(8)
+    g = Grid(40.0, 40.0, 8, 8, 1.0)
+    el, k = 40.0, 2
+    colors = rng.uniform(0, 1, (*g.shape, 3))
+    d = Design("shift", g, np.full(g.shape, k * g.w * math.tan(math.radians(el))), colors,
+               views=(ViewInfo("v", az, el),))
+    write_scene(d, tmp_path)
+    with PovRunner(tmp_path / "shift.pov") as pov:
+        img = box_average(pov.render("v.png", 24, 24, {"VIEW": 0, "MODE": 0}), 3)
+    di, dj = shift
+    rows = slice(max(0, -di), 8 - max(0, di))
+    cols = slice(max(0, -dj), 8 - max(0, dj))
+    seen = img[rows, cols]
+    want = colors[rows.start + di:rows.stop + di, cols.start + dj:cols.stop + dj]
+    assert np.abs(seen - want).max() <= 0.5 / 255 + 1e-9
+
+
+@pytest.mark.povray
+@needs_povray
+def test_photo_and_sweep_switch(tmp_path):
+    rng = np.random.default_rng(9)
+    d = random_design(rng, nx=4, ny=4, n_seg=2, views=[(270.0, 45.0), (30.0, 60.0)])
+    opts = {"photo": True, "sweep": True, "photo_size": (64, 48), "sweep_size": (48, 36),
+            "sweep_frames": 4}
+    from PIL import Image
+
+    (tmp_path / "a").mkdir()
+    validate(d, targets_for(d, rng), tmp_path / "a", opts)
+
+    r = tmp_path / "a" / "renders"
+    with Image.open(r / "v0-photo.png") as im:
+        assert im.size == (64, 48)
+    with Image.open(r / "sweep.gif") as gif:
+        assert gif.n_frames == 4
+    assert not list(r.glob(".*")), "temporary frames left behind"
+    (tmp_path / "b").mkdir()
+    validate(d, targets_for(d, rng), tmp_path / "b", {"photo": False, "sweep": False})
+    assert sorted(p.name for p in (tmp_path / "b" / "renders").iterdir()) == [
+        "v0-exact.png", "v0.png", "v1-exact.png", "v1.png"]
+
+
+@pytest.mark.povray
+@needs_povray
+def test_povray_speed_64x64_four_views(tmp_path):
+    rng = np.random.default_rng(10)
+    views = [(270.0, 45.0), (33.0, 40.0), (137.5, 25.0), (0.0, 90.0)]
+    d = random_design(rng, nx=64, ny=64, n_seg=200, views=views)
+    t0 = time.perf_counter()
+    m = validate(d, targets_for(d, rng), tmp_path,
+                 {"photo": False, "sweep": False, "supersample": 4})
+    seconds = time.perf_counter() - t0
+    assert seconds < 60, seconds
+    assert min(v["agree_frac_2_255"] for v in m["views"].values()) >= 0.99
+    print(f"64x64, 4 views, 4x4 samples: validate {seconds:.1f} s "
+          f"(POV-Ray {m['povray']['seconds']:.1f} s)")
+
+
+def test_scene_has_no_user_strings():
+    d = random_design(np.random.default_rng(11))
+    text = re.sub(r"//[^\n]*", "", render_scene(d))
+    words = set(re.findall(r"[A-Za-z_][A-Za-z_0-9]*", text))
+    assert "rand" not in words and "v0" not in words
