@@ -1,0 +1,113 @@
+"""PrusaSlicer client check (marker ``prusaslicer``): the 3MF is what a slicer can print.
+
+Debian's PrusaSlicer 2.5, headless, with its own ``--datadir`` and HOME in a temporary
+folder (nothing written to the real home):
+
+* a 16 x 16 full-colour design: ``--info`` reports a manifold model of the design's size
+  and volume, and ``--export-gcode`` at 0.1 mm layers (bar heights are multiples of 0.1 mm)
+  slices it without errors, with a layer at every bar-top height;
+* a 16 x 16 four-colour palette design as one multi-part object (one part per filament,
+  extruder k + 1 from ``Metadata/Slic3r_PE_model.config``), sliced with a wipe tower and
+  ``--use-relative-e-distances``: the G-code selects every extruder T0..T3.
+
+Designs are small so CI stays fast (each slice takes a few seconds).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_mesh import PALETTE
+
+from compiler.design import Design
+from compiler.emit import EMITTERS, EmitContext
+from compiler.geometry import Grid
+from compiler.mesh import design_volume, hex_to_rgb
+
+pytestmark = [
+    pytest.mark.prusaslicer,
+    pytest.mark.skipif(shutil.which("prusa-slicer") is None, reason="prusa-slicer not installed"),
+]
+
+LAYER = 0.1
+
+
+def _design(palette: bool, n: int = 16, seed: int = 0) -> Design:
+    rng = np.random.default_rng(seed)
+    # heights on multiples of the layer height, with checkerboard corners and equal runs
+    h = rng.integers(3, 25, (n, n)) * LAYER
+    h[::2, ::2] = 3.0
+    h[1::2, 1::2] = 3.0
+    grid = Grid(float(n), float(n), n, n, 1.0)
+    if palette:
+        pidx = rng.integers(0, len(PALETTE), (n, n)).astype(np.int64)
+        pidx[0, :4] = [0, 1, 2, 3]  # every filament occurs
+        colors = np.array([hex_to_rgb(p) for p in PALETTE])[pidx]
+        return Design("slice-pal", grid, h, colors, palette=PALETTE, palette_index=pidx,
+                      base_color=hex_to_rgb(PALETTE[0]))
+    return Design("slice-full", grid, h, rng.random((n, n, 3)))
+
+
+def _run(args: list[str], tmp: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ, HOME=str(tmp), XDG_CONFIG_HOME=str(tmp / ".config"),
+               XDG_CACHE_HOME=str(tmp / ".cache"))
+    cmd = ["prusa-slicer", "--loglevel", "1", "--datadir", str(tmp / "datadir"), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env,
+                          cwd=tmp)
+
+
+def _info(path: Path, tmp: Path) -> dict[str, str]:
+    res = _run(["--info", str(path)], tmp)
+    assert res.returncode == 0, res.stderr[-2000:]
+    return dict(re.findall(r"^(\w+) = +(\S+)", res.stdout, re.M))
+
+
+def _layers(gcode: str) -> list[float]:
+    return [float(z) for z in re.findall(r"^;Z:([0-9.]+)", gcode, re.M)]
+
+
+def test_full_colour_3mf_slices(tmp_path):
+    d = _design(palette=False)
+    path = EMITTERS["3mf"](EmitContext(d, tmp_path))[0]
+    info = _info(path, tmp_path)
+    assert info["manifold"] == "yes"
+    assert float(info["size_x"]) == pytest.approx(d.grid.size_x, abs=1e-4)
+    assert float(info["size_z"]) == pytest.approx(d.grid.base + d.heights.max(), abs=1e-4)
+    assert float(info["volume"]) == pytest.approx(design_volume(d), rel=1e-4)
+    out = tmp_path / "full.gcode"
+    res = _run(["--export-gcode", "--layer-height", str(LAYER), "--first-layer-height", "0.2",
+                "-o", str(out), str(path)], tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "error" not in res.stderr.lower(), res.stderr[-2000:]
+    layers = _layers(out.read_text())
+    assert max(layers) == pytest.approx(d.grid.base + d.heights.max(), abs=1e-6)
+    tops = np.unique(np.round(d.grid.base + d.heights, 6))
+    missing = [z for z in tops if not np.any(np.abs(np.asarray(layers) - z) < 1e-6)]
+    assert not missing, f"bar tops without a layer: {missing}"
+
+
+def test_palette_3mf_uses_every_extruder(tmp_path):
+    d = _design(palette=True)
+    path = EMITTERS["3mf"](EmitContext(d, tmp_path))[0]
+    info = _info(path, tmp_path)
+    assert info["manifold"] == "yes"
+    assert float(info["volume"]) == pytest.approx(design_volume(d), rel=1e-4)
+    k = len(PALETTE)
+    out = tmp_path / "pal.gcode"
+    res = _run(["--export-gcode", "--layer-height", str(LAYER), "--first-layer-height", "0.2",
+                "--nozzle-diameter", ",".join(["0.4"] * k),
+                "--temperature", ",".join(["210"] * k),
+                "--first-layer-temperature", ",".join(["210"] * k),
+                "--wipe-tower", "--use-relative-e-distances",
+                "-o", str(out), str(path)], tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    gcode = out.read_text()
+    tools = set(re.findall(r"^T(\d+)\s*$", gcode, re.M))
+    assert tools == {str(i) for i in range(k)}, f"extruders used: {sorted(tools)}"
+    assert ";TYPE:Wipe tower" in gcode
