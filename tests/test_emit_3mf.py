@@ -105,7 +105,7 @@ def test_3mf_palette_parts_and_slicer_metadata(tmp_path, checker):
     assert [e for _, _, e in vols] == [k + 1 for k in used]
     assert vols[0][0] == 0 and vols[-1][1] == len(tris) - 1
     assert all(vols[i][1] + 1 == vols[i + 1][0] for i in range(len(vols) - 1))
-    assert re.findall(r'<part id="\d+" subtype="normal_part">\s*<metadata key="name" '
+    assert re.findall(r'<part id="\d+" subtype="normal_part"[^>]*>\s*<metadata key="name" '
                       r'value="[^"]+"/>\s*<metadata key="extruder" value="(\d+)"', bambu) \
         == [str(k + 1) for k in used]
     total = 0.0

@@ -140,14 +140,18 @@ def _prusa_config(object_id: int, name: str, volumes: list[tuple[int, int, str, 
 
 
 def _bambu_config(object_id: int, name: str, volumes: list[tuple[int, int, str, int]]) -> bytes:
-    """Bambu Studio / OrcaSlicer per-part metadata, same volumes as _prusa_config."""
+    """Bambu Studio / OrcaSlicer per-part metadata, same volumes as _prusa_config.
+
+    Not verified against those programs (none is installed here); PrusaSlicer's file is.
+    """
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<config>",
              f'  <object id="{object_id}">',
              f'    <metadata key="name" value={quoteattr(name)}/>',
              f'    <metadata key="extruder" value="{volumes[0][3] if volumes else 1}"/>']
     for k, (first, last, vname, extruder) in enumerate(volumes):
         lines += [
-            f'    <part id="{k + 1}" subtype="normal_part">',
+            # firstid/lastid: the triangle range, as in the legacy (single-mesh) layout
+            f'    <part id="{k + 1}" subtype="normal_part" firstid="{first}" lastid="{last}">',
             f'      <metadata key="name" value={quoteattr(vname)}/>',
             f'      <metadata key="extruder" value="{extruder}"/>',
             f'      <mesh_stat face_count="{last - first + 1}" edges_fixed="0" '
