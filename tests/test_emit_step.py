@@ -1,0 +1,224 @@
+"""STEP emitter, checked by meaning through OCP's own reader (STEPCAFControl_Reader).
+
+Read back: one product, solid count, solid names, sRGB colours within 1/255, split-face
+segment colours, bounding boxes and length unit (mm); two writes (same process and a fresh
+one) give identical bytes and the header has the fixed timestamp; a design over
+``step_max_solids`` raises ``Skipped``.
+No reference files: nothing to regenerate.  Designs are at most 12 x 12 bars so CI
+stays fast (about a second each).
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compiler.design import Design, Segment
+from compiler.emit import EmitContext, Skipped
+from compiler.geometry import FACE_NY, FACE_PX, Grid
+
+pytest.importorskip("OCP")
+pytestmark = pytest.mark.step
+
+
+def make_design(n: int = 6, seed: int = 0, palette: bool = False, segments: bool = True) -> Design:
+    """n x n bars of 0.5 mm on a 1.2 mm base, heights 0.4..3 mm, random colours."""
+    rng = np.random.default_rng(seed)
+    grid = Grid(0.5 * n, 0.5 * n, n, n, 1.2)
+    heights = rng.uniform(0.4, 3.0, (n, n))
+    pal, pidx = None, None
+    if palette:
+        pal = ("#ff0000", "#00ff00", "#0000ff")
+        rgb = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
+        pidx = rng.integers(0, 3, (n, n))
+        colors = rgb[pidx]
+    else:
+        colors = rng.uniform(0, 1, (n, n, 3))
+    segs: tuple[Segment, ...] = ()
+    if segments:
+        segs = (
+            Segment(1, 2, FACE_PX, 0.1, 0.3, (1.0, 0.5, 0.0)),
+            Segment(1, 2, FACE_NY, 0.2, 0.35, (0.0, 0.25, 1.0)),
+        )
+    return Design("steptest", grid, heights, colors, segments=segs, palette=pal,
+                  palette_index=pidx, base_color=(0.9, 0.9, 0.8))
+
+
+def write(design: Design, out: Path, **options) -> Path:
+    from compiler.emit.step import emit
+
+    out.mkdir(parents=True, exist_ok=True)
+    (path,) = emit(EmitContext(design=design, out_dir=out, mesh=None, options=options))
+    return path
+
+
+def read_step(path: Path) -> dict:
+    """Parts -> solids with name, sRGB colour, bbox and coloured faces, read with XCAF."""
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRepBndLib import BRepBndLib
+    from OCP.collections import Sequence_TDF_Label
+    from OCP.IFSelect import IFSelect_ReturnStatus
+    from OCP.Interface import Interface_Static
+    from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
+    from OCP.STEPCAFControl import STEPCAFControl_Controller, STEPCAFControl_Reader
+    from OCP.TCollection import TCollection_ExtendedString
+    from OCP.TDataStd import TDataStd_Name
+    from OCP.TDF import TDF_Label
+    from OCP.TDocStd import TDocStd_Document
+    from OCP.TopAbs import TopAbs_FACE, TopAbs_SOLID
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.XCAFApp import XCAFApp_Application
+    from OCP.XCAFDoc import XCAFDoc_ColorType, XCAFDoc_DocumentTool
+
+    STEPCAFControl_Controller.Init_s()
+    Interface_Static.SetIVal_s("read.stepcaf.subshapes.name", 1)
+    doc = TDocStd_Document(TCollection_ExtendedString("MDTV-XCAF"))
+    XCAFApp_Application.GetApplication_s().NewDocument(TCollection_ExtendedString("MDTV-XCAF"),
+                                                       doc)
+    reader = STEPCAFControl_Reader()
+    reader.SetColorMode(True)
+    reader.SetNameMode(True)
+    assert reader.ReadFile(str(path)) == IFSelect_ReturnStatus.IFSelect_RetDone
+    assert reader.Transfer(doc)
+    shapes = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
+    colors = XCAFDoc_DocumentTool.ColorTool_s(doc.Main())
+    surf = XCAFDoc_ColorType.XCAFDoc_ColorSurf
+
+    def name(label) -> str | None:
+        attr = TDataStd_Name()
+        if label.IsAttribute(TDataStd_Name.GetID_s()) and label.FindAttribute(
+                TDataStd_Name.GetID_s(), attr):
+            return attr.Get().ToExtString()
+        return None
+
+    def color_of(shape) -> tuple[float, ...] | None:
+        c = Quantity_Color()
+        if colors.GetColor(shape, surf, c):
+            return c.Values(Quantity_TypeOfColor.Quantity_TOC_sRGB)
+        return None
+
+    def bbox(shape) -> np.ndarray:
+        box = Bnd_Box()
+        box.SetGap(0.0)
+        BRepBndLib.Add_s(shape, box, False)
+        lo, hi = box.CornerMin(), box.CornerMax()
+        return np.array([[lo.X(), lo.Y(), lo.Z()], [hi.X(), hi.Y(), hi.Z()]])
+
+    free = Sequence_TDF_Label()
+    shapes.GetFreeShapes(free)
+    assert free.Length() == 1, f"{free.Length()} top-level shapes, expected 1"
+    part = free.Value(1)
+    part_shape = shapes.GetShape_s(part)
+    solids = {}
+    ex = TopExp_Explorer(part_shape, TopAbs_SOLID)
+    while ex.More():
+        solid = ex.Current()
+        sub = TDF_Label()
+        assert shapes.FindSubShape(part, solid, sub), "solid without its own label"
+        faces = []
+        fx = TopExp_Explorer(solid, TopAbs_FACE)
+        while fx.More():
+            fc = color_of(fx.Current())
+            if fc is not None:
+                faces.append((bbox(fx.Current()), fc))
+            fx.Next()
+        key = name(sub)
+        assert key not in solids, f"two solids named {key}"
+        solids[key] = {"color": color_of(solid), "bbox": bbox(solid), "faces": faces}
+        ex.Next()
+    return {"name": name(part), "solids": solids, "bbox": bbox(part_shape)}
+
+
+def test_read_back_solids_names_colours_bbox(tmp_path: Path) -> None:
+    d = make_design(6)
+    path = write(d, tmp_path)
+    assert path.name == "steptest.step"
+    got = read_step(path)
+    assert got["name"] == "steptest"
+    assert len(got["solids"]) == d.grid.nx * d.grid.ny + 1
+    g = d.grid
+    np.testing.assert_allclose(got["bbox"], [[0, 0, 0], [g.size_x, g.size_y,
+                                                         g.base + d.heights.max()]], atol=1e-6)
+    base = got["solids"]["base"]
+    np.testing.assert_allclose(base["color"], d.base_color, atol=1 / 255)
+    np.testing.assert_allclose(base["bbox"], [[0, 0, 0], [g.size_x, g.size_y, g.base]], atol=1e-6)
+    bars = got["solids"]
+    for r in range(g.ny):
+        for c in range(g.nx):
+            s = bars[f"bar_{r}_{c}"]
+            np.testing.assert_allclose(s["color"], d.colors[r, c], atol=1 / 255)
+            w = g.w
+            expected = [[c * w, g.size_y - (r + 1) * w, g.base],
+                        [(c + 1) * w, g.size_y - r * w, g.base + d.heights[r, c]]]
+            np.testing.assert_allclose(s["bbox"], expected, atol=1e-6)
+
+
+def test_segments_colour_split_side_faces(tmp_path: Path) -> None:
+    d = make_design(4)
+    bar = read_step(write(d, tmp_path))["solids"]["bar_1_2"]
+    g, w = d.grid, d.grid.w
+    x1, y0 = 3 * w, g.size_y - 2 * w
+    coloured = bar["faces"]
+    # +x face split at z = 0.1, 0.2, 0.3, 0.35 -> two orange pieces (0.1..0.2, 0.2..0.3);
+    # -y face: blue over 0.2..0.3 and 0.3..0.35
+    orange = [b for b, col in coloured if np.allclose(col, (1.0, 0.5, 0.0), atol=1 / 255)]
+    blue = [b for b, col in coloured if np.allclose(col, (0.0, 0.25, 1.0), atol=1 / 255)]
+    assert len(orange) == 2 and len(blue) == 2 and len(coloured) == 4
+    for b in orange:
+        assert np.allclose(b[:, 0], x1, atol=1e-6)
+    assert min(b[0, 2] for b in orange) == pytest.approx(g.base + 0.1, abs=1e-6)
+    assert max(b[1, 2] for b in orange) == pytest.approx(g.base + 0.3, abs=1e-6)
+    for b in blue:
+        assert np.allclose(b[:, 1], y0, atol=1e-6)
+    assert max(b[1, 2] for b in blue) == pytest.approx(g.base + 0.35, abs=1e-6)
+    # the split bar is still one closed solid with the bar's full outline
+    np.testing.assert_allclose(bar["bbox"][1, 2], g.base + d.heights[1, 2], atol=1e-6)
+
+
+def test_palette_bars_have_their_filament_colour(tmp_path: Path) -> None:
+    d = make_design(5, palette=True, segments=False)
+    solids = read_step(write(d, tmp_path))["solids"]
+    for r in range(5):
+        for c in range(5):
+            k = d.palette_index[r, c]
+            np.testing.assert_allclose(solids[f"bar_{r}_{c}"]["color"], np.eye(3)[k],
+                                       atol=1 / 255)
+
+
+def test_units_header_and_byte_determinism(tmp_path: Path) -> None:
+    d = make_design(8)
+    a = write(d, tmp_path / "a").read_bytes()
+    b = write(d, tmp_path / "b").read_bytes()
+    assert a == b, "two writes of one design differ"
+    # and in a fresh process (OCCT hash maps keyed by address differ between processes)
+    code = ("import sys; sys.path.insert(0, sys.argv[2]); from pathlib import Path; "
+            "from test_emit_step import make_design, write; "
+            "write(make_design(8), Path(sys.argv[1]))")
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "c"), str(Path(__file__).parent)],
+                   check=True, cwd=Path(__file__).parent.parent)
+    assert (tmp_path / "c" / "steptest.step").read_bytes() == a, "bytes differ between processes"
+    text = a.decode("ascii")
+    assert "FILE_NAME('steptest','1970-01-01T00:00:00',(''),(''),'Open CASCADE'," in text
+    assert "'Parallax " in text.split("ENDSEC;")[0]
+    assert re.search(r"LENGTH_UNIT\(\)\s+NAMED_UNIT\(\*\)\s+SI_UNIT\(\.MILLI\.,\.METRE\.\)", text)
+    assert len(re.findall(r"MANIFOLD_SOLID_BREP\('bar_\d+_\d+'", text)) == 64
+
+
+def test_too_many_solids_is_skipped(tmp_path: Path) -> None:
+    d = make_design(6, segments=False)
+    with pytest.raises(Skipped, match=r"6 x 6 bars need 37 solids.*step_max_solids = 30") as e:
+        write(d, tmp_path, step_max_solids=30)
+    assert e.value.format == "step"
+    assert not (tmp_path / "steptest.step").exists()
+    assert write(d, tmp_path, step_max_solids=37).exists()
+
+
+def test_no_ocp_import_at_module_level() -> None:
+    code = ("import sys, compiler.emit.step; "
+            "sys.exit(any(m.startswith('OCP') for m in sys.modules))")
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
