@@ -21,7 +21,7 @@ import numpy as np
 
 from ..problem import ViewTarget
 from ..render.rays import ViewRays
-from .colors import best_colors, exact_mse
+from .colors import best_colors, exact_mse, ls_colors
 
 T_MAX, T_MIN, COOLING = 3.0, 0.5, 0.99
 
@@ -81,6 +81,13 @@ class _ViewState:
         self.pix[upx] = new
 
 
+def refit(h, c, rays_list, targets, weights, palette):
+    """Exact colour step (pixel-level least squares, or palette argmin)."""
+    if palette is None:
+        return ls_colors(h, c, rays_list, targets, weights), None
+    return best_colors(h, c, rays_list, targets, weights, palette)
+
+
 def anneal_heights(
     heights: np.ndarray,
     colors: np.ndarray,
@@ -96,7 +103,7 @@ def anneal_heights(
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Anneal heights; returns (heights, colours, stats) of the best state seen."""
     h = heights.copy()
-    c, _ = best_colors(h, colors, rays_list, targets, weights, palette)
+    c, _ = refit(h, colors, rays_list, targets, weights, palette)
     n = h.size
     mse0 = exact_mse(h, c, rays_list, targets, weights)[0]
     best = (mse0, h.copy(), c.copy())
@@ -144,7 +151,7 @@ def anneal_heights(
                 stopped = time.monotonic() > deadline
                 break
         h = h_ext[:-1].reshape(h.shape).copy()
-        c, _ = best_colors(h, c, rays_list, targets, weights, palette)
+        c, _ = refit(h, c, rays_list, targets, weights, palette)
         mse = exact_mse(h, c, rays_list, targets, weights)[0]
         if mse < best[0]:
             best = (mse, h.copy(), c.copy())

@@ -91,3 +91,70 @@ def exact_mse(
         d = (img - target.rgb) ** 2
         per.append(float((target.alpha[..., None] * d).sum() / (3.0 * wsum)) if wsum > 0 else 0.0)
     return float(np.dot(weights, per)), per
+
+
+def pixel_system(
+    keys: list[np.ndarray], n_keys: int, rays_list: list[ViewRays], targets: list[ViewTarget], weights: np.ndarray
+):
+    """Sparse least-squares system of the real (pixel-level) loss for fixed visibility.
+
+    ``keys[v][n]`` is the colour unknown that ray n of view v sees (a bar, or a face segment).
+    Returns (A, B): A (pixels, n_keys) CSR with sqrt-weighted ray fractions, B (pixels, 3), so
+    that the weighted exact MSE is |A X - B|^2 for colours X (n_keys, 3).
+    """
+    import scipy.sparse as sp
+
+    rows, cols, vals, rhs = [], [], [], []
+    off = 0
+    for key, rays, target, wv in zip(keys, rays_list, targets, weights, strict=True):
+        ss = rays.s * rays.s
+        px = np.arange(rays.n_rays) // ss
+        wsum = float(target.alpha.sum())
+        sw = np.sqrt(wv * target.alpha.ravel() / (3.0 * wsum)) if wsum > 0 else np.zeros(target.alpha.size)
+        rows.append(px + off)
+        cols.append(key)
+        vals.append(sw[px] / ss)
+        rhs.append(target.rgb.reshape(-1, 3) * sw[:, None])
+        off += target.alpha.size
+    a = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(off, n_keys))
+    return a, np.vstack(rhs)
+
+
+def box_lsq(a, b: np.ndarray, x0: np.ndarray, iters: int = 200) -> np.ndarray:
+    """min |A X - B|^2 over X in [0, 1]^(n, 3): FISTA (accelerated projected gradient) from x0.
+
+    The Lipschitz constant is bounded by the largest row-sum times column-sum of |A|
+    (Schur's test), so no eigenvalue solve is needed and the iteration is monotone-safe.
+    """
+    at = a.T.tocsr()
+    absa = abs(a)
+    lip = float(np.max(absa.sum(axis=1))) * float(np.max(absa.sum(axis=0)))
+    if lip <= 0:
+        return x0
+    step = 1.0 / lip
+    x = np.clip(x0, 0.0, 1.0)
+    y = x.copy()
+    t = 1.0
+    for _ in range(iters):
+        g = at @ (a @ y - b)
+        x_new = np.clip(y - step * g, 0.0, 1.0)
+        t_new = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t * t))
+        y = x_new + ((t - 1.0) / t_new) * (x_new - x)
+        x, t = x_new, t_new
+    return x
+
+
+def ls_colors(
+    heights: np.ndarray,
+    colors: np.ndarray,
+    rays_list: list[ViewRays],
+    targets: list[ViewTarget],
+    weights: np.ndarray,
+    iters: int = 200,
+) -> np.ndarray:
+    """Exact colour step under the pixel-level loss (full colour): best_colors' per-ray mean,
+    refined by box-constrained least squares over the pixels' ray mixtures."""
+    c0, _ = best_colors(heights, colors, rays_list, targets, weights)
+    keys = [trace_hits(heights, r).cell for r in rays_list]
+    a, b = pixel_system(keys, heights.size, rays_list, targets, weights)
+    return box_lsq(a, b, c0.reshape(-1, 3), iters).reshape(colors.shape)

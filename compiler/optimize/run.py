@@ -22,7 +22,7 @@ from ..objective import Objective
 from ..problem import OptimizeConfig, Problem, ViewTarget
 from ..render.rays import ViewRays, trace_view
 from .anneal import anneal_heights
-from .colors import best_colors, exact_mse
+from .colors import best_colors, exact_mse, ls_colors
 from .init import initial_heights, level_shapes, upsample
 from .segments import fit_segments
 from .solvers import solve
@@ -51,6 +51,9 @@ DEFAULTS = {
     "lr": 0.02,
     "segments": False,
     "segment_supersample": 4,
+    "final_supersample": 4,
+    "portfolio": True,
+    "coarse_images": False,
 }
 
 
@@ -119,10 +122,107 @@ def k_schedule(opts: dict, problem: Problem, w: float) -> list[float]:
     return [opts["k_start"] * scale * r**i for i in range(n)]
 
 
+def color_step(h, c, rays, targets, weights, palette) -> tuple[np.ndarray, np.ndarray | None]:
+    """Exact colour step: pixel-level least squares in full colour, per-ray argmin with a palette."""
+    if palette is None:
+        return ls_colors(h, c, rays, targets, weights), None
+    return best_colors(h, c, rays, targets, weights, palette)
+
+
+def coarse_targets(targets: list[ViewTarget], f: int) -> list[ViewTarget]:
+    """Targets box-averaged by f x f (alpha-weighted), for cheap coarse levels."""
+    if f == 1:
+        return targets
+    out = []
+    for v in targets:
+        h, w = v.alpha.shape
+        a = v.alpha.reshape(h // f, f, w // f, f)
+        asum = a.sum(axis=(1, 3))
+        rgb = (v.rgb.reshape(h // f, f, w // f, f, 3) * a[..., None]).sum(axis=(1, 3))
+        rgb = rgb / np.maximum(asum, 1e-300)[..., None]
+        out.append(ViewTarget(v.name, v.azimuth, v.elevation, rgb, asum / (f * f), v.weight))
+    return out
+
+
+@dataclass
+class _Run:
+    """Mutable state of one descent, shared with its progress reports."""
+
+    problem: Problem
+    opts: dict
+    weights: np.ndarray
+    periodic: bool
+    rng: np.random.Generator
+    deadline: float
+    progress: Callable[[dict], None] | None
+    history: list[dict] = field(default_factory=list)
+    nfev: int = 0
+    step: int = 0
+    total: int = 1
+    stopped: bool = False
+
+    def report(self, stage: str, level: int, loss: float, exact: float) -> None:
+        rec = {"stage": stage, "level": level, "step": self.step, "total": self.total,
+               "loss": float(loss), "exact_mse": float(exact), "nfev": self.nfev}
+        self.history.append(rec)
+        if self.progress is not None:
+            self.progress(rec)
+
+
+def _descend(run: _Run, shapes: list[tuple[int, int]], h: np.ndarray, c: np.ndarray, tag: str):
+    """Coarse-to-fine over ``shapes`` from (h, c) on shapes[0]; returns (h, c) on shapes[-1]."""
+    opts, problem = run.opts, run.problem
+    g_final = problem.grid
+    for li, (nx, ny) in enumerate(shapes):
+        if li > 0:
+            fy, fx = ny // shapes[li - 1][1], nx // shapes[li - 1][0]
+            h, c = upsample(h, fy, fx), upsample(c, fy, fx)
+        grid = g_final.with_bars(nx, ny)
+        f = g_final.nx // nx
+        if not opts["coarse_images"] or any(v.alpha.shape[0] % f or v.alpha.shape[1] % f for v in problem.views):
+            f = 1
+        targets = coarse_targets(list(problem.views), f)
+        lvl = replace(problem, views=tuple(targets))
+        rays = trace_all(lvl, grid, int(opts["supersample"]), run.periodic)
+        if opts["color_step"]:
+            c, _ = color_step(h, c, rays, targets, run.weights, None)
+        for k in k_schedule(opts, problem, grid.w):
+            obj = Objective(grid, rays, targets, run.weights, problem.h_min, problem.h_max, k,
+                            opts["heaviside"], lam_barrier=opts["lam_barrier"],
+                            lam_neighbour=opts["lam_neighbour"], rng=run.rng)
+            blocks = ["heights", "colors"] if opts["block_coordinate"] else ["both"]
+            iters = max(1, int(opts["iters"]) // len(blocks))
+            for block in blocks:
+                obj.free = block
+                obj.fixed_h, obj.fixed_c = h, c
+                res = solve(obj, obj.pack(h, c), obj.bounds(), iters, opts["solver"], run.deadline, lr=opts["lr"])
+                h, c = (a.copy() for a in obj.unpack(res.x))
+                run.step += iters
+                run.stopped = run.stopped or res.status == 2
+            run.nfev += obj.nfev
+            if opts["color_step"]:
+                c, _ = color_step(h, c, rays, targets, run.weights, None)
+            run.report(f"{tag}:phase", li, obj.last.get("loss", float("nan")),
+                       exact_mse(h, c, rays, targets, run.weights)[0])
+            if run.stopped:
+                return _to_shape(h, c, g_final.shape)
+    return h, c
+
+
+def _to_shape(h: np.ndarray, c: np.ndarray, shape: tuple[int, int]):
+    fy, fx = shape[0] // h.shape[0], shape[1] // h.shape[1]
+    return upsample(h, fy, fx), upsample(c, fy, fx)
+
+
 def optimize(
     problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], None] | None = None
 ) -> Outcome:
-    """Heights and colours whose exact renders match the targets (see the module docstring)."""
+    """Heights and colours whose exact renders match the targets (see the module docstring).
+
+    With ``portfolio`` on, two descents run: coarse-to-fine from the configured initial
+    configuration, and one at the final grid from a flat start (structured targets favour
+    the first, bar-level detail the second); the better under the exact loss goes on.
+    """
     opts = resolve_options(cfg)
     rng = np.random.default_rng(cfg.seed)
     deadline = time.monotonic() + float(cfg.time_limit_s)
@@ -132,70 +232,36 @@ def optimize(
     weights = np.array([v.weight for v in problem.views], np.float64)
     weights = weights / weights.sum()
     targets = list(problem.views)
-    shapes = level_shapes(g_final.nx, g_final.ny, opts["coarse"]) if opts["coarse_to_fine"] else [
-        (g_final.nx, g_final.ny)]
-    nx0, ny0 = shapes[0]
-    h = initial_heights(opts["init"], (ny0, nx0), problem.h_min, problem.h_max, rng)
-    c = np.full((ny0, nx0, 3), 0.5)
-    history: list[dict] = []
-    nfev = 0
-    stopped = False
-    step = 0
-    total_steps = len(shapes) * int(opts["phases"]) * int(opts["iters"])
-    pal_idx = None
-
-    def report(stage: str, level: int, loss: float, exact: float | None) -> None:
-        rec = {"stage": stage, "level": level, "step": step, "total": total_steps,
-               "loss": loss, "exact_mse": exact, "nfev": nfev}
-        history.append(rec)
-        if progress is not None:
-            progress(rec)
-
-    for li, (nx, ny) in enumerate(shapes):
-        if li > 0:
-            fy, fx = ny // shapes[li - 1][1], nx // shapes[li - 1][0]
-            h, c = upsample(h, fy, fx), upsample(c, fy, fx)
-        grid = g_final.with_bars(nx, ny)
-        rays = trace_all(problem, grid, int(opts["supersample"]), periodic)
-        if opts["color_step"]:
-            c, _ = best_colors(h, c, rays, targets, weights)
-        for k in k_schedule(opts, problem, grid.w):
-            obj = Objective(grid, rays, targets, weights, problem.h_min, problem.h_max, k,
-                            opts["heaviside"], lam_barrier=opts["lam_barrier"],
-                            lam_neighbour=opts["lam_neighbour"], rng=rng)
-            blocks = ["heights", "colors"] if opts["block_coordinate"] else ["both"]
-            iters = int(opts["iters"]) // len(blocks)
-            for block in blocks:
-                obj.free = block
-                obj.fixed_h, obj.fixed_c = h, c
-                res = solve(obj, obj.pack(h, c), obj.bounds(), iters, opts["solver"], deadline,
-                            lr=opts["lr"])
-                h, c = obj.unpack(res.x)
-                h, c = h.copy(), c.copy()
-                step += iters
-                if res.status == 2:
-                    stopped = True
-            nfev += obj.nfev
-            if opts["color_step"]:
-                c, _ = best_colors(h, c, rays, targets, weights)
-            report("phase", li, obj.last.get("loss", float("nan")),
-                   exact_mse(h, c, rays, targets, weights)[0])
-            if stopped:
-                break
-        if opts["anneal"] and not stopped and li == len(shapes) - 1:
-            h, c, ann = anneal_heights(h, c, rays, targets, weights, problem.h_min, problem.h_max,
-                                       rng, sweeps=int(opts["anneal_sweeps"]), deadline=deadline,
-                                       palette=problem.palette)
-            nfev += ann["proposals"]
-            stopped = stopped or ann["stopped"]
-            report("anneal", li, float("nan"), ann["mse"])
-        if stopped:
+    run = _Run(problem, opts, weights, periodic, rng, deadline, progress)
+    final_shape = (g_final.nx, g_final.ny)
+    plans = []
+    c2f = level_shapes(g_final.nx, g_final.ny, opts["coarse"]) if opts["coarse_to_fine"] else [final_shape]
+    plans.append(("c2f" if len(c2f) > 1 else "direct", c2f, opts["init"]))
+    if opts["portfolio"] and len(c2f) > 1:
+        plans.append(("direct", [final_shape], "flat"))
+    run.total = sum(len(sh) for _, sh, _ in plans) * int(opts["phases"]) * int(opts["iters"])
+    fine = trace_all(problem, g_final, int(opts["final_supersample"]), periodic)
+    best = None
+    for tag, shapes, init in plans:
+        nx0, ny0 = shapes[0]
+        h0 = initial_heights(init, (ny0, nx0), problem.h_min, problem.h_max, rng)
+        h, c = _descend(run, shapes, h0, np.full((ny0, nx0, 3), 0.5), tag)
+        c, _ = color_step(h, c, fine, targets, weights, None)
+        mse = exact_mse(h, c, fine, targets, weights)[0]
+        if best is None or mse < best[0]:
+            best = (mse, h, c, tag)
+        if run.stopped:
             break
-    if h.shape != g_final.shape:  # the time cap stopped a coarse level
-        fy, fx = g_final.ny // h.shape[0], g_final.nx // h.shape[1]
-        h, c = upsample(h, fy, fx), upsample(c, fy, fx)
-    rays = trace_all(problem, g_final, int(opts["supersample"]), periodic)
-    c, pal_idx = best_colors(h, c, rays, targets, weights, problem.palette)
+    assert best is not None
+    _, h, c, chosen = best
+    if opts["anneal"] and not run.stopped:
+        h, c, ann = anneal_heights(h, c, fine, targets, weights, problem.h_min, problem.h_max,
+                                   rng, sweeps=int(opts["anneal_sweeps"]), deadline=deadline,
+                                   palette=problem.palette)
+        run.nfev += ann["proposals"]
+        run.stopped = run.stopped or ann["stopped"]
+        run.report("anneal", len(c2f) - 1, float("nan"), ann["mse"])
+    c, pal_idx = color_step(h, c, fine, targets, weights, problem.palette)
     segments: tuple[Segment, ...] = ()
     if opts["segments"]:
         seg_mm = max(problem.min_feature_mm, problem.layer_mm or 0.0)
@@ -210,10 +276,9 @@ def optimize(
             replace(sg, r=sg.r + a * uy, c=sg.c + b * ux)
             for a in range(ty) for b in range(tx) for sg in segments
         )
-    stats = {"nfev": nfev, "levels": [list(s) for s in shapes], "options": _jsonable(opts),
-             "stopped_by_time": stopped}
-    stats["segments"] = len(segments)
-    return Outcome(h, c, segments, pal_idx, history, stats, stopped)
+    stats = {"nfev": run.nfev, "levels": [list(s) for s in c2f], "options": _jsonable(opts),
+             "stopped_by_time": run.stopped, "chosen": chosen, "segments": len(segments)}
+    return Outcome(h, c, segments, pal_idx, run.history, stats, run.stopped)
 
 
 def _jsonable(opts: dict) -> dict:
