@@ -101,7 +101,7 @@ def cmd_build(args: argparse.Namespace) -> int:
         _say(args, f"built {res.out_dir} ({views})")
         if args.verbose:
             for stage, t in res.timings.items():
-                _say(args, f"  {stage:<14} {t:8.2f} s")
+                _say(args, f"  {stage:<32} {t:8.2f} s")
         if args.depfile:
             write_depfile(args.depfile, args.stamp or str(res.out_dir / "design.json"), res.deps)
         if args.stamp:
@@ -160,7 +160,10 @@ def _on_sigterm(signum: int, frame: Any) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as e:  # --help, --version, usage errors (status 2)
+        return int(e.code or 0) if not isinstance(e.code, str) else EXIT_BAD_INPUT
     level = logging.WARNING if args.quiet else (logging.DEBUG if args.verbose else logging.INFO)
     log = logging.getLogger("parallax")
     handler = logging.StreamHandler(sys.stderr)

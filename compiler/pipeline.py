@@ -77,6 +77,7 @@ class _Build:
     mesh: Any = None
     files: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    t_start: float = field(default_factory=time.perf_counter)
 
 
 # ----------------------------------------------------------------------------- reading stages
@@ -136,8 +137,7 @@ def _stage_optimise(b: _Build) -> None:
     if hasattr(b.progress, "close"):
         b.progress.close()
     g = b.spec.grid
-    shapes = [g.shape] + ([(g.ny // b.spec.repeat[1], g.nx // b.spec.repeat[0])]
-                          if b.spec.repeat else [])
+    shapes = [g.shape] + ([(b.spec.repeat[1], b.spec.repeat[0])] if b.spec.repeat else [])
     h = np.asarray(b.outcome.heights)
     assert h.shape in shapes, f"optimiser returned heights {h.shape}, expected one of {shapes}"
 
@@ -329,8 +329,10 @@ def _stage_validate(b: _Build) -> None:
             elif k not in ("mse_exact", "psnr_exact"):
                 b.metrics["views"][name][k] = _num(v)
             else:
-                # validate's exact render must agree with the exact-metrics stage
-                b.metrics["views"][name][f"{k}_validate"] = _num(v)
+                # validate's own exact render must agree with the exact-metrics stage
+                mine = b.metrics["views"][name][k]
+                assert abs(float(v) - mine) <= 1e-6 * max(1.0, abs(mine)), (
+                    f"view {name}: validate's {k} {v} != {mine} of the exact-metrics stage")
     for k, v in result.get("povray", {}).items():
         if _is_timing(k):
             b.timings[f"povray {k}"] = float(v)
@@ -360,9 +362,12 @@ def _stage_publish(b: _Build) -> None:
     """timings.json, then exchange the temporary folder with out_root/<name> atomically."""
     spec, tmp = b.spec, b.tmp
     assert spec is not None and tmp is not None
-    b.timings["total"] = sum(b.timings.values())
+    stages = {k: round(v, 3) for k, v in b.timings.items() if k in _STAGE_NAMES}
+    details = {k: round(v, 3) for k, v in b.timings.items() if k not in _STAGE_NAMES}
+    total = round(time.perf_counter() - b.t_start, 3)
     (tmp / "timings.json").write_text(
-        canonical_json({k: round(v, 3) for k, v in b.timings.items()}), encoding="utf-8")
+        canonical_json({"stages_s": stages, "details_s": details, "total_s": total}),
+        encoding="utf-8")
     _fsync_tree(tmp)
     final = b.out_root / spec.name
     assert final.parent == b.out_root, "the name cannot escape the output folder"
@@ -384,6 +389,8 @@ STAGES = (
     ("report", _stage_report),
     ("publish", _stage_publish),
 )
+
+_STAGE_NAMES = {name for name, _ in STAGES}
 
 
 def compile_spec(spec_path: str | Path, out_root: str | Path, *, quiet: bool = True,

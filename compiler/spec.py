@@ -25,7 +25,7 @@ NAME_RE = re.compile(r"[a-z0-9_-]+")
 _FLOAT12 = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?")
 HEX_RE = re.compile(r"#([0-9a-fA-F]{6}|[0-9a-fA-F]{3})")
 EFFORTS = ("draft", "normal", "best")
-OUTPUTS = ("scad", "step", "3mf", "obj", "pov")
+OUTPUTS = ("scad", "step", "3mf", "stl", "obj", "pov")
 #: optimize: keys passed through to OptimizeConfig.options, with their allowed values
 OPTION_CHOICES: dict[str, tuple[str, ...]] = {
     "solver": ("lbfgs", "adam"),

@@ -18,4 +18,4 @@ optimize:
   seed: 0
   effort: normal
 quality:
-  min_psnr: 8              # CI gate: fail the build if a view falls below 8 dB
+  min_psnr: 15             # CI gate: fail the build if a view falls below 15 dB

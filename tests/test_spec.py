@@ -60,7 +60,7 @@ BAD = [
      "views[0]", 10, "exactly one of image: or color:"),
     ("neither", '    color: "#000000"\n', "", "views[1]", 14, "exactly one"),
     ("effort-unknown", "effort: draft", "effort: quick", "optimize.effort", 22, "draft, normal"),
-    ("output-unknown", "outputs: []", "outputs: [stl]", "outputs[0]", 23, "scad"),
+    ("output-unknown", "outputs: []", "outputs: [gcode]", "outputs[0]", 23, "scad"),
     ("output-twice", "outputs: []", "outputs: [scad, scad]", "outputs[1]", 23, "twice"),
     ("weight-negative", 'color: "#000000"\n', 'color: "#000000"\n    weight: -1\n',
      "views[1].weight", 18, "> 0"),
@@ -178,7 +178,7 @@ def test_valid_spec_resolves_defaults(spec_dir: Path) -> None:
     m = parse_spec(minimal, stem="m")
     assert m.views[0].name == "view-0" and m.views[0].azimuth == 330.0
     assert m.views[0].color == "#aabbcc"
-    assert m.outputs == ("scad", "step", "3mf", "obj", "pov")
+    assert m.outputs == ("scad", "step", "3mf", "stl", "obj", "pov")
     assert m.optimize.seed == 0 and m.optimize.effort == "normal"
     json.dumps(m.to_dict())  # JSON-able
 

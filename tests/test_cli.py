@@ -1,0 +1,345 @@
+"""Command line and pipeline: exit statuses, the output folder, atomic publishing, depfiles.
+
+Fast tests use ``outputs: []`` with the real optimiser on an 8 x 8 grid, or the stage TEST
+DOUBLES of conftest.fake_backends (named in each test).  Tests marked slow run real builds:
+a build killed with SIGKILL mid-way, and byte determinism of every output file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import REPO, TINY, run_cli, tree_hashes
+
+from compiler import __version__, pipeline
+from compiler.__main__ import main
+from compiler.design import Design
+
+
+def _build(spec: Path, out: Path, *extra: str) -> int:
+    return main(["build", str(spec), "--out", str(out), "-q", *extra])
+
+
+def test_version_and_help() -> None:
+    r = run_cli("--version")
+    assert r.returncode == 0 and __version__ in r.stdout
+    r = run_cli("--help")
+    assert r.returncode == 0 and "build" in r.stdout and "check" in r.stdout
+    r = run_cli("build", "--help")
+    assert r.returncode == 0 and "--depfile" in r.stdout
+    r = run_cli("frobnicate")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_bad_input_subprocess_one_line_no_traceback(spec_dir: Path, tmp_path: Path) -> None:
+    f = spec_dir / "bad.yaml"
+    f.write_text(TINY.replace("elevation: 45", "elevation: 95", 1))
+    r = run_cli("build", str(f), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
+    assert f"{f}:12:" in r.stderr and "views[0].elevation" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_build_real_optimiser_no_outputs(spec_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    assert _build(spec_dir / "tiny.yaml", out) == 0
+    d = out / "tiny"
+    names = {p.name for p in d.iterdir()}
+    assert {"design.json", "metrics.json", "timings.json", "report.html", "renders"} <= names
+    assert [p.name for p in out.iterdir()] == ["tiny"], "no temporary folders left"
+    design = Design.from_json((d / "design.json").read_text())
+    assert design.heights.shape == (8, 8) and design.spec["name"] == "tiny"
+    assert design.heights.min() >= 0.2 - 1e-9 and design.heights.max() <= 2.0 + 1e-9
+    # repeat 4x4 on 8x8: the tiled design is periodic
+    assert (design.heights[:4, :4] == design.heights[4:, 4:]).all()
+    metrics = json.loads((d / "metrics.json").read_text())
+    assert set(metrics["views"]) == {"front", "back"}
+    for m in metrics["views"].values():
+        assert 0 <= m["mse_exact"] <= 1 and m["psnr_exact"] > 0
+    assert (d / "renders" / "front-exact.png").is_file()
+    timings = json.loads((d / "timings.json").read_text())
+    assert "optimise" in timings["stages_s"] and timings["total_s"] > 0
+    assert "time" not in (d / "metrics.json").read_text().replace("stopped_by_time", "")
+
+
+def test_info_and_check(spec_dir: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    assert _build(spec_dir / "tiny.yaml", out) == 0
+    capsys.readouterr()
+    assert main(["info", str(out / "tiny")]) == 0
+    text = capsys.readouterr().out
+    assert "tiny: 8x8 bars of 1 mm" in text and "view front" in text and "psnr_exact" in text
+    assert main(["info", str(tmp_path)]) == 2
+    assert main(["check", str(spec_dir / "tiny.yaml")]) == 0
+    assert "ok" in capsys.readouterr().out
+
+
+def test_bad_input_leaves_earlier_output(spec_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    assert _build(spec_dir / "tiny.yaml", out) == 0
+    before = tree_hashes(out)
+    (spec_dir / "tiny.yaml").write_text(TINY.replace("image: img.png", "image: gone.png"))
+    assert _build(spec_dir / "tiny.yaml", out) == 2
+    assert tree_hashes(out) == before
+
+
+def test_build_failure_exit_1_keeps_earlier(spec_dir: Path, tmp_path: Path, fake_backends,
+                                            monkeypatch, capsys) -> None:
+    # TEST DOUBLE: the fake optimiser, then one that raises
+    out = tmp_path / "out"
+    assert _build(spec_dir / "tiny.yaml", out) == 0
+    before = tree_hashes(out)
+
+    def broken(problem, cfg, progress=None):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr(fake_backends.modules["compiler.optimize"], "optimize", broken)
+    assert _build(spec_dir / "tiny.yaml", out) == 1
+    err = capsys.readouterr().err
+    assert "stage 'optimise' failed: RuntimeError: solver exploded" in err
+    assert tree_hashes(out) == before
+    assert sorted(p.name for p in out.iterdir()) == ["tiny"]
+
+
+def test_quality_gate(spec_dir: Path, tmp_path: Path, fake_backends, capsys) -> None:
+    # TEST DOUBLE optimiser: mean colour everywhere, so the checker view misses 30 dB
+    text = TINY.replace('color: "#000000"', 'color: "#000000"\n    min_psnr: 0.5')
+    (spec_dir / "q.yaml").write_text(text + "quality: {min_psnr: 30}\n")
+    out = tmp_path / "out"
+    assert _build(spec_dir / "q.yaml", out) == 1
+    err = capsys.readouterr().err
+    assert "quality gate failed: view 'front' PSNR" in err and "missed by" in err
+    assert "'back'" not in err, "back's own min_psnr (0.5 dB) overrides the global one"
+    assert not (out / "tiny").exists()
+
+
+def test_stage_wiring_with_test_doubles(spec_dir: Path, tmp_path: Path, fake_backends) -> None:
+    # TEST DOUBLES for optimiser, mesh, emitters (step raises Skipped) and validate
+    text = TINY.replace("outputs: []", "outputs: [scad, step, 3mf, pov]")
+    (spec_dir / "w.yaml").write_text(text)
+    out = tmp_path / "out"
+    assert _build(spec_dir / "w.yaml", out) == 0
+    d = out / "tiny"
+    assert (d / "tiny.scad").is_file() and (d / "tiny.3mf").is_file() and (d / "tiny.pov").is_file()
+    assert not (d / "tiny.step").exists()
+    assert fake_backends.calls["emit"] == ["scad", "step", "3mf", "pov"]
+    assert fake_backends.calls["mesh"] == ["tiny"], "mesh built once, shared by emitters"
+    assert fake_backends.calls["validate"][0]["supersample"] == 4
+    m = json.loads((d / "metrics.json").read_text())
+    assert m["skipped"] == {"step": "too many faces for the test"}
+    assert m["views"]["front"]["psnr_pov"] == 20.0
+    assert "pov_seconds" not in m["views"]["front"] and "seconds" not in m.get("povray", {})
+    assert m["optimizer"] == {"nfev": 1}, "wall-clock stats are kept out of metrics.json"
+    assert m["mesh"]["triangles"] == 12
+    t = json.loads((d / "timings.json").read_text())
+    assert t["details_s"]["validate front pov_seconds"] == 1.5 and "emit" in t["stages_s"]
+    cfg = fake_backends.calls["optimize"][0][1]
+    assert cfg.effort == "draft" and cfg.options["supersample"] == 2
+
+
+def test_overrides_seed_and_effort(spec_dir: Path, tmp_path: Path, fake_backends) -> None:
+    # TEST DOUBLE optimiser records the config it is given
+    assert _build(spec_dir / "tiny.yaml", tmp_path / "o", "--seed", "9", "--effort", "best") == 0
+    cfg = fake_backends.calls["optimize"][0][1]
+    assert cfg.seed == 9 and cfg.effort == "best"
+    d = json.loads((tmp_path / "o" / "tiny" / "design.json").read_text())
+    assert d["seed"] == 9 and d["spec"]["optimize"]["effort"] == "best"
+    assert main(["build", str(spec_dir / "tiny.yaml"), "--out", "x", "--seed", "-1"]) == 2
+
+
+def test_depfile_and_stamp(spec_dir: Path, tmp_path: Path, fake_backends, monkeypatch) -> None:
+    # TEST DOUBLE optimiser
+    monkeypatch.chdir(tmp_path)
+    rel = os.path.relpath(spec_dir / "tiny.yaml", tmp_path)
+    assert main(["build", rel, "--out", "out", "-q", "--depfile", "out/.deps/tiny.mk",
+                 "--stamp", "out/.stamps/tiny"]) == 0
+    assert Path("out/.stamps/tiny").is_file()
+    dep = Path("out/.deps/tiny.mk").read_text()
+    first, rest = dep.split("\n\n", 1)
+    assert first.startswith("out/.stamps/tiny: \\\n")
+    assert rel in first and os.path.relpath(spec_dir / "img.png") in first
+    for t in sorted((REPO / "templates").iterdir()):
+        assert str(t) in first or os.path.relpath(t) in first
+    assert f"{rel}:\n" in rest, "an empty rule per prerequisite (gcc -MP)"
+
+
+def test_depfile_escapes(tmp_path: Path) -> None:
+    dep = tmp_path / "d.mk"
+    pipeline.write_depfile(dep, "out/.stamps/a", (tmp_path / "my img$#.png",))
+    text = dep.read_text()
+    assert "my\\ img$$\\#.png" in text
+
+
+def test_depfile_needs_one_spec(spec_dir: Path, tmp_path: Path) -> None:
+    f = str(spec_dir / "tiny.yaml")
+    assert main(["build", f, f, "--out", str(tmp_path / "o"), "--depfile", "x.mk"]) == 2
+    assert not (tmp_path / "o").exists()
+
+
+def test_several_specs_worst_status(spec_dir: Path, tmp_path: Path, fake_backends) -> None:
+    # TEST DOUBLE optimiser
+    (spec_dir / "b.yaml").write_text(TINY.replace("name: tiny", "name: other")
+                                     .replace("dpi: 254", "dpi: 2"))
+    (spec_dir / "c.yaml").write_text(TINY.replace("name: tiny", "name: third"))
+    code = main(["build", str(spec_dir / "tiny.yaml"), str(spec_dir / "b.yaml"),
+                 str(spec_dir / "c.yaml"), "--out", str(tmp_path / "o"), "-q"])
+    assert code == 2
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["third", "tiny"]
+
+
+def test_stale_temporary_folders_removed(spec_dir: Path, tmp_path: Path, fake_backends) -> None:
+    # TEST DOUBLE optimiser
+    out = tmp_path / "out"
+    dead = 2**22 + 12345  # above pid_max's default: no such process
+    (out / f".tmp-tiny-{dead}-abcd1234").mkdir(parents=True)
+    (out / f".tmp-tiny-{dead}-abcd1234" / "half.json").write_text("{")
+    (out / f".tmp-tiny-x-{dead}-abcd1234").mkdir()  # the design "tiny-x": not ours
+    (out / f".tmp-tiny-{os.getppid()}-live0000").mkdir()  # a live build
+    assert _build(spec_dir / "tiny.yaml", out) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["tiny", f".tmp-tiny-x-{dead}-abcd1234", f".tmp-tiny-{os.getppid()}-live0000"])
+
+
+def test_publish_fallback_and_recovery(tmp_path: Path, monkeypatch) -> None:
+    final, new = tmp_path / "d", tmp_path / ".tmp-d-1-aa"
+    final.mkdir()
+    (final / "v").write_text("old")
+    new.mkdir()
+    (new / "v").write_text("new")
+    pipeline.publish(new, final)  # renameat2 exchange
+    assert (final / "v").read_text() == "new" and not new.exists()
+    # two-rename fallback, killed between the renames: recover() restores the old folder
+    monkeypatch.setattr(pipeline, "_exchange", lambda a, b: False)
+    old = tmp_path / f".old-d-{2**22 + 7}-bb"
+    os.rename(final, old)
+    assert not final.exists()
+    pipeline.recover(tmp_path, "d")
+    assert (final / "v").read_text() == "new" and not old.exists()
+    again = tmp_path / ".tmp-d-2-cc"
+    again.mkdir()
+    (again / "v").write_text("newer")
+    pipeline.publish(again, final)
+    assert (final / "v").read_text() == "newer"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]
+
+
+def test_out_is_a_file(spec_dir: Path, tmp_path: Path) -> None:
+    (tmp_path / "f").write_text("x")
+    assert _build(spec_dir / "tiny.yaml", tmp_path / "f") == 2
+
+
+def test_progress_silent_without_tty(spec_dir: Path, tmp_path: Path) -> None:
+    r = run_cli("build", str(spec_dir / "tiny.yaml"), "--out", str(tmp_path / "o"))
+    assert r.returncode == 0, r.stderr
+    assert r.stderr == "" and r.stdout.startswith("built ")
+    r = run_cli("build", str(spec_dir / "tiny.yaml"), "--out", str(tmp_path / "o"), "-q")
+    assert r.returncode == 0 and r.stdout == "" and r.stderr == ""
+
+
+def test_progress_bar_on_tty() -> None:
+    import io
+
+    from compiler.progress import Progress
+
+    buf = io.StringIO()
+    p = Progress("x", enabled=True, stream=buf)
+    for k in range(3):
+        p({"stage": "solve", "level": 0, "step": k + 1, "total": 3, "loss": 0.5 / (k + 1)})
+    assert p._bar.n == 3 and "loss=0.1667" in p._bar.postfix
+    p({"stage": "anneal", "step": 1, "total": None, "exact_mse": 0.01})
+    assert p._bar.total is None and "exact_mse" in p._bar.postfix
+    p.close()
+    assert "x solve L0" in buf.getvalue() and p._bar is None
+    q = Progress("x", enabled=False, stream=buf)
+    q({"step": 1})
+    assert q._bar is None
+
+
+# ----------------------------------------------------------------------------- slow, real
+
+
+def _slow_spec(spec_dir: Path, tmp_name: str = "slowpoke") -> Path:
+    text = (TINY.replace("name: tiny", f"name: {tmp_name}")
+            .replace("size_mm: [8, 8]", "size_mm: [24, 24]")
+            .replace("bars: [8, 8]", "bars: [24, 24]")
+            .replace("unit: [4, 4]", "unit: [24, 24]")
+            .replace("effort: draft", "effort: best"))
+    f = spec_dir / f"{tmp_name}.yaml"
+    f.write_text(text)
+    return f
+
+
+@pytest.mark.slow
+def test_kill_9_mid_build_keeps_previous_output(spec_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    f = _slow_spec(spec_dir)
+    r = run_cli("build", str(f), "--out", str(out), "--effort", "draft", "-q")
+    assert r.returncode == 0, r.stderr
+    before = tree_hashes(out / "slowpoke")
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    for delay in (0.5, 2.0):
+        p = subprocess.Popen([sys.executable, "-m", "compiler", "build", str(f), "--out",
+                              str(out), "-q", "--seed", "3"], env=env)
+        deadline = time.monotonic() + 60
+        while not list(out.glob(".tmp-slowpoke-*")) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert list(out.glob(".tmp-slowpoke-*")), "the build started its temporary folder"
+        time.sleep(delay)
+        assert p.poll() is None, "the build must still be running when killed"
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+        assert tree_hashes(out / "slowpoke") == before
+    # the next build cleans the killed builds' temporary folders and publishes
+    r = run_cli("build", str(f), "--out", str(out), "--effort", "draft", "-q", "--seed", "4")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["slowpoke"]
+    assert tree_hashes(out / "slowpoke") != before
+
+
+@pytest.mark.slow
+def test_sigterm_removes_temporary_folder(spec_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    f = _slow_spec(spec_dir)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    p = subprocess.Popen([sys.executable, "-m", "compiler", "build", str(f), "--out", str(out),
+                          "-q"], env=env)
+    deadline = time.monotonic() + 60
+    while not list(out.glob(".tmp-slowpoke-*")) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    time.sleep(0.3)
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=60) != 0
+    assert list(out.iterdir()) == []
+
+
+def _available_outputs() -> list[str]:
+    try:
+        from compiler.emit import EMITTERS
+    except ImportError:
+        return []
+    return sorted(EMITTERS)
+
+
+@pytest.mark.slow
+def test_two_builds_identical_bytes(spec_dir: Path, tmp_path: Path) -> None:
+    outputs = _available_outputs()
+    text = TINY.replace("outputs: []", f"outputs: [{', '.join(outputs)}]")
+    text += "validate: {photo: false, sweep: false}\n"
+    (spec_dir / "det.yaml").write_text(text)
+    hashes = []
+    for k in range(2):
+        r = run_cli("build", str(spec_dir / "det.yaml"), "--out", str(tmp_path / f"o{k}"), "-q")
+        assert r.returncode == 0, r.stderr
+        hashes.append(tree_hashes(tmp_path / f"o{k}" / "tiny", skip=("timings.json",)))
+    assert hashes[0].keys() == hashes[1].keys()
+    differ = [k for k in hashes[0] if hashes[0][k] != hashes[1][k]]
+    assert not differ, f"files differ between two builds: {differ}"
+    assert "design.json" in hashes[0] and "metrics.json" in hashes[0]
