@@ -555,6 +555,20 @@ def edge_report(mesh: Mesh) -> dict[str, int]:
     }
 
 
+def _pieces(faces: np.ndarray, nv: int) -> int:
+    """Number of edge-connected pieces (manifold's decompose() is slow on thousands)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    a = faces.reshape(-1)
+    b = faces[:, [1, 2, 0]].reshape(-1)
+    graph = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(nv, nv))
+    _, labels = connected_components(graph, directed=False)
+    used = np.zeros(nv, bool)
+    used[a] = True
+    return int(np.unique(labels[used]).size)
+
+
 def check_mesh(mesh: Mesh, volume: float | None = None, pieces: int | None = 1,
                rtol: float = 1e-6) -> dict[str, float]:
     """Check that a mesh is a closed, oriented 2-manifold (raises AssertionError).
@@ -598,7 +612,7 @@ def check_mesh(mesh: Mesh, volume: float | None = None, pieces: int | None = 1,
         tri_verts=np.ascontiguousarray(f, dtype=np.uint32)))
     status = m.status()
     assert status == manifold3d.Error.NoError, f"manifold3d status {status}"
-    n_pieces = len(m.decompose())
+    n_pieces = _pieces(f, len(v))
     genus = int(m.genus())
     # manifold's genus is 1 - chi/2 for the whole mesh; k genus-0 pieces give 1 - k
     assert genus == 1 - n_pieces, f"genus {genus} with {n_pieces} pieces"
