@@ -231,3 +231,13 @@ def test_context_builds_and_caches_mesh(tmp_path):
     ctx = EmitContext(d, str(tmp_path))
     assert isinstance(ctx.out_dir, Path)
     assert ctx.mesh() is ctx.mesh()
+
+
+@pytest.mark.parametrize("fmt", ["3mf", "obj", "stl"])
+def test_too_large_is_skipped_with_option_named(tmp_path, fmt):
+    d = random_design(np.random.default_rng(0), 4, 4)
+    ctx = EmitContext(d, tmp_path, options={"mesh_max_bars": 15})
+    with pytest.raises(Skipped, match="4 x 4 = 16 bars exceeds mesh_max_bars = 15") as e:
+        EMITTERS[fmt](ctx)
+    assert e.value.format == fmt
+    assert list(tmp_path.iterdir()) == []

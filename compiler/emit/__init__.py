@@ -69,6 +69,20 @@ class EmitContext:
             object.__setattr__(self, "mesh", _mesh)
 
 
+#: default size limit of the mesh formats (3mf, stl, obj), in bars; ``options["mesh_max_bars"]``
+MESH_MAX_BARS = 512 * 512
+
+
+def check_size(ctx: EmitContext, fmt: str, option: str = "mesh_max_bars",
+               default: int = MESH_MAX_BARS) -> None:
+    """Raise Skipped when the design has more bars than ``ctx.options[option]``."""
+    ny, nx = ctx.design.grid.shape
+    limit = int(ctx.options.get(option, default))
+    if nx * ny > limit:
+        raise Skipped(fmt, f"{nx} x {ny} = {nx * ny} bars exceeds {option} = {limit}; "
+                           f"raise options.{option} to write it")
+
+
 class _Lazy:
     """An emitter given as ``"module:function"``, imported on first call."""
 

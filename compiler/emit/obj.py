@@ -70,6 +70,9 @@ def emit(ctx: Any) -> list[Path]:
     -------
     list of Path, [obj, mtl].
     """
+    from . import check_size
+
+    check_size(ctx, "obj")
     d = ctx.design
     obj, mtl = obj_texts(d.name, ctx.mesh())
     out = Path(ctx.out_dir)

@@ -85,4 +85,7 @@ def write_stls(ctx: Any) -> list[Path]:
 
 def emit(ctx: Any) -> list[Path]:
     """Emitter entry point (``EMITTERS["stl"]``): see ``write_stls``."""
+    from . import check_size
+
+    check_size(ctx, "stl")
     return write_stls(ctx)

@@ -210,8 +210,10 @@ def emit(ctx: Any) -> list[Path]:
     -------
     list of Path: ``<name>.3mf``, then the STLs.
     """
+    from . import check_size
     from .stl import write_stls
 
+    check_size(ctx, "3mf")
     d = ctx.design
     mesh = ctx.mesh()
     path = Path(ctx.out_dir) / f"{d.name}.3mf"
