@@ -98,8 +98,8 @@ def curve_plot(history: list[dict], width: int = 640, height: int = 240) -> dict
         yv = y0 + (y1 - y0) * k / 4
         label = f"{10 ** yv:.3g}" if log else f"{yv:.3g}"
         out["yticks"].append({"pos": f"{pad_t + ih * (1 - k / 4):.2f}", "label": label})
-    for k in range(5):
-        out["xticks"].append({"pos": f"{pad_l + iw * k / 4:.2f}", "label": f"{n_x * k / 4:.0f}"})
+    for xv in sorted({round(n_x * k / 4) for k in range(5)}):
+        out["xticks"].append({"pos": f"{sx(xv):.2f}", "label": str(xv)})
     out["log"] = log
     return out
 

@@ -28,6 +28,7 @@ import numpy as np
 
 from .design import Design
 from .errors import BuildError
+from .geometry import pixel_anchors
 
 _POVRAY_CONF = """[File I/O Security]
 restricted
@@ -188,6 +189,28 @@ def _save_png(path: Path, image: np.ndarray) -> None:
     Image.fromarray(a, "RGB").save(path, optimize=False)
 
 
+def sample_shift(grid: Any, height: int, width: int, s: int) -> tuple[float, float]:
+    """Offset (mm) of the exact renderer's s x s sample grid from POV-Ray's pixel centres.
+
+    POV-Ray samples the centres of a regular (height*s, width*s) image; the exact renderer
+    samples ``geometry.pixel_anchors(grid, height, width, s)``.  When those form the same
+    regular lattice moved by a constant offset (e.g. to keep sub-rays off bar edges and grid
+    corners), the validation camera is moved by that offset; any other layout cannot be
+    reproduced by one POV-Ray image and is an error.
+    """
+    px, py = pixel_anchors(grid, height, width, s)
+    fx = (np.arange(width * s) + 0.5) * grid.size_x / (width * s)
+    fy = grid.size_y - (np.arange(height * s) + 0.5) * grid.size_y / (height * s)
+    xs = px.transpose(0, 2, 1, 3).reshape(height * s, width * s)
+    ys = py.transpose(0, 2, 1, 3).reshape(height * s, width * s)
+    dx, dy = xs - fx[None, :], ys - fy[:, None]
+    tol = 1e-9 * max(grid.size_x, grid.size_y)
+    if np.ptp(dx) > tol or np.ptp(dy) > tol:
+        raise BuildError("validate: the sample grid of pixel_anchors is not a shifted regular "
+                         "lattice, so one POV-Ray image cannot sample the same rays")
+    return float(dx.flat[0]), float(dy.flat[0])
+
+
 def exact_image(design: Design, azimuth: float, elevation: float, height: int, width: int,
                 s: int) -> np.ndarray:
     """Exact render of a view on a (height, width) grid with s x s rays per pixel."""
@@ -267,7 +290,9 @@ def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None
             hgt, wid = t.rgb.shape[:2]
             t0 = pov.seconds
             tmp = f"renders/.{t.name}-x{s}.png"
-            big = pov.render(tmp, wid * s, hgt * s, {"VIEW": k, "MODE": 0})
+            dx, dy = sample_shift(design.grid, hgt, wid, s)
+            big = pov.render(tmp, wid * s, hgt * s,
+                             {"VIEW": k, "MODE": 0, "SHIFT_X": dx, "SHIFT_Y": dy})
             (out_dir / tmp).unlink()
             img_pov = box_average(big, s)
             img_exact = exact_image(design, t.azimuth, t.elevation, hgt, wid, s)

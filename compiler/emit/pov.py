@@ -86,7 +86,7 @@ def photo_setup(design: Design) -> dict[str, Any]:
     return {
         "centre": _v(centre),
         "dist": _f(dist),
-        "angle": _f(2.0 * math.degrees(math.atan(0.62 * diag / dist))),
+        "angle": _f(2.0 * math.degrees(math.atan(0.5 * diag / dist))),
         "light": _v(light),
         "light_size": _f(max(diag, 50.0)),
         "fill": _v(fill),
