@@ -23,7 +23,7 @@ from __future__ import annotations
 import itertools
 import os
 import re
-import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -241,13 +241,14 @@ def build_document(design: Design) -> Any:
     return d
 
 
-def write_step(design: Design, path: Path) -> Path:
+def write_step(design: Design, path: Path, stats: dict[str, float] | None = None) -> Path:
     """Write ``design`` as STEP (AP214, mm, sRGB colours, fixed header) to ``path``.
 
     Parameters
     ----------
     design : Design.
     path : Path, the file to write (replaced if present).
+    stats : dict, optional; receives wall seconds ``document_s``, ``transfer_s``, ``write_s``.
 
     Returns
     -------
@@ -265,9 +266,12 @@ def write_step(design: Design, path: Path) -> Path:
 
     if not _NAME_RE.fullmatch(design.name):
         raise ValueError(f"design name {design.name!r} must match [a-z0-9_-]+")
+    stats = {} if stats is None else stats
     saved = _silence()
     try:
+        t0 = time.perf_counter()
         d = build_document(design)
+        t1 = time.perf_counter()
         STEPCAFControl_Controller.Init_s()
         Interface_Static.SetCVal_s("write.step.schema", "AP214IS")
         Interface_Static.SetCVal_s("write.step.unit", "MM")
@@ -279,6 +283,7 @@ def write_step(design: Design, path: Path) -> Path:
         writer.SetLayerMode(False)
         if not writer.Transfer(d.doc, STEPControl_StepModelType.STEPControl_AsIs):
             raise RuntimeError(f"OCCT could not translate design {design.name!r} to STEP")
+        t2 = time.perf_counter()
         header = APIHeaderSection_MakeHeader(writer.Writer().Model())
         header.SetName(TCollection_HAsciiString(design.name))
         header.SetTimeStamp(TCollection_HAsciiString(TIMESTAMP))
@@ -288,15 +293,14 @@ def write_step(design: Design, path: Path) -> Path:
         header.SetOriginatingSystem(TCollection_HAsciiString(f"Parallax {__version__}"))
         header.SetAuthorisation(TCollection_HAsciiString(""))
         # write to a sibling temporary file so a failed write leaves no partial file
-        fd, tmp = tempfile.mkstemp(suffix=".step", dir=str(Path(path).parent))
-        os.close(fd)
+        tmp = Path(path).with_name(f".{Path(path).name}.{os.getpid()}.tmp")
         try:
-            if writer.Write(tmp) != IFSelect_ReturnStatus.IFSelect_RetDone:
+            if writer.Write(str(tmp)) != IFSelect_ReturnStatus.IFSelect_RetDone:
                 raise RuntimeError(f"OCCT failed to write {path}")
             os.replace(tmp, path)
         finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+            tmp.unlink(missing_ok=True)
+        stats.update(document_s=t1 - t0, transfer_s=t2 - t1, write_s=time.perf_counter() - t2)
     finally:
         _restore(saved)
     return Path(path)
