@@ -241,3 +241,13 @@ def test_too_large_is_skipped_with_option_named(tmp_path, fmt):
         EMITTERS[fmt](ctx)
     assert e.value.format == fmt
     assert list(tmp_path.iterdir()) == []
+
+
+def test_stls_written_once_when_stl_is_an_output(tmp_path):
+    from dataclasses import replace
+
+    d = random_design(np.random.default_rng(1), 4, 4, palette=True, name="once")
+    d = replace(d, spec={"outputs": ["3mf", "stl"]})
+    assert [p.name for p in _write(d, tmp_path, "3mf")] == ["once.3mf"]
+    stls = [p.name for p in _write(d, tmp_path, "stl")]
+    assert stls[0] == "once.stl" and len(stls) == 1 + len({*d.palette_index.ravel(), 0})

@@ -203,8 +203,9 @@ def emit(ctx: Any) -> list[Path]:
 
     Parameters
     ----------
-    ctx : EmitContext (design, out_dir, mesh, options).  ``options["3mf_stl"]`` (bool,
-        default True) also writes the STL files of stl.write_stls.
+    ctx : EmitContext (design, out_dir, mesh, options).  ``options["3mf_stl"]`` (bool)
+        also writes the STL files of stl.write_stls; default True unless "stl" is among
+        ``design.spec["outputs"]`` (then the stl emitter writes them).
 
     Returns
     -------
@@ -219,6 +220,8 @@ def emit(ctx: Any) -> list[Path]:
     path = Path(ctx.out_dir) / f"{d.name}.3mf"
     path.write_bytes(threemf_bytes(d, mesh))
     paths = [path]
-    if ctx.options.get("3mf_stl", True):
+    # with "stl" among the spec's outputs, EMITTERS["stl"] writes them (once)
+    listed = "stl" in (d.spec.get("outputs") or ())
+    if ctx.options.get("3mf_stl", not listed):
         paths += write_stls(ctx)
     return paths
