@@ -207,6 +207,12 @@ def test_units_header_and_byte_determinism(tmp_path: Path) -> None:
     assert "'Parallax " in text.split("ENDSEC;")[0]
     assert re.search(r"LENGTH_UNIT\(\)\s+NAMED_UNIT\(\*\)\s+SI_UNIT\(\.MILLI\.,\.METRE\.\)", text)
     assert len(re.findall(r"MANIFOLD_SOLID_BREP\('bar_\d+_\d+'", text)) == 64
+    # colours are written as sRGB numbers (OCCT keeps linear RGB inside: the reader would
+    # convert a linear write back symmetrically, so check the text itself)
+    rgbs = np.array([[float(v) for v in m] for m in re.findall(
+        r"COLOUR_RGB\('',\s*([-\dE.+]+),\s*([-\dE.+]+),\s*([-\dE.+]+)\s*\)", text)])
+    assert np.abs(rgbs - np.array(d.base_color)).max(axis=1).min() < 1e-6
+    assert np.abs(rgbs[:, None, :] - d.colors.reshape(1, -1, 3)).max(axis=2).min(axis=0).max() < 1e-6
 
 
 def test_too_many_solids_is_skipped(tmp_path: Path) -> None:
