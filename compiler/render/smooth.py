@@ -42,8 +42,14 @@ def heaviside(x: np.ndarray, k: float, kind: str) -> tuple[np.ndarray, np.ndarra
     (circle-distance) and tanh (log) here; see :func:`sample_visibility`.
     """
     if kind in ("tanh", "log"):
-        t = np.tanh(x / k)
-        return 0.5 * (1.0 + t), 0.5 * (1.0 - t * t) / k
+        # in place: this runs on every (ray, slot) and temporaries cost more than tanh
+        t = np.tanh(np.multiply(x, 1.0 / k))
+        da = np.multiply(t, t)
+        np.subtract(1.0, da, out=da)
+        da *= 0.5 / k
+        t += 1.0
+        t *= 0.5
+        return t, da
     if kind == "erfc":
         z = x / k
         return 0.5 * erfc(-z / _SQRT2), np.exp(-0.5 * z * z) / (_SQRT_2PI * k)
@@ -75,10 +81,15 @@ def backtrace_vjp(cache: ViewRays, d_y: np.ndarray) -> np.ndarray:
 
 def cummax_fwd(y: np.ndarray) -> tuple[np.ndarray, Any]:
     """M_i = max_{j <= i} y_j along axis 1, and the arg-max of each M_i."""
-    m = np.maximum.accumulate(y, axis=1)
-    k = y.shape[1]
-    at = np.where(y >= m, np.arange(k, dtype=np.int32)[None, :], 0)
-    arg = np.maximum.accumulate(at, axis=1)
+    # one column at a time: ufunc.accumulate along a short axis 1 runs a tiny inner loop
+    # per ray and is several times slower than K whole-column passes
+    n, k = y.shape
+    m = np.empty_like(y)
+    arg = np.zeros((n, k), np.int32)
+    m[:, 0] = y[:, 0]
+    for i in range(1, k):
+        np.maximum(m[:, i - 1], y[:, i], out=m[:, i])
+        arg[:, i] = np.where(y[:, i] >= m[:, i - 1], np.int32(i), arg[:, i - 1])
     return m, arg
 
 
@@ -98,16 +109,20 @@ def weights_fwd(m: np.ndarray, k: float, kind: str) -> tuple[np.ndarray, Any]:
     a, da = heaviside(-m, k, kind)
     a[:, -1] = 0.0
     da[:, -1] = 0.0
-    wgt = -np.diff(a, axis=1, prepend=1.0)
+    wgt = np.empty_like(a)
+    np.subtract(1.0, a[:, 0], out=wgt[:, 0])
+    np.subtract(a[:, :-1], a[:, 1:], out=wgt[:, 1:])
     return wgt, da
 
 
 def weights_vjp(cache: np.ndarray, d_w: np.ndarray) -> np.ndarray:
     """d_M from d_w: a_i enters w_i with -1 and w_{i+1} with +1; da/dM = -A'(-M)."""
     da = cache
-    d_a = np.zeros_like(d_w)
-    d_a[:, :-1] = d_w[:, 1:] - d_w[:, :-1]
-    return -d_a * da
+    d_m = np.empty_like(d_w)
+    np.subtract(d_w[:, :-1], d_w[:, 1:], out=d_m[:, :-1])  # = -d_a
+    d_m[:, -1] = 0.0
+    d_m *= da
+    return d_m
 
 
 # --- primitive 4: blend colours and average rays into pixels ----------------------------------
@@ -115,8 +130,12 @@ def weights_vjp(cache: np.ndarray, d_w: np.ndarray) -> np.ndarray:
 
 def blend_fwd(wgt: np.ndarray, c_flat: np.ndarray, rays: ViewRays) -> tuple[np.ndarray, Any]:
     """Pixel colours (H, W, 3) = mean over each pixel's rays of sum_i w_i c[cell_i]."""
-    c_ext = np.vstack([c_flat, np.zeros((1, 3))])
-    ray_rgb = np.stack([np.einsum("nk,nk->n", wgt, c_ext[rays.cell, ch]) for ch in range(3)], axis=1)
+    # channel-major colours: np.take from a contiguous 1-D table is the fastest gather
+    c_ext = np.zeros((3, c_flat.shape[0] + 1))
+    c_ext[:, :-1] = c_flat.T
+    ray_rgb = np.empty((rays.n_rays, 3))
+    for ch in range(3):
+        ray_rgb[:, ch] = np.einsum("nk,nk->n", wgt, np.take(c_ext[ch], rays.cell))
     img = ray_rgb.reshape(rays.height, rays.width, rays.s * rays.s, 3).mean(axis=2)
     return img, (wgt, c_ext, rays)
 
@@ -129,11 +148,14 @@ def blend_vjp(cache: Any, d_img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     cell = rays.cell.ravel()
     d_w = np.zeros_like(wgt)
     d_c = np.zeros((rays.n_cells, 3))
+    tmp = np.empty_like(wgt)
     for ch in range(3):
-        d_w += c_ext[rays.cell, ch] * d_ray[:, ch : ch + 1]
-        d_c[:, ch] += np.bincount(
-            cell, weights=(wgt * d_ray[:, ch : ch + 1]).ravel(), minlength=rays.n_cells + 1
-        )[: rays.n_cells]
+        np.multiply(np.take(c_ext[ch], rays.cell), d_ray[:, ch : ch + 1], out=tmp)
+        d_w += tmp
+        np.multiply(wgt, d_ray[:, ch : ch + 1], out=tmp)
+        d_c[:, ch] += np.bincount(cell, weights=tmp.ravel(), minlength=rays.n_cells + 1)[
+            : rays.n_cells
+        ]
     return d_w, d_c
 
 
