@@ -522,6 +522,8 @@ def split_by_palette(source: Mesh | Design) -> list[tuple[int, Mesh]]:
                    bottom_key=zero, base_key=0, segs={}, colors=rgb,
                    palette=np.array([k], np.int64))
         verts, faces, key = _build(f)
+        if not len(faces):  # a zero-thickness base's filament with no bars
+            continue
         verts[:, 2] += dz
         out.append((k, Mesh(verts, faces, rgb[key], np.full(len(faces), k, np.int64), design)))
     return out

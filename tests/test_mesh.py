@@ -21,6 +21,8 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from compiler.design import Design, Segment
 from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
@@ -266,3 +268,44 @@ def test_128_speed_budget(tmp_path):
         elapsed = time.perf_counter() - t0
         check_mesh(m, design_volume(d))
         assert elapsed < 60.0, f"128 x 128 mesh + 3MF/STL/OBJ took {elapsed:.1f} s"
+
+
+_H = st.sampled_from([0.3, 0.3 + 1e-7, 0.3 + 1e-5, 1.0, 2.5, 2.5 + 1e-9])
+
+
+@st.composite
+def _designs(draw):
+    ny, nx = draw(st.integers(1, 5)), draw(st.integers(1, 5))
+    h = np.array(draw(st.lists(_H, min_size=nx * ny, max_size=nx * ny))).reshape(ny, nx)
+    h = h + np.array(draw(st.lists(st.sampled_from([0.0, 0.0, 0.137]), min_size=nx * ny,
+                                   max_size=nx * ny))).reshape(ny, nx)
+    pidx = np.array(draw(st.lists(st.integers(0, 2), min_size=nx * ny,
+                                  max_size=nx * ny))).reshape(ny, nx)
+    segs = {}
+    for _ in range(draw(st.integers(0, 8))):
+        r, c = draw(st.integers(0, ny - 1)), draw(st.integers(0, nx - 1))
+        face = draw(st.sampled_from([FACE_PX, FACE_NX, FACE_PY, FACE_NY]))
+        z0 = draw(st.floats(0, 1)) * h[r, c]
+        z1 = min(float(h[r, c]), z0 + draw(st.sampled_from([1e-8, 1e-6, 0.1, 9.0])))
+        if z1 > z0:
+            segs[(r, c, face)] = Segment(r, c, face, z0, z1, (0.0, 0.0, 0.0),
+                                         draw(st.integers(0, 2)))
+    w = draw(st.sampled_from([0.4, 1.0, 2.0]))
+    base = draw(st.sampled_from([0.2, 1.0]))
+    pal = PALETTE[:3]
+    colors = np.array([hex_to_rgb(p) for p in pal])[pidx]
+    return Design("hyp", Grid(nx * w, ny * w, nx, ny, base), h, colors,
+                  segments=tuple(segs.values()), palette=pal, palette_index=pidx)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_designs())
+def test_property_any_small_design_is_closed(d):
+    """Near-equal heights (1e-9 .. 1e-5 mm apart), tiny segments, any bar width."""
+    m = build_mesh(d)
+    independent_edge_check(m.vertices, m.faces)
+    check_mesh(m, design_volume(d))
+    total = 0.0
+    for _, part in split_by_palette(m):
+        total += check_mesh(part, pieces=None)["volume"]
+    assert total == pytest.approx(design_volume(d), rel=1e-9)
