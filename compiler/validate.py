@@ -170,6 +170,16 @@ class PovRunner:
             return np.asarray(im.convert("RGB"), np.float64) / 255.0
 
 
+    def render_temp(self, width: int, height: int, declares: dict[str, float],
+                    aa: bool = False) -> np.ndarray:
+        """Like render, to a hidden file in the scene's folder that is always removed."""
+        rel = f".parallax-render-{os.getpid()}.png"
+        try:
+            return self.render(rel, width, height, declares, aa)
+        finally:
+            (self.cwd / rel).unlink(missing_ok=True)
+
+
 def _num(v: float) -> str:
     s = format(float(v), ".10g")
     assert math.isfinite(float(v)), f"non-finite declare {v}"
@@ -289,11 +299,9 @@ def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None
             k = index[t.name]
             hgt, wid = t.rgb.shape[:2]
             t0 = pov.seconds
-            tmp = f"renders/.{t.name}-x{s}.png"
             dx, dy = sample_shift(design.grid, hgt, wid, s)
-            big = pov.render(tmp, wid * s, hgt * s,
-                             {"VIEW": k, "MODE": 0, "SHIFT_X": dx, "SHIFT_Y": dy})
-            (out_dir / tmp).unlink()
+            big = pov.render_temp(wid * s, hgt * s,
+                                  {"VIEW": k, "MODE": 0, "SHIFT_X": dx, "SHIFT_Y": dy})
             img_pov = box_average(big, s)
             img_exact = exact_image(design, t.azimuth, t.elevation, hgt, wid, s)
             _save_png(renders / f"{t.name}.png", img_pov)
@@ -312,7 +320,9 @@ def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None
             t0 = pov.seconds
             pw, ph = opt["photo_size"]
             for k, v in enumerate(design.views):
-                pov.render(f"renders/{v.name}-photo.png", pw, ph, {"VIEW": k, "MODE": 1}, aa=True)
+                img = pov.render_temp(pw, ph, {"VIEW": k, "MODE": 1}, aa=True)
+                # re-encoded: POV-Ray's PNG carries a render date (tIME, tEXt)
+                _save_png(renders / f"{v.name}-photo.png", img)
             result["povray"]["photo_seconds"] = pov.seconds - t0
         if opt["sweep"]:
             t0 = pov.seconds
@@ -328,10 +338,8 @@ def _sweep(design: Design, pov: PovRunner, renders: Path, opt: dict) -> Path:
     sw, sh = opt["sweep_size"]
     path = sweep_path([(v.azimuth, v.elevation) for v in design.views], int(opt["sweep_frames"]))
     frames = []
-    for f, (az, el) in enumerate(path):
-        rel = f"renders/.sweep-{f:03d}.png"
-        img = pov.render(rel, sw, sh, {"VIEW": 0, "MODE": 1, "PAZ": az, "PEL": el, "LIGHT_N": 3})
-        (pov.cwd / rel).unlink()
+    for az, el in path:
+        img = pov.render_temp(sw, sh, {"VIEW": 0, "MODE": 1, "PAZ": az, "PEL": el, "LIGHT_N": 3})
         frames.append(Image.fromarray(np.rint(img * 255).astype(np.uint8), "RGB"))
     pal = [fr.quantize(colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
            for fr in frames]

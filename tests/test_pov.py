@@ -232,22 +232,26 @@ def test_flat_top_shift_known_answer(tmp_path, az, shift):
 
 @pytest.mark.povray
 @needs_povray
-def test_photo_and_sweep_switch(tmp_path):
+def test_photo_and_sweep_switch_and_determinism(tmp_path):
+    d = random_design(np.random.default_rng(9), nx=4, ny=4, n_seg=2,
+                      views=[(270.0, 45.0), (30.0, 60.0)])
     rng = np.random.default_rng(9)
-    d = random_design(rng, nx=4, ny=4, n_seg=2, views=[(270.0, 45.0), (30.0, 60.0)])
     opts = {"photo": True, "sweep": True, "photo_size": (64, 48), "sweep_size": (48, 36),
             "sweep_frames": 4}
     from PIL import Image
 
     (tmp_path / "a").mkdir()
     validate(d, targets_for(d, rng), tmp_path / "a", opts)
-
     r = tmp_path / "a" / "renders"
     with Image.open(r / "v0-photo.png") as im:
         assert im.size == (64, 48)
     with Image.open(r / "sweep.gif") as gif:
         assert gif.n_frames == 4
-    assert not list(r.glob(".*")), "temporary frames left behind"
+    assert not list((tmp_path / "a").rglob(".*")), "temporary frames left behind"
+    (tmp_path / "a2").mkdir()
+    validate(d, targets_for(d, np.random.default_rng(9)), tmp_path / "a2", opts)
+    for f in sorted(r.iterdir()):  # byte-identical renders, photos and sweep
+        assert f.read_bytes() == (tmp_path / "a2" / "renders" / f.name).read_bytes(), f.name
     (tmp_path / "b").mkdir()
     validate(d, targets_for(d, rng), tmp_path / "b", {"photo": False, "sweep": False})
     assert sorted(p.name for p in (tmp_path / "b" / "renders").iterdir()) == [
