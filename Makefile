@@ -17,8 +17,9 @@ PYTEST_ARGS ?=
 
 all: $(BUILT) ## compile every specs/*.yaml into out/<name>/ (only what changed)
 
+# The compiler writes the depfile (spec, images, templates) and the stamp only after a
+# successful build, creating their folders; bad input leaves out/ untouched.
 out/.stamps/%: specs/%.yaml $(STAMP)
-	@mkdir -p out/.stamps out/.deps
 	$(PY) -m compiler build $< --out out --depfile out/.deps/$*.mk --stamp $@
 
 -include $(wildcard out/.deps/*.mk)

@@ -565,8 +565,7 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 def _inside(root: Path, p: Path) -> str:
-    full = os.path.abspath(p if p.is_absolute() else root / p)
-    rel = os.path.relpath(full, os.path.abspath(root))
+    rel = os.path.relpath(os.path.abspath(p), os.path.abspath(root))
     assert not rel.startswith(".."), f"{p} is outside the build folder"
     return rel
 

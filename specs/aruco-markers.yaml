@@ -1,5 +1,6 @@
 # Two ArUco markers (DICT_4X4_50, ids 7 and 23) that a phone can read from the front and from
-# behind.  8 x 8 marker cells (quiet zone included) of 4 bars each.
+# behind.  8 x 8 marker cells (quiet zone included) of 4 bars each.  The two views face
+# opposite sides of every bar, so coloured side segments let each view see its own faces.
 name: aruco-markers
 surface:
   size_mm: [48, 48]
@@ -9,12 +10,13 @@ surface:
 views:
   - name: id7
     azimuth: 270
-    elevation: 50
+    elevation: 40
     image: images/aruco-7.png
   - name: id23
     azimuth: 90
-    elevation: 50
+    elevation: 40
     image: images/aruco-23.png
 optimize:
   seed: 0
-  effort: draft
+  effort: normal
+  segments: true

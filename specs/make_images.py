@@ -1,6 +1,7 @@
 """Generate every image in specs/images/ deterministically (no downloads).
 
-    .venv/bin/python specs/make_images.py        # rewrites specs/images/*
+    .venv/bin/python specs/make_images.py            # rewrites specs/images/*
+    .venv/bin/python specs/make_images.py --out DIR  # writes them elsewhere (tests)
 
 The "photos" are procedural pictures (gradients, value noise from a seeded generator and
 shapes drawn with Pillow), not photographs: Parallax bundles no photo data set and
@@ -19,13 +20,13 @@ OUT = Path(__file__).resolve().parent / "images"
 BLACK, WHITE = (0, 0, 0), (255, 255, 255)
 
 
-def _save(img: Image.Image, name: str) -> None:
-    path = OUT / name
+def _save(img: Image.Image, name: str, out: Path) -> None:
+    path = out / name
     if name.endswith(".jpg"):
         img.convert("RGB").save(path, "JPEG", quality=92, optimize=False, progressive=False)
     else:
         img.save(path, "PNG", optimize=False)
-    print(f"wrote {path.relative_to(OUT.parent.parent)} {img.size[0]}x{img.size[1]}")
+    print(f"wrote {path} {img.size[0]}x{img.size[1]}")
 
 
 def sun() -> Image.Image:
@@ -165,18 +166,28 @@ def aruco(marker_id: int) -> Image.Image:
     return Image.fromarray(img, "L").convert("RGB")
 
 
-def main() -> int:
-    OUT.mkdir(parents=True, exist_ok=True)
-    _save(sun(), "sun.png")
-    _save(moon(), "moon.png")
-    _save(landscape(), "landscape.jpg")
-    _save(fruit(), "fruit.jpg")
+def images() -> dict[str, Image.Image]:
+    """Every image of specs/images/ by file name."""
+    out = {"sun.png": sun(), "moon.png": moon(), "landscape.jpg": landscape(),
+           "fruit.jpg": fruit()}
     for k in range(1, 6):
-        _save(digit(k), f"digit-{k}.png")
-    _save(heart((224, 32, 32)), "heart-red.png")
-    _save(star((32, 96, 224)), "star-blue.png")
-    _save(aruco(7), "aruco-7.png")
-    _save(aruco(23), "aruco-23.png")
+        out[f"digit-{k}.png"] = digit(k)
+    out["heart-red.png"] = heart((224, 32, 32))
+    out["star-blue.png"] = star((32, 96, 224))
+    out["aruco-7.png"] = aruco(7)
+    out["aruco-23.png"] = aruco(23)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=OUT, help="folder to write (default specs/images)")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name, img in images().items():
+        _save(img, name, args.out)
     return 0
 
 

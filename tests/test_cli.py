@@ -121,13 +121,14 @@ def test_quality_gate(spec_dir: Path, tmp_path: Path, fake_backends, capsys) -> 
     assert not (out / "tiny").exists()
 
 
-def test_stage_wiring_with_test_doubles(spec_dir: Path, tmp_path: Path, fake_backends) -> None:
+def test_stage_wiring_with_test_doubles(spec_dir: Path, tmp_path: Path, fake_backends,
+                                        monkeypatch) -> None:
     # TEST DOUBLES for optimiser, mesh, emitters (step raises Skipped) and validate
     text = TINY.replace("outputs: []", "outputs: [scad, step, 3mf, pov]")
     (spec_dir / "w.yaml").write_text(text)
-    out = tmp_path / "out"
-    assert _build(spec_dir / "w.yaml", out) == 0
-    d = out / "tiny"
+    monkeypatch.chdir(tmp_path)  # a relative --out, as make uses it
+    assert _build(spec_dir / "w.yaml", Path("out")) == 0
+    d = tmp_path / "out" / "tiny"
     assert (d / "tiny.scad").is_file() and (d / "tiny.3mf").is_file() and (d / "tiny.pov").is_file()
     assert not (d / "tiny.step").exists()
     assert fake_backends.calls["emit"] == ["scad", "step", "3mf", "pov"]
