@@ -71,13 +71,14 @@ def _peak_rss_kb(fn) -> tuple[int, bool]:
     return _status_kb("VmHWM") - baseline, exact
 
 
-def _median_time(fn, repeats: int) -> float:
+def _times(fn, repeats: int) -> tuple[float, float]:
+    """(median, min) wall time of fn over repeats runs, s."""
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return statistics.median(times), min(times)
 
 
 def worker(cfg: dict) -> dict:
@@ -107,24 +108,14 @@ def worker(cfg: dict) -> dict:
         return img, render_smooth_vjp(cache, adjoint[v])
 
     if cfg["impl"] == "parallax":
-        if threads > 1:
-            from concurrent.futures import ThreadPoolExecutor
+        # NumPy runs on one core whatever the thread count; a thread pool over views was
+        # measured slower (the GIL is held in bincount and between ufunc calls), so with two
+        # cores parallax simply has the second one free
+        forward = px_forward
 
-            pool = ThreadPoolExecutor(threads)
-
-            def forward():
-                return list(pool.map(
-                    lambda r: render_smooth(heights, colors, r, K_MM, "tanh")[0], rays))
-
-            def forward_adjoint():
-                out = list(pool.map(px_one, range(n_views)))
-                return sum(o[1][0] for o in out), sum(o[1][1] for o in out)
-        else:
-            forward = px_forward
-
-            def forward_adjoint():
-                out = [px_one(v) for v in range(n_views)]
-                return sum(o[1][0] for o in out), sum(o[1][1] for o in out)
+        def forward_adjoint():
+            out = [px_one(v) for v in range(n_views)]
+            return sum(o[1][0] for o in out), sum(o[1][1] for o in out)
     else:
         import jax
 
@@ -154,8 +145,8 @@ def worker(cfg: dict) -> dict:
 
     forward()  # warm-up (caches, page faults); JAX is already compiled
     forward_adjoint()
-    t_fwd = _median_time(forward, repeats)
-    t_fa = _median_time(forward_adjoint, repeats)
+    t_fwd, t_fwd_min = _times(forward, repeats)
+    t_fa, t_fa_min = _times(forward_adjoint, repeats)
     peak_kb, exact_peak = _peak_rss_kb(forward_adjoint)
     traced_mb = None
     if cfg["impl"] == "parallax":
@@ -174,6 +165,8 @@ def worker(cfg: dict) -> dict:
         "threads": threads,
         "forward_s": t_fwd,
         "forward_adjoint_s": t_fa,
+        "forward_min_s": t_fwd_min,
+        "forward_adjoint_min_s": t_fa_min,
         "peak_mb": peak_kb / 1024.0,
         "peak_tracemalloc_mb": traced_mb,
         "ns_per_crossing": t_fa / crossings * 1e9,
@@ -225,11 +218,12 @@ def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
         "",
         "fwd / f+a: forward, forward + adjoint for all views (ms). peak: MB above the resident "
         "set after inputs were built. ns/x: forward+adjoint ns per ray-cell crossing. "
-        "ratio: jax / parallax (> 1 means parallax is faster or smaller).",
+        "ratio: jax / parallax of the medians (> 1 means parallax is faster or smaller); "
+        "(of mins): the same ratio of the fastest runs, less sensitive to other load.",
         "",
         "| grid | views | el | thr | px fwd | jax fwd | px f+a | jax f+a | f+a ratio "
-        "| px peak | jax peak | mem ratio | px ns/x | jax ns/x |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| (of mins) | px peak | jax peak | mem ratio | px ns/x | jax ns/x |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for thr in THREADS:
         for views in VIEWS:
@@ -243,6 +237,7 @@ def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
                         f"{_fmt_ms(j['forward_s'])} | {_fmt_ms(p['forward_adjoint_s'])} | "
                         f"{_fmt_ms(j['forward_adjoint_s'])} | "
                         f"{j['forward_adjoint_s'] / p['forward_adjoint_s']:.2f} | "
+                        f"{j['forward_adjoint_min_s'] / p['forward_adjoint_min_s']:.2f} | "
                         f"{p['peak_mb']:.0f} | {j['peak_mb']:.0f} | "
                         f"{j['peak_mb'] / max(p['peak_mb'], 1e-9):.2f} | "
                         f"{p['ns_per_crossing']:.0f} | {j['ns_per_crossing']:.0f} |")
@@ -252,9 +247,11 @@ def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
             p, j = by.get(("parallax", 128, 4, el, thr)), by.get(("jax", 128, 4, el, thr))
             if p and j:
                 ratio = j["forward_adjoint_s"] / p["forward_adjoint_s"]
+                ratio_min = j["forward_adjoint_min_s"] / p["forward_adjoint_min_s"]
                 lines.append(
                     f"- 128x128 x 4 views, el {el:g}, {thr} thread(s): f+a jax/parallax = "
-                    f"{ratio:.2f} (target >= 2: {'met' if ratio >= 2 else 'MISSED'}); peak "
+                    f"{ratio:.2f} (of minima {ratio_min:.2f}; target >= 2: "
+                    f"{'met' if ratio >= 2 else 'MISSED'}); peak "
                     f"{p['peak_mb']:.0f} MB vs jax {j['peak_mb']:.0f} MB "
                     f"({'met' if p['peak_mb'] <= j['peak_mb'] else 'MISSED'})")
     for thr in THREADS:
