@@ -7,8 +7,9 @@ folder (nothing written to the real home):
   and volume, and ``--export-gcode`` at 0.1 mm layers (bar heights are multiples of 0.1 mm)
   slices it without errors, with a layer at every bar-top height;
 * a 16 x 16 four-colour palette design as one multi-part object (one part per filament,
-  extruder k + 1 from ``Metadata/Slic3r_PE_model.config``), sliced with a wipe tower and
-  ``--use-relative-e-distances``: the G-code selects every extruder T0..T3.
+  extruder k + 1 from ``Metadata/Slic3r_PE_model.config``, as PrusaSlicer's own
+  ``--export-3mf`` of it shows), sliced with a wipe tower and ``--use-relative-e-distances``:
+  the G-code selects every extruder T0..T3.
 
 Designs are small so CI stays fast (each slice takes a few seconds).
 """
@@ -19,6 +20,7 @@ import os
 import re
 import shutil
 import subprocess
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -99,6 +101,19 @@ def test_palette_3mf_uses_every_extruder(tmp_path):
     assert info["manifold"] == "yes"
     assert float(info["volume"]) == pytest.approx(design_volume(d), rel=1e-4)
     k = len(PALETTE)
+    # PrusaSlicer's own re-export shows how it understood the file: one object, one volume
+    # (part) per filament, on extruder k + 1
+    again = tmp_path / "again.3mf"
+    res = _run(["--export-3mf", "-o", str(again), str(path)], tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    with zipfile.ZipFile(again) as z:
+        config = z.read("Metadata/Slic3r_PE_model.config").decode()
+    assert config.count("<object ") == 1
+    volumes = [(re.search(r'key="name" value="([^"]+)"', block).group(1),
+                re.search(r'key="extruder" value="(\d+)"', block).group(1))
+               for block in re.findall(r"<volume .*?</volume>", config, re.S)]
+    assert volumes == [(f"{d.name}-{i}-{PALETTE[i].lstrip('#')}", str(i + 1))
+                       for i in range(k)], config
     out = tmp_path / "pal.gcode"
     res = _run(["--export-gcode", "--layer-height", str(LAYER), "--first-layer-height", "0.2",
                 "--nozzle-diameter", ",".join(["0.4"] * k),
