@@ -49,6 +49,12 @@ def make_design(n: int = 6, seed: int = 0, palette: bool = False, segments: bool
                   palette_index=pidx, base_color=(0.9, 0.9, 0.8))
 
 
+@pytest.fixture(params=["xcaf", "text"])
+def writer(request: pytest.FixtureRequest) -> str:
+    """Both STEP writers must pass every read-back test."""
+    return request.param
+
+
 def write(design: Design, out: Path, **options) -> Path:
     from compiler.emit.step import emit
 
@@ -61,7 +67,10 @@ def read_step(path: Path) -> dict:
     """Parts -> solids with name, sRGB colour, bbox and coloured faces, read with XCAF."""
     from OCP.Bnd import Bnd_Box
     from OCP.BRepBndLib import BRepBndLib
+    from OCP.BRepCheck import BRepCheck_Analyzer
+    from OCP.BRepGProp import BRepGProp
     from OCP.collections import Sequence_TDF_Label
+    from OCP.GProp import GProp_GProps
     from OCP.IFSelect import IFSelect_ReturnStatus
     from OCP.Interface import Interface_Static
     from OCP.Quantity import Quantity_Color, Quantity_TypeOfColor
@@ -129,14 +138,17 @@ def read_step(path: Path) -> dict:
             fx.Next()
         key = name(sub)
         assert key not in solids, f"two solids named {key}"
-        solids[key] = {"color": color_of(solid), "bbox": bbox(solid), "faces": faces}
+        props = GProp_GProps()
+        BRepGProp.VolumeProperties_s(solid, props)
+        solids[key] = {"color": color_of(solid), "bbox": bbox(solid), "faces": faces,
+                       "volume": props.Mass(), "valid": BRepCheck_Analyzer(solid).IsValid()}
         ex.Next()
     return {"name": name(part), "solids": solids, "bbox": bbox(part_shape)}
 
 
-def test_read_back_solids_names_colours_bbox(tmp_path: Path) -> None:
+def test_read_back_solids_names_colours_bbox(tmp_path: Path, writer: str) -> None:
     d = make_design(6)
-    path = write(d, tmp_path)
+    path = write(d, tmp_path, step_writer=writer)
     assert path.name == "steptest.step"
     got = read_step(path)
     assert got["name"] == "steptest"
@@ -144,6 +156,10 @@ def test_read_back_solids_names_colours_bbox(tmp_path: Path) -> None:
     g = d.grid
     np.testing.assert_allclose(got["bbox"], [[0, 0, 0], [g.size_x, g.size_y,
                                                          g.base + d.heights.max()]], atol=1e-6)
+    assert all(s["valid"] for s in got["solids"].values()), "invalid B-rep solid"
+    volume = sum(s["volume"] for s in got["solids"].values())
+    assert volume == pytest.approx(g.size_x * g.size_y * g.base + g.w**2 * d.heights.sum(),
+                                   rel=1e-9)
     base = got["solids"]["base"]
     np.testing.assert_allclose(base["color"], d.base_color, atol=1 / 255)
     np.testing.assert_allclose(base["bbox"], [[0, 0, 0], [g.size_x, g.size_y, g.base]], atol=1e-6)
@@ -158,9 +174,9 @@ def test_read_back_solids_names_colours_bbox(tmp_path: Path) -> None:
             np.testing.assert_allclose(s["bbox"], expected, atol=1e-6)
 
 
-def test_segments_colour_split_side_faces(tmp_path: Path) -> None:
+def test_segments_colour_split_side_faces(tmp_path: Path, writer: str) -> None:
     d = make_design(4)
-    bar = read_step(write(d, tmp_path))["solids"]["bar_1_2"]
+    bar = read_step(write(d, tmp_path, step_writer=writer))["solids"]["bar_1_2"]
     g, w = d.grid, d.grid.w
     x1, y0 = 3 * w, g.size_y - 2 * w
     coloured = bar["faces"]
@@ -176,13 +192,15 @@ def test_segments_colour_split_side_faces(tmp_path: Path) -> None:
     for b in blue:
         assert np.allclose(b[:, 1], y0, atol=1e-6)
     assert max(b[1, 2] for b in blue) == pytest.approx(g.base + 0.35, abs=1e-6)
-    # the split bar is still one closed solid with the bar's full outline
+    # the split bar is still one valid closed solid with the bar's full outline and volume
+    assert bar["valid"]
+    assert bar["volume"] == pytest.approx(w * w * d.heights[1, 2], rel=1e-9)
     np.testing.assert_allclose(bar["bbox"][1, 2], g.base + d.heights[1, 2], atol=1e-6)
 
 
-def test_palette_bars_have_their_filament_colour(tmp_path: Path) -> None:
+def test_palette_bars_have_their_filament_colour(tmp_path: Path, writer: str) -> None:
     d = make_design(5, palette=True, segments=False)
-    solids = read_step(write(d, tmp_path))["solids"]
+    solids = read_step(write(d, tmp_path, step_writer=writer))["solids"]
     for r in range(5):
         for c in range(5):
             k = d.palette_index[r, c]
@@ -190,20 +208,21 @@ def test_palette_bars_have_their_filament_colour(tmp_path: Path) -> None:
                                        atol=1 / 255)
 
 
-def test_units_header_and_byte_determinism(tmp_path: Path) -> None:
+def test_units_header_and_byte_determinism(tmp_path: Path, writer: str) -> None:
     d = make_design(8)
-    a = write(d, tmp_path / "a").read_bytes()
-    b = write(d, tmp_path / "b").read_bytes()
+    a = write(d, tmp_path / "a", step_writer=writer).read_bytes()
+    b = write(d, tmp_path / "b", step_writer=writer).read_bytes()
     assert a == b, "two writes of one design differ"
     # and in a fresh process (OCCT hash maps keyed by address differ between processes)
     code = ("import sys; sys.path.insert(0, sys.argv[2]); from pathlib import Path; "
             "from test_emit_step import make_design, write; "
-            "write(make_design(8), Path(sys.argv[1]))")
-    subprocess.run([sys.executable, "-c", code, str(tmp_path / "c"), str(Path(__file__).parent)],
+            "write(make_design(8), Path(sys.argv[1]), step_writer=sys.argv[3])")
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "c"), str(Path(__file__).parent),
+                    writer],
                    check=True, cwd=Path(__file__).parent.parent)
     assert (tmp_path / "c" / "steptest.step").read_bytes() == a, "bytes differ between processes"
     text = a.decode("ascii")
-    assert "FILE_NAME('steptest','1970-01-01T00:00:00',(''),(''),'Open CASCADE'," in text
+    assert "FILE_NAME('steptest','1970-01-01T00:00:00',(''),(''),'" in text
     assert "'Parallax " in text.split("ENDSEC;")[0]
     assert re.search(r"LENGTH_UNIT\(\)\s+NAMED_UNIT\(\*\)\s+SI_UNIT\(\.MILLI\.,\.METRE\.\)", text)
     assert len(re.findall(r"MANIFOLD_SOLID_BREP\('bar_\d+_\d+'", text)) == 64
