@@ -140,7 +140,7 @@ class PovRunner:
 
         args = [
             self.exe, "-D", "-V", "-GA", "+FN8", f"+W{int(width)}", f"+H{int(height)}",
-            f"+I{self.scene.name}", f"+O{out_rel}", "+A0.05 +R3" if aa else "-A",
+            f"+I{self.scene.name}", f"+O{out_rel}", "+A0.3 +R2" if aa else "-A",
         ]
         args = [a for part in args for a in part.split(" ")]
         if self.threads > 0:
