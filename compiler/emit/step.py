@@ -14,12 +14,18 @@ It is one product on purpose: OCCT writes one colour presentation per top-level 
 the order of a hash map keyed by memory address, so several parts would give unstable
 bytes.
 
+Two writers produce this content: `write_step` (default, ``step_writer="xcaf"``) through
+OCCT's STEPCAFControl_Writer, and `write_step_text` (``step_writer="text"``), which writes
+the same entities as text from a per-box template without OCCT, about 10 times faster at
+128 x 128; the tests read both back with OCCT.
+
 The header's FILE_NAME is fixed (name, ``1970-01-01T00:00:00``, empty author and
 organisation, ``Parallax <version>``), so the same design gives the same bytes.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import re
@@ -344,50 +350,52 @@ class _Text:
         self.lines.append(f"#{i} = {body};")
         return i
 
-    def point(self, p: tuple[float, float, float]) -> int:
+    def point(self, p: tuple[float, ...]) -> int:
         return self.add(f"CARTESIAN_POINT('',({_real(p[0])},{_real(p[1])},{_real(p[2])}))")
 
-    def direction(self, d: tuple[float, float, float]) -> int:
+    def direction(self, d: tuple[float, ...]) -> int:
         return self.add(f"DIRECTION('',({_real(d[0])},{_real(d[1])},{_real(d[2])}))")
 
     def split_box(self, name: str, x0: float, y0: float, x1: float, y1: float,
                   zs: list[float]) -> tuple[int, dict[tuple[int, int], int]]:
         """MANIFOLD_SOLID_BREP of a box with side faces split at zs; (solid id, side faces).
 
-        The side-face map is keyed by (side j, slab i) -> ADVANCED_FACE id.
+        The side-face map is keyed by (side j, slab i) -> ADVANCED_FACE id.  Loops run
+        counter-clockwise seen from outside, so every face has the sense of its plane.
         """
         corners = ((x0, y0), (x1, y0), (x1, y1), (x0, y1))
         verts = [(cx, cy, z) for z in zs for cx, cy in corners]
         vid = [self.add(f"VERTEX_POINT('',#{self.point(v)})") for v in verts]
         edges: dict[tuple[int, int], int] = {}
 
-        def edge(a: int, b: int) -> str:
+        def unit(a: int, b: int) -> tuple[tuple[float, ...], float]:
+            vec = tuple(verts[b][k] - verts[a][k] for k in range(3))
+            length = max(abs(v) for v in vec)
+            return tuple(v / length for v in vec), length
+
+        def oriented_edge(a: int, b: int) -> int:
             key = (min(a, b), max(a, b))
             e = edges.get(key)
             if e is None:
-                pa, pb = verts[key[0]], verts[key[1]]
-                vec = tuple(pb[k] - pa[k] for k in range(3))
-                length = max(abs(v) for v in vec)
-                unit = tuple(v / length for v in vec)
-                line = self.add(f"LINE('',#{self.point(pa)},"
-                                f"#{self.add(f'VECTOR({chr(39)}{chr(39)},#{self.direction(unit)},{_real(length)})')})")
-                e = edges[key] = self.add(f"EDGE_CURVE('',#{vid[key[0]]},#{vid[key[1]]},#{line},.T.)")
-            return f"ORIENTED_EDGE('',*,*,#{e},{'.T.' if a < b else '.F.'})"
+                direction, length = unit(*key)
+                vec = self.add(f"VECTOR('',#{self.direction(direction)},{_real(length)})")
+                line = self.add(f"LINE('',#{self.point(verts[key[0]])},#{vec})")
+                e = self.add(f"EDGE_CURVE('',#{vid[key[0]]},#{vid[key[1]]},#{line},.T.)")
+                edges[key] = e
+            return self.add(f"ORIENTED_EDGE('',*,*,#{e},{'.T.' if a < b else '.F.'})")
 
-        def face(loop: list[int], normal: tuple[float, float, float]) -> int:
-            oes = [self.add(edge(a, b)) for a, b in zip(loop, loop[1:] + loop[:1], strict=True)]
-            bound = self.add(f"FACE_BOUND('',#{self.add(f'EDGE_LOOP({chr(39)}{chr(39)},({_wrap(oes)}))')},.T.)")
-            p0, p1 = verts[loop[0]], verts[loop[1]]
-            vec = tuple(p1[k] - p0[k] for k in range(3))
-            length = max(abs(v) for v in vec)
-            ref = tuple(v / length for v in vec)
-            axis = self.add(f"AXIS2_PLACEMENT_3D('',#{self.point(p0)},#{self.direction(normal)},"
-                            f"#{self.direction(ref)})")
-            return self.add(f"ADVANCED_FACE('',(#{bound}),#{self.add(f'PLANE({chr(39)}{chr(39)},#{axis})')},.T.)")
+        def face(loop: list[int], normal: tuple[float, ...]) -> int:
+            oes = [oriented_edge(a, b) for a, b in zip(loop, loop[1:] + loop[:1], strict=True)]
+            edge_loop = self.add(f"EDGE_LOOP('',({_wrap(oes)}))")
+            bound = self.add(f"FACE_BOUND('',#{edge_loop},.T.)")
+            axis = self.add(f"AXIS2_PLACEMENT_3D('',#{self.point(verts[loop[0]])},"
+                            f"#{self.direction(normal)},#{self.direction(unit(*loop[:2])[0])})")
+            plane = self.add(f"PLANE('',#{axis})")
+            return self.add(f"ADVANCED_FACE('',(#{bound}),#{plane},.T.)")
 
         top = 4 * (len(zs) - 1)
-        faces = [face([0, 3, 2, 1], (0.0, 0.0, -1.0)), face([top, top + 1, top + 2, top + 3],
-                                                             (0.0, 0.0, 1.0))]
+        faces = [face([0, 3, 2, 1], (0.0, 0.0, -1.0)),
+                 face([top, top + 1, top + 2, top + 3], (0.0, 0.0, 1.0))]
         sides: dict[tuple[int, int], int] = {}
         for i in range(len(zs) - 1):
             for j in range(4):
@@ -396,6 +404,50 @@ class _Text:
                 faces.append(sides[(j, i)])
         shell = self.add(f"CLOSED_SHELL('',({_wrap(faces)}))")
         return self.add(f"MANIFOLD_SOLID_BREP('{name}',#{shell})"), sides
+
+    def box(self, name: str, x0: float, y0: float, x1: float, y1: float, z0: float,
+            z1: float) -> int:
+        """Same entities as ``split_box(name, x0, y0, x1, y1, [z0, z1])``, from a template."""
+        template, slots, count = _box_template()
+        values = (x0, y0, x1, y1, z0, z1, x1 - x0, y1 - y0, z1 - z0)
+        texts = [_real(v) for v in values]
+        base = self.next
+        args = tuple(base + v if kind == 0 else (texts[v] if kind == 1 else name)
+                     for kind, v in slots)
+        self.lines.append(template % args)
+        self.next += count
+        return base + count - 1
+
+
+@functools.lru_cache(maxsize=1)
+def _box_template() -> tuple[str, tuple[tuple[int, int], ...], int]:
+    """``%``-template of one box's entities: (text, slots, entity count).
+
+    Made by writing a box with sentinel numbers and turning each entity reference into a
+    ``%d`` slot (kind 0, relative id), each sentinel into ``%s`` (kind 1: x0, y0, x1, y1,
+    z0, z1, then the three edge lengths) and the name into ``%s`` (kind 2).
+    """
+    sentinels = (1001.5, 1002.5, 8002.75, 8004.75, 1005.5, 8008.75, 7001.25, 7002.25, 7003.25)
+    probe = _Text(0)
+    probe.split_box("NAME", *sentinels[:4], [sentinels[4], sentinels[5]])
+    text = "\n".join(probe.lines).replace("%", "%%")
+    lookup = {_real(v): i for i, v in enumerate(sentinels)}
+    token = re.compile(r"#(\d+)|(?<=[(,])(" + "|".join(re.escape(k) for k in lookup)
+                       + r")(?=[,)])|'NAME'")
+    slots: list[tuple[int, int]] = []
+
+    def repl(m: re.Match[str]) -> str:
+        if m.group(1) is not None:
+            slots.append((0, int(m.group(1))))
+            return "#%d"
+        if m.group(2) is not None:
+            slots.append((1, lookup[m.group(2)]))
+            return "%s"
+        slots.append((2, 0))
+        return "'%s'"
+
+    template = token.sub(repl, text)
+    return template, tuple(slots), probe.next
 
 
 def write_step_text(design: Design, path: Path, stats: dict[str, float] | None = None) -> Path:
@@ -437,6 +489,10 @@ def write_step_text(design: Design, path: Path, stats: dict[str, float] | None =
             y0, y1 = g.size_y - (r + 1) * w, g.size_y - r * w
             h = float(heights[r, c])
             segs = segs_of.get((r, c), [])
+            if not segs:
+                solids.append((t.box(f"bar_{r}_{c}", x0, y0, x1, y1, base, base + h),
+                               colors[r, c]))
+                continue
             cuts = {0.0, h} | {min(max(float(z), 0.0), h) for s in segs for z in (s.z0, s.z1)}
             zs = sorted(cuts)
             zs = [base + z for i, z in enumerate(zs) if i == 0 or z - zs[i - 1] > 1e-9]
@@ -457,6 +513,7 @@ def write_step_text(design: Design, path: Path, stats: dict[str, float] | None =
     t.add(f"UNCERTAINTY_MEASURE_WITH_UNIT(LENGTH_MEASURE(1.E-07),#{ctx + 1},\n"
           "  'distance_accuracy_value','confusion accuracy')")
     t.add("PRODUCT_RELATED_PRODUCT_CATEGORY('part',$,(#7))")
+    mdgpr_line = len(t.lines)
     mdgpr = t.add("MDGPR_PLACEHOLDER")
     styles: dict[tuple[int, int, int], int] = {}
 
@@ -464,15 +521,17 @@ def write_step_text(design: Design, path: Path, stats: dict[str, float] | None =
         key = tuple(round(float(v) * 1e6) for v in np.clip(rgb, 0.0, 1.0))
         if key not in styles:
             col = t.add("COLOUR_RGB('',{},{},{})".format(*(_real(k * 1e-6) for k in key)))
-            fill = t.add(f"FILL_AREA_STYLE('',(#{t.add(f'FILL_AREA_STYLE_COLOUR({chr(39)}{chr(39)},#{col})')}))")
+            fill_colour = t.add(f"FILL_AREA_STYLE_COLOUR('',#{col})")
+            fill = t.add(f"FILL_AREA_STYLE('',(#{fill_colour}))")
             side = t.add(f"SURFACE_SIDE_STYLE('',(#{t.add(f'SURFACE_STYLE_FILL_AREA(#{fill})')}))")
-            styles[key] = t.add(f"PRESENTATION_STYLE_ASSIGNMENT((#{t.add(f'SURFACE_STYLE_USAGE(.BOTH.,#{side})')}))")
+            usage = t.add(f"SURFACE_STYLE_USAGE(.BOTH.,#{side})")
+            styles[key] = t.add(f"PRESENTATION_STYLE_ASSIGNMENT((#{usage}))")
         return styles[key]
 
     items = [t.add(f"STYLED_ITEM('color',(#{psa(rgb)}),#{sid})") for sid, rgb in solids]
     items += [t.add(f"OVER_RIDING_STYLED_ITEM('overriding color',(#{psa(rgb)}),#{fid},"
                     f"#{items[k]})") for fid, k, rgb in face_colors]
-    t.lines[mdgpr - 15] = (f"#{mdgpr} = MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION("
+    t.lines[mdgpr_line] = (f"#{mdgpr} = MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION("
                            f"'',(\n    {_wrap(items)}),#{ctx});")
     head = [
         "ISO-10303-21;", "HEADER;", "FILE_DESCRIPTION(('Parallax heightfield'),'2;1');",
@@ -515,7 +574,7 @@ def emit(ctx: Any) -> list[Path]:
     ctx : EmitContext, uses ``design``, ``out_dir``, ``options["step_max_solids"]``
         (int, default `DEFAULT_MAX_SOLIDS`) and ``options["step_writer"]`` (``"xcaf"``,
         the default: OCCT's STEPCAFControl_Writer; ``"text"``: `write_step_text`, the same
-        entities written by this module, about 4 times faster).
+        entities written by this module, about 10 times faster at 128 x 128).
 
     Returns
     -------
