@@ -95,13 +95,14 @@ def base_palette_index(design: Design) -> int:
 
 @dataclass(frozen=True)
 class _Field:
-    """What the mesher needs: a heightfield of columns standing on z = 0.
+    """What the mesher needs: a heightfield of columns standing on z = 0 (mm).
 
     tops : (ny, nx) absolute z of each column's top (0 = empty cell, only when base == 0).
-    top_key : (ny, nx) int, colour id of each top (index into colors).
-    side_pieces : (r, c, face, lo, hi) -> list of (z0, z1, colour id), covering [lo, hi].
+    top_key : (ny, nx) int, colour id of each top and of its uncovered sides.
     bottom_key : (ny, nx) int, colour id of each column's bottom.
-    base : slab thickness; walls below it take base_key.
+    base : slab thickness; side walls below it take base_key.
+    segs : (r, c, face) -> list of (z0, z1 absolute, colour id) side segments.
+    colors, palette : (K, 3) sRGB and (K,) palette index of each colour id.
     """
 
     w: float
@@ -192,8 +193,6 @@ class _Builder:
         self.zsorted: dict[tuple[int, int], list[float]] = {}
         self.vid: dict[tuple[int, int, float, int], int] = {}
         self.pos: list[tuple[float, float, float]] = []
-        # rectangles: (corner keys per side ..., normal axis, sign, colour id)
-        self.rects: list[tuple] = []
 
     # -- vertices ------------------------------------------------------------------------
     def add_z(self, i: int, j: int, z: float) -> None:
