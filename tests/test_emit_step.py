@@ -243,7 +243,16 @@ def test_too_many_solids_is_skipped(tmp_path: Path) -> None:
     assert write(d, tmp_path, step_max_solids=37).exists()
 
 
+def test_text_writer_template_equals_generic_path() -> None:
+    from compiler.emit.step_text import _Text
+
+    generic, templated = _Text(100), _Text(100)
+    generic.split_box("bar_1_2", 0.5, 1.0, 1.0, 1.5, [1.0, 2.25])
+    templated.box("bar_1_2", 0.5, 1.0, 1.0, 1.5, 1.0, 2.25)
+    assert templated.lines == ["\n".join(generic.lines)] and templated.next == generic.next
+
+
 def test_no_ocp_import_at_module_level() -> None:
-    code = ("import sys, compiler.emit.step; "
+    code = ("import sys, compiler.emit.step, compiler.emit.step_text; "
             "sys.exit(any(m.startswith('OCP') for m in sys.modules))")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
