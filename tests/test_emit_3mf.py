@@ -39,6 +39,7 @@ def read_3mf(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     assert objs.MoveNext()
     obj = objs.GetCurrentMeshObject()
     assert not objs.MoveNext(), "expected exactly one mesh object"
+    assert obj.IsManifoldAndOriented(), "lib3mf: not manifold and oriented"
     verts = np.array([list(p.Coordinates) for p in obj.GetVertices()], dtype=np.float64)
     tris = np.array([list(t.Indices) for t in obj.GetTriangleIndices()], dtype=np.int64)
     props = obj.GetAllTriangleProperties()
