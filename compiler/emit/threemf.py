@@ -142,7 +142,9 @@ def _prusa_config(object_id: int, name: str, volumes: list[tuple[int, int, str, 
 def _bambu_config(object_id: int, name: str, volumes: list[tuple[int, int, str, int]]) -> bytes:
     """Bambu Studio / OrcaSlicer per-part metadata, same volumes as _prusa_config.
 
-    Not verified against those programs (none is installed here); PrusaSlicer's file is.
+    Their importer (bbs_3mf.cpp) reads a ``<part>`` with ``lastid > 0`` as a triangle range
+    of the object's one mesh, with its ``extruder`` metadata; neither program is installed
+    here, so this file is checked by its layout only (PrusaSlicer's is sliced in CI).
     """
     lines = ['<?xml version="1.0" encoding="UTF-8"?>', "<config>",
              f'  <object id="{object_id}">',
@@ -150,7 +152,7 @@ def _bambu_config(object_id: int, name: str, volumes: list[tuple[int, int, str, 
              f'    <metadata key="extruder" value="{volumes[0][3] if volumes else 1}"/>']
     for k, (first, last, vname, extruder) in enumerate(volumes):
         lines += [
-            # firstid/lastid: the triangle range, as in the legacy (single-mesh) layout
+            # firstid/lastid: a triangle range of the one mesh (their importer's legacy path)
             f'    <part id="{k + 1}" subtype="normal_part" firstid="{first}" lastid="{last}">',
             f'      <metadata key="name" value={quoteattr(vname)}/>',
             f'      <metadata key="extruder" value="{extruder}"/>',
