@@ -37,8 +37,8 @@ import numpy as np
 from ..design import Design, Segment
 from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
 
-#: default for ``options["step_max_solids"]``: about 120 KB of memory and 9 KB of file per
-#: solid were measured, so 20000 solids is about 2.5 GB and 180 MB (128 x 128 fits).
+#: default for ``options["step_max_solids"]``: about 110 KB of memory and 7 KB of file per
+#: solid were measured (OCCT writer), so 20000 solids is 2.2 GB and 140 MB; 128 x 128 fits.
 DEFAULT_MAX_SOLIDS = 20000
 TIMESTAMP = "1970-01-01T00:00:00"
 _NAME_RE = re.compile(r"[a-z0-9_-]+")
@@ -344,7 +344,7 @@ def emit(ctx: Any) -> list[Path]:
         raise Skipped(
             "step",
             f"{nx} x {ny} bars need {n} solids, more than step_max_solids = {limit} "
-            f"(about 120 KB of memory and 9 KB of file per solid); raise the option "
+            f"(about 110 KB of memory and 7 KB of file per solid); raise the option "
             f"step_max_solids to write it anyway",
         )
     path = Path(ctx.out_dir) / f"{design.name}.step"
