@@ -356,3 +356,32 @@ def test_shifted_sample_lattice_is_followed(tmp_path, monkeypatch, shift):
                  {"photo": False, "sweep": False, "supersample": 3})
     for name, v in m["views"].items():
         assert v["agree_frac_2_255"] == 1.0, (name, v)
+
+
+@pytest.mark.slow
+@pytest.mark.povray
+@needs_povray
+def test_every_example_spec_agrees(tmp_path):
+    """Every specs/*.yaml, built at draft effort without photos: POV-Ray and the exact
+    renderer agree on >= 99% of pixels of every view (metrics.json), nothing excluded."""
+    import json
+    from pathlib import Path
+
+    from compiler.pipeline import compile_spec
+
+    src = Path(__file__).resolve().parents[1] / "specs"
+    work = tmp_path / "specs"
+    shutil.copytree(src, work, ignore=shutil.ignore_patterns("*.py", "__pycache__"))
+    built = 0
+    for spec in sorted(work.glob("*.yaml")):
+        text = spec.read_text()
+        if "pov" not in text.split("outputs:")[-1] and "outputs:" in text:
+            continue  # the spec does not ask for a POV-Ray scene
+        if "\nvalidate:" not in text:
+            spec.write_text(text + "\nvalidate: {photo: false, sweep: false}\n")
+        res = compile_spec(spec, tmp_path / "out", overrides={"effort": "draft"})
+        metrics = json.loads((res.out_dir / "metrics.json").read_text())
+        for name, v in metrics["views"].items():
+            assert v["agree_frac_2_255"] >= 0.99, (spec.name, name, v)
+        built += 1
+    assert built >= 3
