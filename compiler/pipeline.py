@@ -235,6 +235,14 @@ def _stage_exact_metrics(b: _Build) -> None:
         "optimizer": _deterministic(getattr(out, "stats", {}) or {}),
         "skipped": {},
     }
+    layer = spec.printer.layer_mm
+    if layer is not None:
+        q = design.heights / layer
+        ok = bool(np.all(np.abs(q - np.rint(q)) <= 1e-6))
+        b.metrics["layers"] = {"layer_mm": layer, "quantized": ok}
+        if not ok:
+            log.warning("%s: bar heights are not multiples of printer.layer_mm = %g mm "
+                        "(the optimiser did not quantise them)", spec.name, layer)
     if b.metrics["stopped_by_time"]:
         b.metrics["note"] = ("stopped by optimize.time_limit_s: this build is not "
                              "guaranteed to be reproducible")

@@ -20,3 +20,4 @@ optimize:
   seed: 0
   effort: normal
   segments: true
+outputs: [scad, 3mf, stl, obj, pov]   # no STEP: 3000+ side segments take a minute in OCP

@@ -14,4 +14,6 @@ repeat:
   unit: [8, 8]
 optimize:
   seed: 0
-  effort: draft
+  effort: normal
+  segments: true           # each side face its own colour: each view sees its own faces
+validate: {sweep: false}

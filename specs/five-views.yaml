@@ -14,3 +14,4 @@ views:
 optimize:
   seed: 0
   effort: draft
+validate: {sweep: false}

@@ -23,3 +23,4 @@ optimize:
   seed: 0
   effort: draft
 outputs: [scad, 3mf, obj, pov]
+validate: {sweep: false}

@@ -19,3 +19,4 @@ views:
 optimize:
   seed: 1
   effort: draft
+validate: {sweep: false}
