@@ -21,6 +21,7 @@ import numpy as np
 
 from .geometry import Grid
 from .problem import ViewTarget
+from .render.faces import render_faces, render_faces_vjp
 from .render.rays import ViewRays
 from .render.smooth import render_smooth, render_smooth_vjp
 
@@ -84,6 +85,7 @@ class Objective:
     fixed_h, fixed_c : the parameters that are not free.
     lam_barrier, lam_neighbour : regulariser weights.
     rng : Generator for the stochastic Heavisides.
+    faces : colours are per face, shape (ny, nx, 5, 3) (render/faces.py), not per bar.
     """
 
     grid: Grid
@@ -100,19 +102,25 @@ class Objective:
     lam_barrier: float = 0.0
     lam_neighbour: float = 0.0
     rng: np.random.Generator | None = None
+    faces: bool = False
     nfev: int = 0
     last: dict = field(default_factory=dict)
 
+    @property
+    def color_shape(self) -> tuple[int, ...]:
+        """Shape of the colour array: (ny, nx, 3), or (ny, nx, 5, 3) with faces."""
+        return (*self.grid.shape, 5, 3) if self.faces else (*self.grid.shape, 3)
+
     def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(heights (ny, nx), colours (ny, nx, 3)) from x."""
+        """(heights (ny, nx), colours of color_shape) from x."""
         n = self.grid.nx * self.grid.ny
         if self.free == "both":
-            return x[:n].reshape(self.grid.shape), x[n:].reshape(*self.grid.shape, 3)
+            return x[:n].reshape(self.grid.shape), x[n:].reshape(self.color_shape)
         if self.free == "heights":
             assert self.fixed_c is not None
             return x.reshape(self.grid.shape), self.fixed_c
         assert self.fixed_h is not None
-        return self.fixed_h, x.reshape(*self.grid.shape, 3)
+        return self.fixed_h, x.reshape(self.color_shape)
 
     def pack(self, h: np.ndarray, c: np.ndarray) -> np.ndarray:
         """x from heights and colours for the current ``free`` block."""
@@ -124,7 +132,7 @@ class Objective:
         """Box bounds for L-BFGS-B."""
         n = self.grid.nx * self.grid.ny
         hb = [(self.h_min, self.h_max)] * n
-        cb = [(0.0, 1.0)] * (3 * n)
+        cb = [(0.0, 1.0)] * (int(np.prod(self.color_shape)))
         return {"both": hb + cb, "heights": hb, "colors": cb}[self.free]
 
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
@@ -132,13 +140,19 @@ class Objective:
         self.nfev += 1
         h, c = self.unpack(x)
         d_h = np.zeros(self.grid.shape)
-        d_c = np.zeros((*self.grid.shape, 3))
+        d_c = np.zeros(self.color_shape)
         mse = 0.0
         for rays, target, wv in zip(self.rays, self.targets, self.weights, strict=True):
-            img, cache = render_smooth(h, c, rays, self.k, self.kind, self.rng)
+            if self.faces:
+                img, fcache = render_faces(h, c, rays, self.k, self.kind)
+            else:
+                img, cache = render_smooth(h, c, rays, self.k, self.kind, self.rng)
             val, d_img = view_mse_fwd(img, target)
             mse += wv * val
-            gh, gc = render_smooth_vjp(cache, wv * d_img)
+            if self.faces:
+                gh, gc = render_faces_vjp(fcache, wv * d_img)
+            else:
+                gh, gc = render_smooth_vjp(cache, wv * d_img)
             d_h += gh
             d_c += gc
         f = mse

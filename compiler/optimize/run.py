@@ -24,7 +24,7 @@ from ..render.rays import ViewRays, trace_view
 from .anneal import anneal_heights
 from .colors import best_colors, exact_mse, ls_colors
 from .init import initial_heights, level_shapes, upsample
-from .segments import fit_segments
+from .segments import fit_faces, fit_segments
 from .solvers import solve
 
 #: deterministic work budgets: solver iterations per sharpness phase, phases, annealing sweeps
@@ -53,6 +53,8 @@ DEFAULTS = {
     "segment_supersample": 4,
     "final_supersample": 4,
     "portfolio": True,
+    "segment_aware": True,
+    "segment_phases": 2,
     "coarse_images": False,
 }
 
@@ -209,6 +211,39 @@ def _descend(run: _Run, shapes: list[tuple[int, int]], h: np.ndarray, c: np.ndar
     return h, c
 
 
+def _segment_aware(run: _Run, h: np.ndarray, c: np.ndarray, fine: list[ViewRays]):
+    """Height phases that know every face gets its own colour (render/faces.py), each ended by
+    the exact per-face colour step; keeps the result only if the exact loss with segments improves."""
+    opts, problem = run.opts, run.problem
+    targets, grid = list(problem.views), problem.grid
+    seg_mm = max(problem.min_feature_mm, problem.layer_mm or 0.0)
+
+    def seg_mse(hh, cc):
+        top, segs, _ = fit_segments(hh, cc, fine, targets, run.weights, seg_mm)
+        return exact_mse(hh, top, fine, targets, run.weights, segs)[0]
+
+    rays = trace_all(problem, grid, int(opts["supersample"]), run.periodic)
+    start = seg_mse(h, c)
+    faces = fit_faces(h, c, rays, targets, run.weights)
+    h1 = h
+    for k in k_schedule(opts, problem, grid.w)[-int(opts["segment_phases"]):]:
+        obj = Objective(grid, rays, targets, run.weights, problem.h_min, problem.h_max, k, opts["heaviside"]
+                        if opts["heaviside"] in ("tanh", "erfc", "circle") else "tanh", faces=True)
+        res = solve(obj, obj.pack(h1, faces), obj.bounds(), int(opts["iters"]), "lbfgs", run.deadline)
+        h1, faces = (a.copy() for a in obj.unpack(res.x))
+        faces = fit_faces(h1, faces[:, :, 0, :], rays, targets, run.weights)
+        run.nfev += obj.nfev
+        run.step += int(opts["iters"])
+        run.stopped = run.stopped or res.status == 2
+        run.report("segment-aware", 0, obj.last.get("loss", float("nan")), seg_mse(h1, faces[:, :, 0, :]))
+        if run.stopped:
+            break
+    c1 = faces[:, :, 0, :]
+    if seg_mse(h1, c1) < start:
+        return h1, c1
+    return h, c
+
+
 def _to_shape(h: np.ndarray, c: np.ndarray, shape: tuple[int, int]):
     fy, fx = shape[0] // h.shape[0], shape[1] // h.shape[1]
     return upsample(h, fy, fx), upsample(c, fy, fx)
@@ -261,6 +296,8 @@ def optimize(
         run.nfev += ann["proposals"]
         run.stopped = run.stopped or ann["stopped"]
         run.report("anneal", len(c2f) - 1, float("nan"), ann["mse"])
+    if opts["segments"] and opts["segment_aware"] and problem.palette is None and not run.stopped:
+        h, c = _segment_aware(run, h, c, fine)
     c, pal_idx = color_step(h, c, fine, targets, weights, problem.palette)
     segments: tuple[Segment, ...] = ()
     if opts["segments"]:

@@ -20,7 +20,7 @@ from ..geometry import FACE_TOP
 from ..problem import ViewTarget
 from ..render.exact import trace_hits
 from ..render.rays import ViewRays
-from .colors import ray_targets
+from .colors import box_lsq, pixel_system, ray_targets
 
 
 def _choose(num: np.ndarray, den: np.ndarray, palette: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -59,16 +59,24 @@ def fit_segments(
     nkeys = n * 5 * nbins
     den = np.zeros(nkeys)
     num = np.zeros((nkeys, 3))
+    keys = []
     for rays, target, wv in zip(rays_list, targets, weights, strict=True):
         hits = trace_hits(heights, rays)
         rgb, wr = ray_targets(rays, target, wv)
         zbin = np.where(hits.face == FACE_TOP, 0, np.clip((hits.z // seg_mm).astype(np.int64), 0, nbins - 1))
         key = (hits.cell * 5 + hits.face) * nbins + zbin
+        keys.append(key)
         den += np.bincount(key, weights=wr, minlength=nkeys)
         for ch in range(3):
             num[:, ch] += np.bincount(key, weights=wr * rgb[:, ch], minlength=nkeys)
     seen = np.flatnonzero(den > 0)
     col, pidx = _choose(num[seen], den[seen], palette)
+    if palette is None:
+        # refine under the pixel-level loss (rays of one pixel may see several faces)
+        compact = np.full(nkeys, -1, np.int64)
+        compact[seen] = np.arange(seen.size)
+        a, b = pixel_system([compact[k] for k in keys], seen.size, rays_list, targets, weights)
+        col = box_lsq(a, b, col)
     face = (seen // nbins) % 5
     cell = seen // (5 * nbins)
     zb = seen % nbins
@@ -107,3 +115,17 @@ def _merge(segs: list[Segment]) -> tuple[Segment, ...]:
         else:
             out.append(s)
     return tuple(out)
+
+
+def fit_faces(
+    heights: np.ndarray, colors: np.ndarray, rays_list: list[ViewRays], targets: list[ViewTarget],
+    weights: np.ndarray,
+) -> np.ndarray:
+    """Exact per-face colour step: faces (ny, nx, 5, 3), one colour per top and per side face
+    (unseen faces take the bar's colour); the colour model of render/faces.py."""
+    hmax = float(heights.max()) + 1.0
+    top, segs, _ = fit_segments(heights, colors, rays_list, targets, weights, seg_mm=hmax)
+    faces = np.repeat(top[:, :, None, :], 5, axis=2)
+    for sg in segs:
+        faces[sg.r, sg.c, sg.face] = sg.color
+    return faces
