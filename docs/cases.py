@@ -51,3 +51,42 @@ def cmyk(repeat=None) -> Problem:
 
 TABLE3 = [("black", "white"), ("random", "random2"), ("black", "random"), ("black", "stripes"),
           ("random", "stripes")]
+
+
+# --- added for docs/experiments.py: photo cases and a many-view case --------------------------
+
+def photo(name: str, n: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """specs/images/<name> centre-cropped to a square and box-averaged to n x n: (rgb, alpha)."""
+    from pathlib import Path
+
+    from PIL import Image
+
+    from compiler.images import _to_rgba, box_resample
+
+    path = Path(__file__).resolve().parent.parent / "specs" / "images" / name
+    with Image.open(path) as im:
+        rgba = _to_rgba(im)
+    return box_resample(rgba, (n, n), 1.0)
+
+
+def photo_problem(views, n=32, size=32.0, h=(0.1, 4.0), base=1.0) -> Problem:
+    """views: list of (azimuth, elevation, image file in specs/images)."""
+    vts = []
+    for i, (az, el, name) in enumerate(views):
+        rgb, alpha = photo(name, n)
+        vts.append(ViewTarget(f"v{i}", az, el, rgb, alpha))
+    return Problem(Grid(size, size, n, n, base), h[0], h[1], tuple(vts))
+
+
+def two_photos() -> Problem:
+    """specs/two-photos.yaml: landscape from the front, fruit from behind, elevation 40."""
+    return photo_problem([(270, 40, "landscape.jpg"), (90, 40, "fruit.jpg")], size=40.0, h=(0.3, 4.0))
+
+
+MANY_VIEW_IMAGES = ("digit-1.png", "digit-2.png", "digit-3.png", "digit-4.png", "digit-5.png",
+                    "heart-red.png", "star-blue.png", "moon.png")
+
+
+def n_views(n: int, elevation: float = 45.0) -> Problem:
+    """n views at evenly spaced azimuths, each a distinct picture, 32 x 32 bars of 1 mm."""
+    return photo_problem([(360.0 * i / n, elevation, MANY_VIEW_IMAGES[i]) for i in range(n)])

@@ -1,0 +1,629 @@
+"""Reproduce the paper's studies with our code and write docs/results.md (+ docs/figures/).
+
+    .venv/bin/python docs/experiments.py --out docs/results.md           # full run (~15-20 min)
+    .venv/bin/python docs/experiments.py --quick --out /tmp/results.md   # small subset, effort draft
+    .venv/bin/python docs/experiments.py --only table3,compat --out /tmp/r.md
+
+Every quality number is the exact-render MSE (hard visibility, 4 x 4 rays per pixel, view
+weights equal) of the design as returned; the smooth MSE beside it is the paper's loss (tanh
+Heaviside, k = 0.1 mm, 2 x 2 rays).  "paper" runs are docs/paper_baseline.py (Adam, k = 0.1 mm,
+with the paper's techniques switched as the column says); "ours" is compiler.optimize.optimize
+with its defaults at an effort level.  Times are wall seconds measured in this one run (the
+machine is shared, so compare ratios within a run); nfev counts objective evaluations (plus
+annealing proposals where annealing runs).  Seeds are fixed: the numbers, not the times,
+are reproducible bit for bit.  A run that raises is reported as an error and the rest goes on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path[:0] = [str(ROOT), str(HERE)]
+
+import cases  # noqa: E402
+import numpy as np  # noqa: E402
+from paper_baseline import K_MM, paper_method  # noqa: E402
+from PIL import Image  # noqa: E402
+
+from compiler.objective import Objective  # noqa: E402
+from compiler.optimize import DEFAULTS, optimize  # noqa: E402
+from compiler.optimize.colors import exact_mse, ls_colors  # noqa: E402
+from compiler.optimize.run import trace_all  # noqa: E402
+from compiler.optimize.segments import fit_segments  # noqa: E402
+from compiler.problem import OptimizeConfig, Problem  # noqa: E402
+from compiler.render.exact import render_exact  # noqa: E402
+
+#: issue 3: the paper method's exact MSE at 1000 steps, as measured by the issue's author
+PAPER_TARGETS = {"black/white": 0.053, "random/random2": 0.024, "black/random": 0.029,
+                 "black/stripes": 0.010, "random/stripes": 0.030, "cmyk": 0.106,
+                 "black/white h16": 0.0085}
+SEED = 0
+
+
+# --- measuring ------------------------------------------------------------------------------
+
+
+@dataclass
+class Run:
+    """One optimisation and its measurements."""
+
+    label: str
+    mse: float = math.nan
+    per: list = field(default_factory=list)
+    smooth: float = math.nan
+    wall: float = math.nan
+    nfev: int = 0
+    error: str | None = None
+    heights: np.ndarray | None = None
+    colors: np.ndarray | None = None
+    segments: tuple = ()
+    stats: dict = field(default_factory=dict)
+
+
+_RAYS: dict[int, tuple] = {}
+
+
+def rays_of(problem: Problem) -> tuple[list, list]:
+    """(exact rays 4 x 4, smooth rays 2 x 2) of a problem's final grid, cached per problem."""
+    key = id(problem)
+    if key not in _RAYS:
+        _RAYS[key] = (problem, trace_all(problem, problem.grid, 4, False), trace_all(problem, problem.grid, 2, False))
+    return _RAYS[key][1], _RAYS[key][2]
+
+
+def equal_weights(problem: Problem) -> np.ndarray:
+    return np.full(len(problem.views), 1.0 / len(problem.views))
+
+
+def measure(problem: Problem, h: np.ndarray, c: np.ndarray, segments: tuple = ()) -> tuple[float, list, float]:
+    """(exact MSE, per-view exact MSE, smooth MSE at k = 0.1 mm; nan with segments)."""
+    fine, coarse = rays_of(problem)
+    w = equal_weights(problem)
+    mse, per = exact_mse(h, c, fine, list(problem.views), w, segments)
+    smooth = math.nan
+    if not segments:
+        obj = Objective(problem.grid, coarse, list(problem.views), w, problem.h_min, problem.h_max, K_MM, "tanh")
+        obj(obj.pack(h, c))
+        smooth = float(obj.last["smooth_mse"])
+    return float(mse), [float(p) for p in per], smooth
+
+
+def _finish(run: Run, problem: Problem, h, c, segments, wall, nfev, stats) -> Run:
+    run.heights, run.colors, run.segments, run.wall, run.nfev, run.stats = h, c, segments, wall, nfev, stats
+    run.mse, run.per, run.smooth = measure(problem, h, c, segments)
+    log(f"  {run.label}: exact {run.mse:.4f} smooth {run.smooth:.4f} {wall:.1f} s nfev {nfev}")
+    return run
+
+
+def _failed(run: Run) -> Run:
+    run.error = traceback.format_exc(limit=2).strip().splitlines()[-1]
+    log(f"  {run.label}: ERROR {run.error}")
+    return run
+
+
+def ours(problem: Problem, effort: str, label: str | None = None, **options) -> Run:
+    """compiler.optimize.optimize with its defaults (plus ``options``) at ``effort``."""
+    run = Run(label or f"ours {effort}")
+    try:
+        t0 = time.perf_counter()
+        out = optimize(problem, OptimizeConfig(seed=SEED, effort=effort, time_limit_s=900.0, options=options))
+        wall = time.perf_counter() - t0
+        return _finish(run, problem, out.heights, out.colors, tuple(out.segments), wall,
+                       int(out.stats.get("nfev", 0)), dict(out.stats))
+    except Exception:
+        return _failed(run)
+
+
+def paper(problem: Problem, steps: int, label: str | None = None, **kw) -> Run:
+    """docs/paper_baseline.paper_method."""
+    run = Run(label or f"paper {steps}")
+    try:
+        t0 = time.perf_counter()
+        out = paper_method(problem, steps, seed=SEED, **kw)
+        wall = time.perf_counter() - t0
+        return _finish(run, problem, out.heights, out.colors, (), wall,
+                       out.stats["nfev"] + out.stats["anneal_proposals"], out.stats)
+    except Exception:
+        return _failed(run)
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+# --- formatting -----------------------------------------------------------------------------
+
+
+def f4(x: float) -> str:
+    return "—" if x is None or not np.isfinite(x) else f"{x:.4f}"
+
+
+def cell(r: Run, smooth: bool = True) -> str:
+    if r.error:
+        return f"error: {r.error[:60]}"
+    s = f"**{f4(r.mse)}**"
+    if smooth and np.isfinite(r.smooth):
+        s += f" ({f4(r.smooth)})"
+    return s
+
+
+def tcell(r: Run) -> str:
+    return "—" if r.error else f"{r.wall:.1f} s / {r.nfev}"
+
+
+def table(headers: list[str], rows: list[list[str]]) -> str:
+    out = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    out += ["| " + " | ".join(str(x) for x in row) + " |" for row in rows]
+    return "\n".join(out) + "\n"
+
+
+# --- figures --------------------------------------------------------------------------------
+
+COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e"]
+
+
+def svg_plot(path: Path, title: str, xlabel: str, series: list[tuple[str, list, list]],
+             threshold: float | None = 0.1, vline: float | None = None) -> None:
+    """A small line plot (exact MSE vs x) written by hand as SVG."""
+    W, H, L, R, T, B = 560, 340, 60, 150, 30, 45
+    xs = [x for _, sx, _ in series for x in sx]
+    ys = [y for _, _, sy in series for y in sy if np.isfinite(y)]
+    if not xs or not ys:
+        return
+    x0, x1 = min(xs), max(xs)
+    y1 = max([*ys, threshold or 0.0]) * 1.08 or 1.0
+    px = (lambda x: L + (x - x0) / max(x1 - x0, 1e-9) * (W - L - R))  # noqa: E731
+    py = (lambda y: T + (1 - y / y1) * (H - T - B))  # noqa: E731
+    el = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" font-family="sans-serif" font-size="11">',
+          f'<rect width="{W}" height="{H}" fill="white"/>',
+          f'<text x="{W / 2 - R / 2}" y="18" text-anchor="middle" font-size="13">{title}</text>',
+          f'<line x1="{L}" y1="{H - B}" x2="{W - R}" y2="{H - B}" stroke="black"/>',
+          f'<line x1="{L}" y1="{T}" x2="{L}" y2="{H - B}" stroke="black"/>',
+          f'<text x="{(L + W - R) / 2}" y="{H - 10}" text-anchor="middle">{xlabel}</text>',
+          f'<text x="14" y="{(T + H - B) / 2}" text-anchor="middle" '
+          f'transform="rotate(-90 14 {(T + H - B) / 2})">exact MSE</text>']
+    for i in range(6):
+        y = y1 * i / 5
+        el.append(f'<line x1="{L - 4}" y1="{py(y):.1f}" x2="{L}" y2="{py(y):.1f}" stroke="black"/>')
+        el.append(f'<text x="{L - 6}" y="{py(y) + 4:.1f}" text-anchor="end">{y:.3f}</text>')
+    for x in sorted(set(xs)):
+        el.append(f'<line x1="{px(x):.1f}" y1="{H - B}" x2="{px(x):.1f}" y2="{H - B + 4}" stroke="black"/>')
+        el.append(f'<text x="{px(x):.1f}" y="{H - B + 16}" text-anchor="middle">{x:g}</text>')
+    if threshold is not None:
+        el.append(f'<line x1="{L}" y1="{py(threshold):.1f}" x2="{W - R}" y2="{py(threshold):.1f}" '
+                  f'stroke="gray" stroke-dasharray="5,4"/>')
+        el.append(f'<text x="{W - R + 4}" y="{py(threshold) + 4:.1f}" fill="gray">MSE {threshold:g}</text>')
+    if vline is not None:
+        el.append(f'<line x1="{px(vline):.1f}" y1="{T}" x2="{px(vline):.1f}" y2="{H - B}" '
+                  f'stroke="gray" stroke-dasharray="2,3"/>')
+    for i, (name, sx, sy) in enumerate(series):
+        col = COLORS[i % len(COLORS)]
+        pts = [(px(x), py(y)) for x, y in zip(sx, sy, strict=True) if np.isfinite(y)]
+        el.append('<polyline fill="none" stroke="{}" stroke-width="2" points="{}"/>'.format(
+            col, " ".join(f"{a:.1f},{b:.1f}" for a, b in pts)))
+        el += [f'<circle cx="{a:.1f}" cy="{b:.1f}" r="3" fill="{col}"/>' for a, b in pts]
+        el.append(f'<rect x="{W - R + 10}" y="{T + 18 * i}" width="12" height="3" fill="{col}"/>')
+        el.append(f'<text x="{W - R + 26}" y="{T + 18 * i + 5}">{name}</text>')
+    el.append("</svg>")
+    path.write_text("\n".join(el) + "\n")
+
+
+def image_strip(path: Path, problem: Problem, run: Run, scale: int = 4) -> None:
+    """Targets (top row) over exact renders (bottom row), one column per view, as a PNG."""
+    fine, _ = rays_of(problem)
+    tiles = []
+    for v, rays in zip(problem.views, fine, strict=True):
+        checker = 0.75 + 0.1 * ((np.indices(v.alpha.shape).sum(axis=0) // 2) % 2)[..., None]
+        tgt = v.rgb * v.alpha[..., None] + checker * (1 - v.alpha[..., None])
+        img = render_exact(run.heights, run.colors, rays, run.segments)
+        tiles.append((tgt, img))
+    h, w = tiles[0][0].shape[:2]
+    gap = 4
+    canvas = np.ones((2 * h * scale + gap, len(tiles) * (w * scale + gap) - gap, 3))
+    for i, (tgt, img) in enumerate(tiles):
+        x = i * (w * scale + gap)
+        for j, a in enumerate((tgt, img)):
+            y = j * (h * scale + gap)
+            canvas[y:y + h * scale, x:x + w * scale] = np.kron(a, np.ones((scale, scale, 1)))
+    Image.fromarray((np.clip(canvas, 0, 1) * 255 + 0.5).astype(np.uint8)).save(path, optimize=True)
+
+
+# --- sections -------------------------------------------------------------------------------
+
+
+class Study:
+    """Shared state of one invocation: options, the runs kept for later sections, output."""
+
+    def __init__(self, quick: bool, figures: Path, out: Path):
+        self.quick = quick
+        self.figures = figures
+        self.out = out
+        self.effort_hi = "draft" if quick else "normal"
+        self.keep: dict[str, tuple[Problem, Run]] = {}
+        self.cache: dict[tuple, Run] = {}
+
+    def ours(self, key: str, problem: Problem, effort: str, label: str | None = None, **options) -> Run:
+        """``ours`` run, shared between sections (``key`` names the problem uniquely)."""
+        opts = {k: v for k, v in sorted(options.items()) if DEFAULTS.get(k, object()) != v}
+        ck = ("ours", key, effort, tuple(opts.items()))
+        if ck not in self.cache:
+            self.cache[ck] = ours(problem, effort, label, **opts)
+        else:
+            log(f"  (reused {label or effort} for {key})")
+        return self.cache[ck]
+
+    def paper(self, key: str, problem: Problem, steps: int, label: str | None = None, **kw) -> Run:
+        """``paper`` run, shared between sections."""
+        full = {"coarse_to_fine": True, "block_coordinate": True, "anneal": True, "init": "flat",
+                "lam_barrier": 0.0, "lam_neighbour": 0.0, **kw}
+        ck = ("paper", key, steps, tuple(sorted(full.items())))
+        if ck not in self.cache:
+            self.cache[ck] = paper(problem, steps, label, **kw)
+        else:
+            log(f"  (reused {label or steps} for {key})")
+        return self.cache[ck]
+
+    def fig(self, name: str) -> str:
+        """Relative link from the results file to a figure."""
+        return os.path.relpath(self.figures / name, self.out.parent)
+
+
+def table3_cases(st: Study) -> list[tuple[str, Problem]]:
+    pairs = [*cases.TABLE3[:1], ("black", "random")] if st.quick else cases.TABLE3
+    out = [(f"{a}/{b}", cases.table3(a, b)) for a, b in pairs]
+    if not st.quick:
+        out += [("black/white h8", cases.table3("black", "white", 8.0)),
+                ("black/white h16", cases.table3("black", "white", 16.0))]
+    return out
+
+
+def sec_table3(st: Study) -> str:
+    budgets = [100] if st.quick else [100, 1000]
+    efforts = ["draft"] if st.quick else ["draft", "normal"]
+    variants = [("none", dict(coarse_to_fine=False, block_coordinate=False, anneal=False)),
+                ("coarse-to-fine", dict(coarse_to_fine=True, block_coordinate=False, anneal=False)),
+                ("coordinate descent", dict(coarse_to_fine=False, block_coordinate=True, anneal=False)),
+                ("all (paper)", dict(coarse_to_fine=True, block_coordinate=True, anneal=True))]
+    md = ["## Table 3: two views (azimuth 0 / 180, elevation 45), 32 x 32 bars of 1 mm\n",
+          "h in [0.1, 4] mm (h8 / h16: h_max 8 / 16 mm), base 1 mm.  Cells: **exact MSE** (smooth MSE at "
+          "k = 0.1 mm).  The paper-method columns are Adam at k = 0.1 mm with the techniques named "
+          f"(docs/paper_baseline.py); 'ours' is `optimize()` defaults at effort {' / '.join(efforts)} "
+          "(draft sits next to the 100-step budget, normal next to 1000; their evaluation counts are in the "
+          "time table).\n\n"]
+    rows, trows = [], []
+    results = {}
+    for name, prob in table3_cases(st):
+        log(f"table3 {name}")
+        row, trow = [name], [name]
+        for steps in budgets:
+            for vname, kw in variants:
+                r = st.paper(f"t3 {name}", prob, steps, f"{vname} {steps}", **kw)
+                results[(name, vname, steps)] = r
+                row.append(cell(r))
+                trow.append(tcell(r))
+        for eff in efforts:
+            r = st.ours(f"t3 {name}", prob, eff)
+            results[(name, "ours", eff)] = r
+            row.append(cell(r))
+            trow.append(tcell(r))
+        st.keep[f"t3 {name}"] = (prob, results[(name, "ours", efforts[-1])])
+        rows.append(row)
+        trows.append(trow)
+    heads = ["case"] + [f"{v} {s}" for s in budgets for v, _ in variants] + [f"ours {e}" for e in efforts]
+    md += [table(heads, rows), "\nWall time and evaluations (nfev; annealing proposals included):\n\n",
+           table(heads, trows)]
+    st.table3 = results  # type: ignore[attr-defined]
+    st.table3_budgets = (budgets, efforts)  # type: ignore[attr-defined]
+    return "".join(md)
+
+
+def sec_cmyk(st: Study) -> str:
+    prob = cases.cmyk()
+    log("cmyk")
+    steps = 100 if st.quick else 1000
+    rp = st.paper("cmyk", prob, steps, f"all (paper) {steps}")
+    ro = st.ours("cmyk", prob, st.effort_hi)
+    st.keep["cmyk"] = (prob, ro)
+    st.cmyk = (rp, ro)  # type: ignore[attr-defined]
+    return ("## Four views (CMYK, azimuths 0/90/180/270, elevation 30, 32 x 32 bars of 1 mm, h in [0.1, 4] mm)\n\n"
+            + table(["method", "exact MSE (smooth)", "per view (C, M, Y, K)", "time / nfev"],
+                    [[r.label, cell(r), ", ".join(f4(p) for p in r.per), tcell(r)] for r in (rp, ro)]))
+
+
+def sec_targets(st: Study) -> str:
+    res = getattr(st, "table3", None)
+    if res is None:
+        return ""
+    budgets, efforts = st.table3_budgets  # type: ignore[attr-defined]
+    steps, eff = budgets[-1], efforts[-1]
+    rows = []
+    ratios, speed_ok = [], []
+    names = [n for n, _ in table3_cases(st)]
+    entries = [(n, res[(n, "all (paper)", steps)], res[(n, "ours", eff)]) for n in names]
+    if hasattr(st, "cmyk"):
+        entries.append(("cmyk", *st.cmyk))  # type: ignore[attr-defined]
+    for name, rp, ro in entries:
+        tgt = PAPER_TARGETS.get(name)
+        bound = 0.05 if name == "cmyk" else tgt
+        q = "—" if bound is None or ro.error else ("met" if ro.mse <= bound else f"missed by {ro.mse - bound:+.4f}")
+        tr = ro.wall / rp.wall if not (ro.error or rp.error) else math.nan
+        sp = "—" if not np.isfinite(tr) else ("met" if tr <= 1 / 3 else f"missed ({tr:.2f}x, need <= 0.33x)")
+        if tgt is not None and name in PAPER_TARGETS and name != "cmyk" and "h16" not in name:
+            ratios.append(ro.mse / tgt)
+        if np.isfinite(tr):
+            speed_ok.append(tr <= 1 / 3)
+        rows.append([name, f4(tgt) if tgt else "—", cell(rp, False), f"{rp.wall:.1f}", cell(ro, False),
+                     f"{ro.wall:.1f}", q, sp])
+    md = [f"## Issue 3 targets (paper method = 'all' at {steps} steps, ours = effort {eff}, same run)\n\n",
+          table(["case", "issue's paper MSE", "paper MSE here", "paper s", "ours MSE", "ours s",
+                 "quality target", "speed target (<= 1/3 time)"], rows)]
+    if ratios:
+        md.append(f"\nMean over the five Table 3 cases of ours / issue's paper figure: **{np.mean(ratios):.2f}** "
+                  f"(target <= 0.5: {'met' if np.mean(ratios) <= 0.5 else 'missed'}).\n")
+    return "".join(md)
+
+
+def sec_regularisers(st: Study) -> str:
+    combos = [("none", 0.0, 0.0), ("barrier", 1e-3, 0.0), ("neighbour", 0.0, 1e-3), ("both", 1e-3, 1e-3)]
+    if st.quick:
+        combos = combos[:2]
+    probs = [("black/white", cases.table3("black", "white"))]
+    if not st.quick:
+        probs.append(("black/random", cases.table3("black", "random")))
+    probs = [(n, st.keep[f"t3 {n}"][0] if f"t3 {n}" in st.keep else p) for n, p in probs]
+    steps = 100 if st.quick else 1000
+    rows = []
+    for name, prob in probs:
+        log(f"regularisers {name}")
+        for cname, lb, ln in combos:
+            rp = st.paper(f"t3 {name}", prob, steps, f"paper {cname}", lam_barrier=lb, lam_neighbour=ln)
+            ro = st.ours(f"t3 {name}", prob, "draft", f"ours {cname}", lam_barrier=lb, lam_neighbour=ln)
+            rows.append([name, cname, lb, ln, cell(rp), tcell(rp), cell(ro), tcell(ro)])
+    return ("## Table 1: regulariser ablation\n\nlam_barrier / lam_neighbour as in compiler/objective.py (the "
+            "paper's equations 9 and 10 with their signs fixed).  Paper method: all techniques, "
+            f"{steps} steps; ours: effort draft.\n\n"
+            + table(["case", "regulariser", "lam_barrier", "lam_neighbour", "paper exact (smooth)", "paper time / nfev",
+                     "ours exact (smooth)", "ours time / nfev"], rows))
+
+
+def sec_heaviside(st: Study) -> str:
+    kinds = ["tanh", "circle"] if st.quick else ["tanh", "erfc", "circle", "circle-distance", "log"]
+    probs = [("black/white", cases.table3("black", "white"))]
+    if not st.quick:
+        probs.append(("random/stripes", cases.table3("random", "stripes")))
+    probs = [(n, st.keep[f"t3 {n}"][0] if f"t3 {n}" in st.keep else p) for n, p in probs]
+    rows = []
+    for name, prob in probs:
+        log(f"heaviside {name}")
+        for kind in kinds:
+            r = st.ours(f"t3 {name}", prob, "draft", f"ours {kind}", heaviside=kind)
+            rows.append([name, kind, cell(r), tcell(r)])
+    return ("## Heaviside ablation (paper Fig. 6)\n\nOurs at effort draft with `heaviside` set; the smooth MSE "
+            "in parentheses is always measured with tanh at k = 0.1 mm so that the rows compare.\n\n"
+            + table(["case", "heaviside", "exact (smooth)", "time / nfev"], rows))
+
+
+def sec_init(st: Study) -> str:
+    inits = ["flat", "random"] if st.quick else ["flat", "wall-x", "wall-y", "criss-cross", "random"]
+    prob = st.keep["cmyk"][0] if "cmyk" in st.keep else cases.cmyk()
+    steps = 100 if st.quick else 1000
+    rows = []
+    log("init cmyk")
+    for init in inits:
+        ro = st.ours("cmyk", prob, "draft", f"ours {init}", init=init, portfolio=False)
+        rp = st.paper("cmyk", prob, steps, f"paper {init}", init=init)
+        rows.append([init, cell(ro), tcell(ro), cell(rp), tcell(rp)])
+    return ("## Initial configuration (paper Fig. 8), 4-view CMYK problem\n\nOurs: effort draft with "
+            f"`portfolio: False` so that the start matters; paper method: all techniques, {steps} steps.\n\n"
+            + table(["init", "ours exact (smooth)", "ours time / nfev", "paper exact (smooth)", "paper time / nfev"],
+                    rows))
+
+
+def sec_compat(st: Study) -> str:
+    azs = [30, 90] if st.quick else [10, 20, 30, 45, 60, 90, 120, 150, 180]
+    els = [40] if st.quick else [25, 30, 40, 50, 60, 75, 90]
+    steps = 100 if st.quick else 1000
+    md = ["## View compatibility (paper Fig. 13): black vs white\n\n"]
+    out = {}
+    for axis, vals in (("azimuth", azs), ("elevation", els)):
+        rows = []
+        so, sp = [], []
+        for x in vals:
+            if axis == "azimuth":
+                prob = cases.views_problem([(0, 60, "black"), (x, 60, "white")])
+                diff = x
+            else:
+                prob = cases.views_problem([(0, 20, "black"), (0, x, "white")])
+                diff = x - 20
+            log(f"compat {axis} {x}")
+            ro = st.ours(f"compat {axis} {x}", prob, "draft", f"ours {axis} {x}")
+            rp = st.paper(f"compat {axis} {x}", prob, steps, f"paper {axis} {x}")
+            so.append(ro.mse)
+            sp.append(rp.mse)
+            rows.append([x, diff, cell(ro), tcell(ro), cell(rp), tcell(rp)])
+        diffs = [x if axis == "azimuth" else x - 20 for x in vals]
+        name = f"compat-{axis}.svg"
+        svg_plot(st.figures / name, f"black vs white, {axis} difference", f"{axis} difference (degrees)",
+                 [("ours draft", diffs, so), (f"paper {steps}", diffs, sp)],
+                 vline=30 if axis == "azimuth" else 20)
+        out[axis] = dict(zip(diffs, so, strict=True))
+        head = ("view 1 el 60 az 0, view 2 el 60 at this azimuth" if axis == "azimuth"
+                else "view 1 el 20 az 0, view 2 az 0 at this elevation")
+        md += [f"### {axis.capitalize()} ({head})\n\n![{axis}]({st.fig(name)})\n\n",
+               table([axis, "difference", "ours exact (smooth)", "ours time / nfev", f"paper {steps} exact (smooth)",
+                      "paper time / nfev"], rows), "\n"]
+    a30, e20 = out["azimuth"].get(30), out["elevation"].get(20)
+    md.append(f"Target MSE < 0.1: at 30 degrees of azimuth difference ours is {f4(a30)} "
+              f"({'met' if a30 is not None and a30 < 0.1 else 'missed'}); at 20 degrees of elevation difference "
+              f"{f4(e20)} ({'met' if e20 is not None and e20 < 0.1 else 'missed'}).\n")
+    return "".join(md)
+
+
+def sec_views(st: Study) -> str:
+    ns = [3] if st.quick else [3, 4, 5, 6, 8]
+    rows = []
+    figs = []
+    for n in ns:
+        prob = cases.n_views(n)
+        log(f"views {n}")
+        r = st.ours(f"views {n}", prob, "draft", f"ours {n} views")
+        per = r.per + [math.nan] * (8 - len(r.per))
+        rows.append([n, cell(r), *[f4(p) for p in per], tcell(r)])
+        if not r.error:
+            name = f"views-{n}.png"
+            image_strip(st.figures / name, prob, r)
+            figs.append(f"{n} views:\n\n![{n} views]({st.fig(name)})\n")
+    return ("## Number of views\n\nn views at azimuths 360 i / n, elevation 45, 32 x 32 bars of 1 mm, h in "
+            "[0.1, 4] mm; distinct pictures (specs/images: digits 1 to 5, heart, star, moon; the digits' "
+            "transparent corners do not count).  Ours at effort draft.  Figures: targets (top) over exact "
+            "renders (bottom).\n\n"
+            + table(["views", "mean exact (smooth)", *[f"v{i}" for i in range(8)], "time / nfev"], rows)
+            + "\n" + "\n".join(figs))
+
+
+def sec_segments(st: Study) -> str:
+    extra = [("two photos", cases.two_photos())]
+    if not st.quick:
+        extra.append(("cmyk", cases.cmyk()))
+    rows = []
+    for name, prob in extra:
+        if name not in st.keep:
+            log(f"segments {name}")
+            st.keep[name] = (prob, st.ours(name, prob, "draft", f"ours draft {name}"))
+    for key, (prob, r) in st.keep.items():
+        if r.error or r.heights is None:
+            continue
+        fine, _ = rays_of(prob)
+        w = equal_weights(prob)
+        t0 = time.perf_counter()
+        c1 = ls_colors(r.heights, r.colors, fine, list(prob.views), w)
+        one = measure(prob, r.heights, c1)[0]
+        # what options {segments: True} does after the same descent (run.py): 4 x 4 rays,
+        # segment length max(25.4 / dpi, layer)
+        seg_mm = max(prob.min_feature_mm, prob.layer_mm or 0.0)
+        dense = trace_all(prob, prob.grid, 4, False)
+        ct, segs, _ = fit_segments(r.heights, c1, dense, list(prob.views), w, seg_mm, None)
+        seg = measure(prob, r.heights, ct, segs)[0]
+        dt = time.perf_counter() - t0
+        rows.append([key.removeprefix("t3 "), r.label, f4(one), f4(seg), f"{one / max(seg, 1e-12):.1f}x",
+                     len(segs), f"{dt:.1f}"])
+    check = ""
+    if not st.quick:
+        prob = cases.table3("black", "white")
+        log("segments option check")
+        prob = st.keep["t3 black/white"][0] if "t3 black/white" in st.keep else prob
+        ro = st.ours("t3 black/white", prob, st.effort_hi, "ours segments:True", segments=True)
+        ref = st.keep.get("t3 black/white")
+        if ref and not ro.error and not ref[1].error:
+            check = (f"\nCheck: `optimize(..., options={{segments: True}})` on black/white gives exact MSE "
+                     f"{f4(ro.mse)} with {len(ro.segments)} segments ({ro.wall:.1f} s), the table's projection "
+                     f"row for the same case {rows[0][3] if rows else '—'}.\n")
+    return ("## Side segments (issue 7)\n\nHeights from ours (effort as labelled); one colour per bar = the exact "
+            "least-squares colour step; projected segments = compiler.optimize.segments.fit_segments on the "
+            "same heights (the `segments: True` post-step; side faces cut every 25.4 / 300 mm).  Segment-aware "
+            "height optimisation is not offered by the optimiser yet, so it is not measured.\n\n"
+            + table(["case", "heights from", "one colour per bar", "projected segments", "gain", "segments",
+                     "segment fit s"], rows) + check)
+
+
+PALETTES = {
+    "CMYK (4)": ["#00ffff", "#ff00ff", "#ffff00", "#000000"],
+    "CMYK+white (5)": ["#00ffff", "#ff00ff", "#ffff00", "#000000", "#ffffff"],
+    "8 spread": ["#000000", "#ffffff", "#e02020", "#20a040", "#2040e0", "#00ffff", "#ff00ff", "#ffff00"],
+}
+
+
+def hexes(p: list[str]) -> np.ndarray:
+    return np.array([[int(h[i:i + 2], 16) / 255 for i in (1, 3, 5)] for h in p])
+
+
+def sec_palette(st: Study) -> str:
+    probs = [("two photos", cases.two_photos())]
+    if not st.quick:
+        probs.append(("cmyk", cases.cmyk()))
+    probs = [(n, st.keep[n][0] if n in st.keep else p) for n, p in probs]
+    pals = dict(list(PALETTES.items())[:1]) if st.quick else PALETTES
+    rows = []
+    for name, prob in probs:
+        full = st.ours(name, prob, "draft", f"ours draft {name}")
+        row = [name, cell(full, False)]
+        for pname, hx in pals.items():
+            log(f"palette {name} {pname}")
+            r = ours(replace(prob, palette=hexes(hx)), "draft", f"ours {pname}")
+            st.keep[f"{name} {pname}"] = (prob, r)
+            # the palette constraint must hold on every bar
+            ok = not r.error and bool(np.all(np.min(np.abs(r.colors.reshape(-1, 1, 3) - hexes(hx)[None]).sum(-1),
+                                                    axis=1) < 1e-9))
+            row.append(f"{cell(r, False)}{'' if ok or r.error else ' (off-palette colours!)'}")
+        rows.append(row)
+    legend = "; ".join(f"{k}: {' '.join(v)}" for k, v in pals.items())
+    return ("## Palettes (issue 7)\n\nOurs at effort draft, one colour per bar, every bar one filament "
+            f"({legend}).\n\n"
+            + table(["case", "full colour", *pals], rows))
+
+
+SECTIONS = {"table3": sec_table3, "cmyk": sec_cmyk, "targets": sec_targets, "regularisers": sec_regularisers,
+            "heaviside": sec_heaviside, "init": sec_init, "compat": sec_compat, "views": sec_views,
+            "segments": sec_segments, "palette": sec_palette}
+
+
+def git_state() -> str:
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "compiler"], cwd=ROOT, capture_output=True,
+                               text=True, check=True).stdout.strip()
+        return head + (" (compiler/ has uncommitted changes)" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=HERE / "results.md")
+    ap.add_argument("--figures", type=Path, default=None, help="figure folder (default: figures/ next to --out)")
+    ap.add_argument("--quick", action="store_true", help="small subset at effort draft and 100 steps")
+    ap.add_argument("--only", default="", help=f"comma-separated sections: {','.join(SECTIONS)}")
+    args = ap.parse_args(argv)
+    names = [s for s in args.only.split(",") if s] or list(SECTIONS)
+    unknown = set(names) - set(SECTIONS)
+    if unknown:
+        ap.error(f"unknown sections {sorted(unknown)}; expected {list(SECTIONS)}")
+    figures = args.figures or args.out.parent / "figures"
+    figures.mkdir(parents=True, exist_ok=True)
+    st = Study(args.quick, figures, args.out)
+    t0 = time.perf_counter()
+    load0 = os.getloadavg()[0]
+    parts = []
+    for name in names:
+        ts = time.perf_counter()
+        try:
+            parts.append(SECTIONS[name](st))
+        except Exception:
+            parts.append(f"## {name}\n\nsection failed: `{traceback.format_exc(limit=3).strip().splitlines()[-1]}`\n")
+            log(traceback.format_exc())
+        log(f"section {name}: {time.perf_counter() - ts:.0f} s")
+    total = time.perf_counter() - t0
+    head = ("# Experiments: the paper's studies with our code\n\n"
+            "Generated by `make experiments` (`.venv/bin/python docs/experiments.py --out docs/results.md"
+            f"{' --quick' if args.quick else ''}`); do not edit by hand.  Commit {git_state()}; "
+            f"{os.cpu_count()} cores, load average {load0:.1f} at the start and {os.getloadavg()[0]:.1f} at the end; "
+            f"total {total / 60:.1f} min.\n\n"
+            + (__doc__ or "").split("\n\n", 2)[2].strip() + "\n\n")
+    args.out.write_text(head + "\n".join(parts))
+    log(f"wrote {args.out} in {total:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
