@@ -29,9 +29,9 @@ from .solvers import solve
 
 #: deterministic work budgets: solver iterations per sharpness phase, phases, annealing sweeps
 EFFORT = {
-    "draft": {"iters": 25, "phases": 3, "anneal_sweeps": 2},
-    "normal": {"iters": 60, "phases": 4, "anneal_sweeps": 6},
-    "best": {"iters": 150, "phases": 5, "anneal_sweeps": 20},
+    "draft": {"iters": 15, "phases": 3, "anneal": False, "anneal_sweeps": 0},
+    "normal": {"iters": 25, "phases": 3, "anneal": False, "anneal_sweeps": 0},
+    "best": {"iters": 80, "phases": 5, "anneal": True, "anneal_sweeps": 4},
 }
 
 DEFAULTS = {
@@ -40,16 +40,16 @@ DEFAULTS = {
     "coarse_to_fine": True,
     "coarse": 8,
     "block_coordinate": False,
-    "anneal": True,
     "init": "flat",
     "supersample": 2,
+    "coarse_supersample": 1,
     "k_start": 0.5,  # bar widths * tan(el_max): the smooth step's width, first phase
     "k_end": 0.02,  # ... and last phase
     "lam_barrier": 0.0,
     "lam_neighbour": 0.0,
     "color_step": True,
     "lr": 0.02,
-    "segments": False,
+    "segments": True,
     "segment_supersample": 4,
     "final_supersample": 4,
     "portfolio": True,
@@ -185,7 +185,8 @@ def _descend(run: _Run, shapes: list[tuple[int, int]], h: np.ndarray, c: np.ndar
             f = 1
         targets = coarse_targets(list(problem.views), f)
         lvl = replace(problem, views=tuple(targets))
-        rays = trace_all(lvl, grid, int(opts["supersample"]), run.periodic)
+        s_rays = int(opts["supersample"]) if li == len(shapes) - 1 else int(opts["coarse_supersample"])
+        rays = trace_all(lvl, grid, s_rays, run.periodic)
         if opts["color_step"]:
             c, _ = color_step(h, c, rays, targets, run.weights, None)
         for k in k_schedule(opts, problem, grid.w):
