@@ -9,6 +9,7 @@ the specs that use it; the ArUco example really is readable by OpenCV from both 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -144,7 +145,8 @@ def test_aruco_markers_readable_from_both_sides(tmp_path: Path) -> None:
     import cv2
 
     src = (REPO / "specs" / "aruco-markers.yaml").read_text()
-    text = src.replace("images/", str(REPO / "specs" / "images") + "/") + "outputs: []\n"
+    text = src.replace("images/", str(REPO / "specs" / "images") + "/")
+    text = re.sub(r"^outputs:.*$", "outputs: []", text, flags=re.M)
     (tmp_path / "aruco-markers.yaml").write_text(text)
     r = run_cli("build", str(tmp_path / "aruco-markers.yaml"), "--out", str(tmp_path / "out"),
                 "-q")
