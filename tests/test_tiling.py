@@ -1,0 +1,337 @@
+"""Tiled optimisation (compiler/tiling.py) and its execution (compiler/cluster.py).
+
+Checks: the halo formula; tile plans partition the grid, are pixel-aligned, and their
+colouring never puts two tiles that share a bar or a pixel in one round; a tile's box
+renders every kept pixel exactly as the whole plate does (the locality argument the
+tiling rests on); the pinned objective fixes the halo; refine steps never worsen a tile;
+the tiled exact MSE equals the full-grid one; checkpoints are reused after an interrupted
+run and give the same design; failed tiles are retried.  Tests marked ``slow`` run real
+multi-process Dask clusters on 127.0.0.1 (a LocalCluster, and a ``dask scheduler`` plus
+``dask worker`` started as subprocesses).  No reference files.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from compiler.cluster import Checkpoints, FailFirst, TileFailed, TileRunner
+from compiler.geometry import Grid
+from compiler.optimize.colors import exact_mse
+from compiler.optimize.run import trace_all
+from compiler.problem import OptimizeConfig, Problem, ViewTarget
+from compiler.render.exact import render_exact
+from compiler.tiling import (
+    PinnedObjective,
+    core_mask,
+    halo_bars,
+    optimize_tiled,
+    plan_tiles,
+    run_task,
+    tile_problem,
+    trace_tile,
+)
+
+REPO = Path(__file__).resolve().parent.parent
+#: cheap optimiser settings: the tests check wiring and invariants, not quality
+FAST = {"portfolio": False, "anneal": False, "iters": 4, "phases": 2, "coarse_to_fine": False,
+        "tile_refine_phases": 1}
+
+
+def blobs(n: int, rng: np.random.Generator) -> np.ndarray:
+    """A smooth random picture (n, n, 3) in [0, 1]."""
+    yy, xx = np.mgrid[0:n, 0:n] / n
+    img = np.zeros((n, n, 3))
+    for _ in range(4):
+        cy, cx, r = rng.random(3)
+        img += rng.random(3) * np.exp(-((yy - cy) ** 2 + (xx - cx) ** 2) / (0.05 + 0.1 * r))[..., None]
+    return np.clip(img / img.max(), 0, 1)
+
+
+def make_problem(n: int = 24, res: tuple[int, int] | None = None, az=(250.0, 70.0), el=45.0, palette=None) -> Problem:
+    """n x n bars of 0.25 mm, heights 0.2..0.6 mm, two views at elevation el."""
+    rng = np.random.default_rng(7)
+    views = []
+    for i, a in enumerate(az):
+        h = n if res is None else res[i]
+        rgb = blobs(h, rng)
+        alpha = np.ones((h, h))
+        alpha[: h // 6, : h // 6] = 0.0  # a transparent corner
+        views.append(ViewTarget(f"v{i}", a, el, rgb, alpha, 1.0 + i))
+    return Problem(Grid(0.25 * n, 0.25 * n, n, n, 1.0), 0.2, 0.6, tuple(views), palette)
+
+
+def test_halo_formula():
+    p = make_problem(el=45.0)  # reach 0.6 mm = 2.4 bars
+    assert halo_bars(p) == 4
+    assert halo_bars(make_problem(el=90.0)) == 1
+    # 1 mm at 45 deg over 0.25 mm bars: exactly 4 bars of reach, plus one
+    q = Problem(p.grid, 0.2, 1.0, p.views)
+    assert halo_bars(q) == 5
+
+
+@pytest.mark.parametrize(("n", "tile"), [(24, 12), (24, 7), (30, 8), (24, 3), (24, 24)])
+def test_plan_partitions_and_colours(n, tile):
+    p = make_problem(n)
+    plan = plan_tiles(p, tile)
+    owner = np.zeros((n, n), int)
+    for t in plan.tiles:
+        r0, r1, c0, c1 = t.core
+        owner[r0:r1, c0:c1] += 1
+        R0, R1, C0, C1 = t.box
+        assert (R0, R1, C0, C1) == (max(0, r0 - plan.halo), min(n, r1 + plan.halo),
+                                    max(0, c0 - plan.halo), min(n, c1 + plan.halo))
+    assert np.all(owner == 1)
+    for rnd in plan.rounds():
+        for a, b in itertools.combinations(rnd, 2):
+            # b's core is farther than a halo from a's core (in at least one axis)
+            gap_r = max(b.core[0] - a.core[1], a.core[0] - b.core[1])
+            gap_c = max(b.core[2] - a.core[3], a.core[2] - b.core[3])
+            assert max(gap_r, gap_c) >= plan.halo, (a, b)
+
+
+def test_plan_is_pixel_aligned():
+    p = make_problem(24, res=(48, 12))  # 2 pixels per bar, and 1 pixel per 2 bars
+    plan = plan_tiles(p, 7)
+    assert plan.halo % 2 == 0
+    for t in plan.tiles:
+        assert all(e % 2 == 0 for e in (*t.core, *t.box))
+        sub = tile_problem(p, t)
+        nby, nbx = sub.grid.shape
+        assert sub.views[0].alpha.shape == (2 * nby, 2 * nbx)
+        assert sub.views[1].alpha.shape == (nby // 2, nbx // 2)
+
+
+@pytest.mark.parametrize("az", [(250.0, 70.0), (270.0, 0.0), (135.0, 315.0)])
+def test_box_renders_kept_pixels_like_the_plate(az):
+    """The locality lemma: a pixel whose rays cross the core sees the same in the box."""
+    p = make_problem(24, az=az, el=35.0)
+    rng = np.random.default_rng(1)
+    h = rng.uniform(p.h_min, p.h_max, p.grid.shape)
+    c = rng.random((*p.grid.shape, 3))
+    full = [render_exact(h, c, r) for r in trace_all(p, p.grid, 3, False)]
+    plan = plan_tiles(p, 8)
+    for t in plan.tiles:
+        sub = tile_problem(p, t)
+        R0, R1, C0, C1 = t.box
+        rays = trace_tile(sub, 3)
+        for img_full, ry, m in zip(full, rays, core_mask(sub, t.local_core(), rays), strict=True):
+            img = render_exact(h[R0:R1, C0:C1], c[R0:R1, C0:C1], ry)
+            np.testing.assert_array_equal(img[m], img_full[R0:R1, C0:C1][m])
+            assert m.any()
+
+
+def test_pinned_objective_bounds():
+    p = make_problem(8)
+    rays = trace_all(p, p.grid, 1, False)
+    pinned = np.zeros(p.grid.shape, bool)
+    pinned[0, :] = True
+    h = np.full(p.grid.shape, 0.3)
+    c = np.full((*p.grid.shape, 3), 0.25)
+    obj = PinnedObjective(p.grid, rays, list(p.views), np.array([0.5, 0.5]), p.h_min, p.h_max, 0.05,
+                          pinned=pinned, pin_h=h, pin_c=c)
+    b = obj.bounds()
+    assert b[0] == (0.3, 0.3) and b[8] == (p.h_min, p.h_max)
+    assert b[64] == (0.25, 0.25) and b[64 + 3 * 8] == (0.0, 1.0)
+    obj.free = "colors"
+    assert obj.bounds()[0] == (0.25, 0.25)
+
+
+@pytest.fixture(scope="module")
+def tiled_inline(tmp_path_factory):
+    """One inline tiled run of the small problem, with checkpoints."""
+    p = make_problem(24)
+    cfg = OptimizeConfig(3, "draft", 600.0, dict(FAST))
+    ck = tmp_path_factory.mktemp("ck")
+    records = []
+    out = optimize_tiled(p, cfg, tile=12, workers=0, checkpoint_dir=ck, progress=records.append)
+    return p, cfg, out, records, ck
+
+
+def test_tiled_outcome_and_progress(tiled_inline):
+    p, _, out, records, _ = tiled_inline
+    assert out.heights.shape == (24, 24) and out.colors.shape == (24, 24, 3)
+    assert np.all((out.heights >= p.h_min) & (out.heights <= p.h_max))
+    assert out.stats["tiles"] == 4 and out.stats["colouring"] == 2
+    assert [r["done"] for r in records] == list(range(1, 9))
+    assert {r["pass"] for r in records} == {"free", "refine"}
+    assert all(r["stage"] == "tile" and r["total"] == 8 and not r["cached"] for r in records)
+    # a refine step keeps its result only if its tile got better
+    for r in records:
+        if r["pass"] == "refine":
+            assert np.isfinite(r["exact_mse"])
+    fine = trace_all(p, p.grid, 4, False)
+    w = np.array([v.weight for v in p.views]) / sum(v.weight for v in p.views)
+    total, per = exact_mse(out.heights, out.colors, fine, list(p.views), w)
+    assert out.stats["exact_mse"] == pytest.approx(total, rel=1e-9)
+    assert out.stats["exact_mse_views"] == pytest.approx(per, rel=1e-9)
+
+
+def test_refine_never_worsens_the_plate():
+    p = make_problem(24)
+    cfg0 = OptimizeConfig(3, "draft", 600.0, {**FAST, "tile_sweeps": 0})
+    cfg2 = OptimizeConfig(3, "draft", 600.0, {**FAST, "tile_sweeps": 2})
+    a = optimize_tiled(p, cfg0, tile=12, workers=0)
+    b = optimize_tiled(p, cfg2, tile=12, workers=0)
+    assert b.stats["exact_mse"] <= a.stats["exact_mse"] + 1e-12
+    assert b.stats["sweeps"] == 2 and a.stats["sweeps"] == 0
+
+
+def test_resume_reuses_checkpoints(tiled_inline, tmp_path):
+    p, cfg, ref, _, _ = tiled_inline
+    seen = []
+
+    def crash(rec):
+        seen.append(rec)
+        if len(seen) == 5:
+            raise KeyboardInterrupt  # the build dies after 5 finished tiles
+
+    with pytest.raises(KeyboardInterrupt):
+        optimize_tiled(p, cfg, tile=12, workers=0, checkpoint_dir=tmp_path, progress=crash)
+    (saved,) = [d for d in tmp_path.iterdir() if d.is_dir()]
+    assert len(list(saved.glob("*.npz"))) == 5
+    again = []
+    out = optimize_tiled(p, cfg, tile=12, workers=0, checkpoint_dir=tmp_path, progress=again.append)
+    assert [r["cached"] for r in again] == [True] * 5 + [False] * 3
+    assert out.stats["cached"] == 5
+    np.testing.assert_array_equal(out.heights, ref.heights)
+    np.testing.assert_array_equal(out.colors, ref.colors)
+    # another seed is another fingerprint: nothing reused
+    other = OptimizeConfig(4, cfg.effort, cfg.time_limit_s, cfg.options)
+    recs = []
+    optimize_tiled(p, other, tile=12, workers=0, checkpoint_dir=tmp_path, progress=recs.append)
+    assert not any(r["cached"] for r in recs)
+
+
+def test_corrupt_checkpoint_is_recomputed(tmp_path):
+    store = Checkpoints(tmp_path, "ab" * 32)
+    res = {"key": "s0-r0-t0_0", "h": np.ones((2, 2)), "c": np.zeros((2, 2, 3)), "pidx": None, "stats": {"a": 1}}
+    store.save(res)
+    back = store.load("s0-r0-t0_0")
+    assert back is not None and back["pidx"] is None and back["stats"] == {"a": 1}
+    store.path("s0-r0-t0_0").write_bytes(b"PK\x03\x04 truncated")
+    assert store.load("s0-r0-t0_0") is None
+    assert store.keys() == []
+
+
+def _double(task: dict) -> dict:
+    return {"key": task["key"], "x": 2 * task["x"]}
+
+
+def test_inline_retries(tmp_path):
+    tasks = [{"key": f"k{i}", "x": i} for i in range(3)]
+    flaky = FailFirst(_double, tmp_path, {"k1"})
+    with TileRunner(workers=0, retries=1) as run:
+        assert sorted(r["x"] for r in run.run(flaky, tasks)) == [0, 2, 4]
+    with TileRunner(workers=0, retries=0) as run, pytest.raises(TileFailed, match="k2"):
+        list(run.run(FailFirst(_double, tmp_path, {"k2"}), tasks))
+
+
+def test_repeat_problems_are_not_tiled():
+    p = make_problem(8)
+    import dataclasses
+
+    rp = dataclasses.replace(p, views=tuple(dataclasses.replace(v, rgb=np.tile(v.rgb[:4, :4], (2, 2, 1)),
+                                                                alpha=np.ones((8, 8))) for v in p.views),
+                             repeat=(4, 4))
+    out = optimize_tiled(rp, OptimizeConfig(0, "draft", 600.0, dict(FAST)), tile=2, workers=0)
+    assert "tiled" not in out.stats
+
+
+# ----------------------------------------------------------------------------- real clusters
+
+
+@pytest.mark.slow
+def test_local_dask_cluster_with_failures(tiled_inline, tmp_path):
+    """Two worker processes; one tile kills its worker, another raises, both once."""
+    p, cfg, ref, _, _ = tiled_inline
+    flaky = FailFirst(FailFirst(run_task, tmp_path, {"s0-r0-t0_1"}, how="exit"), tmp_path, {"s1-r2-t1_0"})
+    recs = []
+    out = optimize_tiled(p, cfg, tile=12, workers=2, checkpoint_dir=tmp_path / "ck", progress=recs.append,
+                         retries=2, task_fn=flaky)
+    assert out.stats["workers"] == 2
+    assert (tmp_path / "s0-r0-t0_1.failed").exists() and (tmp_path / "s1-r2-t1_0.failed").exists()
+    assert len(recs) == 8 and not any(r["cached"] for r in recs)
+    assert (tmp_path / "ck" / "dask-scratch").is_dir()
+    np.testing.assert_allclose(out.heights, ref.heights, atol=1e-9)
+    np.testing.assert_allclose(out.colors, ref.colors, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_external_scheduler_subprocesses(tiled_inline, tmp_path):
+    """``dask scheduler`` and ``dask worker`` as separate processes on 127.0.0.1."""
+    p, cfg, ref, _, _ = tiled_inline
+    bindir = Path(sys.executable).parent
+    env = {**os.environ, "PYTHONPATH": str(REPO), "DASK_TEMPORARY_DIRECTORY": str(tmp_path / "scratch")}
+    sf = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([str(bindir / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(sf)], env=env, cwd=tmp_path,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for _ in range(300):
+            if sf.exists() and sf.stat().st_size > 0:
+                break
+            time.sleep(0.1)
+        import json
+
+        addr = json.loads(sf.read_text())["address"]
+        assert addr.startswith("tcp://127.0.0.1:")
+        procs.append(subprocess.Popen([str(bindir / "dask"), "worker", addr, "--host", "127.0.0.1",
+                                       "--nthreads", "1", "--nworkers", "2", "--no-dashboard"], env=env,
+                                      cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from dask.distributed import Client
+
+        with Client(addr, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        out = optimize_tiled(p, cfg, tile=12, scheduler=addr, scratch_dir=tmp_path / "scratch")
+        assert out.stats["workers"] == 2
+        np.testing.assert_allclose(out.heights, ref.heights, atol=1e-9)
+    finally:
+        for pr in reversed(procs):
+            pr.terminate()
+        for pr in reversed(procs):
+            try:
+                pr.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                pr.kill()
+        shutil.rmtree(tmp_path / "scratch", ignore_errors=True)
+
+
+@pytest.mark.slow
+def test_killed_build_resumes(tmp_path):
+    """kill -9 of a whole build (driver and its local cluster) midway; the rerun resumes."""
+    script = tmp_path / "build.py"
+    script.write_text(
+        "import sys\n"
+        f"sys.path.insert(0, {str(REPO)!r}); sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+        "from test_tiling import make_problem, FAST\n"
+        "from compiler.problem import OptimizeConfig\n"
+        "from compiler.tiling import optimize_tiled\n"
+        "if __name__ == '__main__':\n"
+        "    out = optimize_tiled(make_problem(24), OptimizeConfig(3, 'draft', 600.0, dict(FAST)), tile=12,\n"
+        f"                         workers=int(sys.argv[1]), checkpoint_dir={str(tmp_path / 'ck')!r})\n"
+        "    print(out.stats['cached'])\n"
+    )
+    proc = subprocess.Popen([sys.executable, str(script), "0"], cwd=tmp_path, start_new_session=True)
+    try:
+        for _ in range(600):
+            if len(list((tmp_path / "ck").glob("*/*.npz"))) >= 3 or proc.poll() is not None:
+                break
+            time.sleep(0.05)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, 9)
+        proc.wait()
+    done = len(list((tmp_path / "ck").glob("*/*.npz")))
+    assert 3 <= done < 8, "the build should have been killed midway"
+    run = subprocess.run([sys.executable, str(script), "0"], cwd=tmp_path, capture_output=True, text=True,
+                         timeout=600, check=True)
+    assert int(run.stdout.split()[-1]) >= done
