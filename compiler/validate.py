@@ -284,7 +284,7 @@ def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None
     wanted = opt.get("pov_geometry")
     if not scene.exists() or (wanted is not None and scene_geometry(scene) != wanted):
         # no scene yet, or one emitted with the other geometry form than asked for
-        write_scene(design, out_dir, geometry=str(wanted or "boxes"))
+        write_scene(design, out_dir, geometry=str(wanted or "mesh"))
     renders = out_dir / "renders"
     renders.mkdir(exist_ok=True)
     s = int(opt["supersample"])

@@ -70,17 +70,25 @@ def targets_for(design: Design, rng: np.random.Generator, hw: tuple[int, int] | 
 
 # ---------------------------------------------------------------- scene text (no POV-Ray)
 
-def test_scene_is_numbers_only_and_deterministic():
+@pytest.mark.parametrize("geometry", ["boxes", "mesh"])
+def test_scene_is_numbers_only_and_deterministic(geometry):
     d = random_design(np.random.default_rng(1))
-    text = render_scene(d)
-    assert text == render_scene(d)
+    text = render_scene(d, geometry=geometry)
+    assert text == render_scene(d, geometry=geometry)
     text = re.sub(r"//[^\n]*", "", text)  # comments may mention anything
     for banned in ("#include", "#fopen", "#read", "#write", "#system", "#debug", "#exec"):
         assert banned not in text
     # every string literal would be a way in: there are none
     assert '"' not in text
     assert text.count("camera {") == len(d.views) + 1  # + the photo camera
-    assert text.count("object { box") == len(d.segments)
+    if geometry == "boxes":
+        assert text.count("object { box") == len(d.segments)
+    else:
+        from compiler.mesh import build_mesh
+
+        assert text.count("mesh2 {") == 1
+        n_tri = build_mesh(d).n_triangles
+        assert re.search(rf"face_indices {{ {n_tri},", text)
 
 
 def test_bad_name_and_non_finite_numbers_are_refused(tmp_path):
@@ -118,9 +126,11 @@ def test_emit_context(tmp_path):
     d = random_design(np.random.default_rng(4))
     paths = emit(EmitContext(design=d, out_dir=tmp_path, options={"format": "pov"}))
     assert paths == [tmp_path / "rand.pov"]
-    assert "// geometry: boxes" in paths[0].read_text()
-    paths = emit(EmitContext(design=d, out_dir=tmp_path, options={"pov_geometry": "mesh"}))
+    assert "// geometry: mesh" in paths[0].read_text()  # the 3MF's triangles by default
     assert "mesh2 {" in paths[0].read_text()
+    paths = emit(EmitContext(design=d, out_dir=tmp_path, options={"pov_geometry": "boxes"}))
+    assert "// geometry: boxes" in paths[0].read_text()
+    assert "mesh2" not in paths[0].read_text()
 
 
 def test_missing_povray_is_a_clear_build_error(tmp_path, monkeypatch):

@@ -12,12 +12,13 @@ and no handedness flip because image axes map straight onto plate axes).
 
 Geometry comes in one of two forms (``options["pov_geometry"]``):
 
-- ``"boxes"`` (default): the base and one box per bar, colours from the design; side
-  segments are object-pattern pigments on the bar's own box, so they are exactly coplanar
-  with the face they colour (no z-fighting).  Boxes are analytic and watertight, so no ray
-  slips between triangles.
-- ``"mesh"``: the triangles of ``compiler.mesh.build_mesh`` (the 3MF's single source of
-  truth) as a ``mesh2`` with per-triangle textures.
+- ``"mesh"`` (default): the triangles of ``compiler.mesh.build_mesh`` (the 3MF's single
+  source of truth) as a ``mesh2`` with per-triangle textures, so POV-Ray checks the very
+  geometry that is printed.
+- ``"boxes"``: the base and one box per bar, colours from the design; side segments are
+  object-pattern pigments on the bar's own box, so they are exactly coplanar with the face
+  they colour (no z-fighting).  Boxes are analytic and watertight (no ray can slip between
+  triangles) and need no mesh: a cross-check of the mesher, and cheaper to write.
 """
 
 from __future__ import annotations
@@ -50,6 +51,14 @@ def _f(x: float) -> str:
 
 def _v(a: Any) -> list[str]:
     return [_f(t) for t in np.asarray(a, np.float64).ravel()]
+
+
+def _rows(a: Any) -> list[str]:
+    """Rows of an (N, 3) float array as "x, y, z" text (10 significant digits, no "-0")."""
+    a = np.asarray(a, np.float64) + 0.0  # + 0.0 turns -0.0 into 0.0
+    if not np.all(np.isfinite(a)):
+        raise BuildError("POV-Ray scene: non-finite vertex coordinate")
+    return [f"{x:.10g}, {y:.10g}, {z:.10g}" for x, y, z in a.tolist()]
 
 
 def camera_vectors(design: Design, azimuth: float, elevation: float) -> dict[str, np.ndarray]:
@@ -125,7 +134,7 @@ def _segment_region(design: Design, seg: Any) -> tuple[np.ndarray, np.ndarray]:
     return np.array([x0, at - e, z0]), np.array([x1, at + e, z1])
 
 
-def scene_context(design: Design, mesh: Any = None, geometry: str = "boxes") -> dict[str, Any]:
+def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh") -> dict[str, Any]:
     """Everything the scene template needs, as numbers and lists of numbers.
 
     Parameters
@@ -178,11 +187,14 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "boxes") -> 
             from ..mesh import build_mesh
 
             mesh = build_mesh(design)
-        fc = np.asarray(mesh.face_colors, np.float64)
+        fc = np.round(np.asarray(mesh.face_colors, np.float64), 9)
         faces = np.asarray(mesh.faces, np.int64)
-        ctx["vertices"] = [_v(p) for p in np.asarray(mesh.vertices, np.float64)]
+        uniq, inv = np.unique(fc, axis=0, return_inverse=True)
+        t_index = np.array([tex(col) for col in uniq], np.int64)
+        ctx["vertices"] = _rows(mesh.vertices)
         ctx["triangles"] = [
-            [int(a), int(b), int(c), tex(col)] for (a, b, c), col in zip(faces, fc, strict=True)
+            f"{a}, {b}, {c}>, {t}"
+            for (a, b, c), t in zip(faces.tolist(), t_index[inv.ravel()].tolist(), strict=True)
         ]
     else:
         raise BuildError(f"POV-Ray scene: unknown geometry {geometry!r} (use 'boxes' or 'mesh')")
@@ -190,7 +202,7 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "boxes") -> 
     return ctx
 
 
-def render_scene(design: Design, mesh: Any = None, geometry: str = "boxes") -> str:
+def render_scene(design: Design, mesh: Any = None, geometry: str = "mesh") -> str:
     """The ``.pov`` text of a design (deterministic)."""
     import jinja2
 
@@ -205,7 +217,7 @@ def render_scene(design: Design, mesh: Any = None, geometry: str = "boxes") -> s
     return env.get_template(_TEMPLATE.name).render(**scene_context(design, mesh, geometry))
 
 
-def write_scene(design: Design, out_dir: Path, mesh: Any = None, geometry: str = "boxes") -> Path:
+def write_scene(design: Design, out_dir: Path, mesh: Any = None, geometry: str = "mesh") -> Path:
     """Write ``out_dir/<name>.pov`` and return its path."""
     if not _NAME.match(design.name):
         raise BuildError(f"POV-Ray scene: design name {design.name!r} is not [a-z0-9_-]+")
@@ -220,7 +232,7 @@ def emit(ctx: Any) -> list[Path]:
     Parameters
     ----------
     ctx : EmitContext with ``design``, ``out_dir``, ``mesh`` (callable returning a
-        compiler.mesh.Mesh, only called for ``options["pov_geometry"] == "mesh"``) and
+        compiler.mesh.Mesh, called unless ``options["pov_geometry"] == "boxes"``) and
         ``options`` (dict).
 
     Returns
@@ -228,7 +240,7 @@ def emit(ctx: Any) -> list[Path]:
     list of Path: ``[out_dir/<name>.pov]``.
     """
     options = dict(getattr(ctx, "options", None) or {})
-    geometry = str(options.get("pov_geometry", "boxes"))
+    geometry = str(options.get("pov_geometry", "mesh"))
     mesh = ctx.mesh() if geometry == "mesh" else None
     return [write_scene(ctx.design, Path(ctx.out_dir), mesh, geometry)]
 
