@@ -212,3 +212,24 @@ def test_initial_configurations_in_bounds(kind):
 def test_levels_double_up_to_the_grid():
     assert level_shapes(32, 32, 8) == [(8, 8), (16, 16), (32, 32)]
     assert level_shapes(24, 12, 8) == [(24, 12)]
+
+
+def test_layer_height_quantises_every_bar():
+    p = _problem(n=8)
+    p = Problem(p.grid, 0.1, 4.0, p.views, layer_mm=0.2)
+    out = optimize(p, OptimizeConfig(seed=0, effort="draft"))
+    q = out.heights / 0.2
+    np.testing.assert_allclose(q, np.round(q), atol=1e-9)
+    assert out.heights.min() >= 0.2 - 1e-12 and out.heights.max() <= 4.0 + 1e-12
+    for s in out.segments:  # segments stay on the layer grid (or end at the bar top)
+        assert abs(s.z0 / 0.2 - round(s.z0 / 0.2)) < 1e-9
+
+
+def test_palette_design_uses_only_palette_colours_everywhere():
+    pal = np.array([[0, 0, 0], [1, 1, 1], [0, 0.68, 0.94], [0.93, 0, 0.55]])
+    p = _problem(n=8, palette=pal)
+    out = optimize(p, OptimizeConfig(seed=0, effort="draft"))
+    assert out.palette_index is not None
+    np.testing.assert_allclose(out.colors, pal[out.palette_index])
+    for s in out.segments:
+        np.testing.assert_allclose(s.color, pal[s.palette_index])

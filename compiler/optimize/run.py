@@ -55,6 +55,7 @@ DEFAULTS = {
     "portfolio": True,
     "segment_aware": True,
     "segment_phases": 2,
+    "palette_phases": 2,
     "coarse_images": False,
 }
 
@@ -217,7 +218,7 @@ def _segment_aware(run: _Run, h: np.ndarray, c: np.ndarray, fine: list[ViewRays]
     the exact per-face colour step; keeps the result only if the exact loss with segments improves."""
     opts, problem = run.opts, run.problem
     targets, grid = list(problem.views), problem.grid
-    seg_mm = max(problem.min_feature_mm, problem.layer_mm or 0.0)
+    seg_mm = segment_length(problem)
 
     def seg_mse(hh, cc):
         top, segs, _ = fit_segments(hh, cc, fine, targets, run.weights, seg_mm)
@@ -232,6 +233,8 @@ def _segment_aware(run: _Run, h: np.ndarray, c: np.ndarray, fine: list[ViewRays]
                         if opts["heaviside"] in ("tanh", "erfc", "circle") else "tanh", faces=True)
         res = solve(obj, obj.pack(h1, faces), obj.bounds(), int(opts["iters"]), "lbfgs", run.deadline)
         h1, faces = (a.copy() for a in obj.unpack(res.x))
+        if problem.layer_mm:
+            h1 = quantize(h1, problem.layer_mm, problem.h_min, problem.h_max)
         faces = fit_faces(h1, faces[:, :, 0, :], rays, targets, run.weights)
         run.nfev += obj.nfev
         run.step += int(opts["iters"])
@@ -243,6 +246,54 @@ def _segment_aware(run: _Run, h: np.ndarray, c: np.ndarray, fine: list[ViewRays]
     if seg_mse(h1, c1) < start:
         return h1, c1
     return h, c
+
+
+def segment_length(problem: Problem) -> float:
+    """Side segment length: the printer's resolution, rounded up to whole layers if given."""
+    if problem.layer_mm:
+        return problem.layer_mm * math.ceil(problem.min_feature_mm / problem.layer_mm - 1e-9)
+    return problem.min_feature_mm
+
+
+def quantize(h: np.ndarray, layer: float, h_min: float, h_max: float) -> np.ndarray:
+    """Heights rounded to multiples of the layer height, kept inside [h_min, h_max]."""
+    lo = math.ceil(h_min / layer - 1e-9) * layer
+    hi = math.floor(h_max / layer + 1e-9) * layer
+    return np.clip(np.round(h / layer) * layer, lo, hi)
+
+
+def _palette_phases(run: _Run, h: np.ndarray, c: np.ndarray, fine: list[ViewRays]):
+    """Heights optimised with the palette in the loop: each phase fixes every bar to its best
+    palette colour (exact) and moves heights only; kept only if the exact loss improves."""
+    opts, problem = run.opts, run.problem
+    targets, grid, pal = list(problem.views), problem.grid, problem.palette
+    rays = trace_all(problem, grid, int(opts["supersample"]), run.periodic)
+
+    def pal_mse(hh):
+        cc, _ = best_colors(hh, c, fine, targets, run.weights, pal)
+        return exact_mse(hh, cc, fine, targets, run.weights)[0], cc
+
+    best_mse, best_c = pal_mse(h)
+    best = (best_mse, h, best_c)
+    h1 = h
+    for k in k_schedule(opts, problem, grid.w)[-int(opts["palette_phases"]):]:
+        c1, _ = best_colors(h1, c, rays, targets, run.weights, pal)
+        obj = Objective(grid, rays, targets, run.weights, problem.h_min, problem.h_max, k, "tanh",
+                        free="heights", fixed_c=c1)
+        res = solve(obj, obj.pack(h1, c1), obj.bounds(), int(opts["iters"]), "lbfgs", run.deadline)
+        h1 = obj.unpack(res.x)[0].copy()
+        if problem.layer_mm:
+            h1 = quantize(h1, problem.layer_mm, problem.h_min, problem.h_max)
+        run.nfev += obj.nfev
+        run.step += int(opts["iters"])
+        mse, cc = pal_mse(h1)
+        run.report("palette", 0, obj.last.get("loss", float("nan")), mse)
+        if mse < best[0]:
+            best = (mse, h1, cc)
+        if res.status == 2:
+            run.stopped = True
+            break
+    return best[1], best[2]
 
 
 def _to_shape(h: np.ndarray, c: np.ndarray, shape: tuple[int, int]):
@@ -297,12 +348,16 @@ def optimize(
         run.nfev += ann["proposals"]
         run.stopped = run.stopped or ann["stopped"]
         run.report("anneal", len(c2f) - 1, float("nan"), ann["mse"])
+    if problem.layer_mm:
+        h = quantize(h, problem.layer_mm, problem.h_min, problem.h_max)
+    if problem.palette is not None and not run.stopped:
+        h, c = _palette_phases(run, h, c, fine)
     if opts["segments"] and opts["segment_aware"] and problem.palette is None and not run.stopped:
         h, c = _segment_aware(run, h, c, fine)
     c, pal_idx = color_step(h, c, fine, targets, weights, problem.palette)
     segments: tuple[Segment, ...] = ()
     if opts["segments"]:
-        seg_mm = max(problem.min_feature_mm, problem.layer_mm or 0.0)
+        seg_mm = segment_length(problem)
         dense = trace_all(problem, g_final, int(opts["segment_supersample"]), periodic)
         c, segments, pal_idx = fit_segments(h, c, dense, targets, weights, seg_mm, problem.palette)
     if periodic:
