@@ -8,8 +8,9 @@ Every quality number is the exact-render MSE (hard visibility, 4 x 4 rays per pi
 weights equal) of the design as returned; the smooth MSE beside it is the paper's loss (tanh
 Heaviside, k = 0.1 mm, 2 x 2 rays).  "paper" runs are docs/paper_baseline.py (Adam, k = 0.1 mm,
 with the paper's techniques switched as the column says); "ours" is compiler.optimize.optimize
-with its defaults at an effort level.  Times are wall seconds measured in this one run (the
-machine is shared, so compare ratios within a run); nfev counts objective evaluations (plus
+with its defaults at an effort level.  Times are CPU seconds of this process (BLAS limited
+to one thread) measured in this one run; the machine is shared, so compare ratios within a
+run, and wall times are in the log only; nfev counts objective evaluations (plus
 annealing proposals where annealing runs).  Seeds are fixed: the numbers, not the times,
 are reproducible bit for bit.  A run that raises is reported as an error and the rest goes on.
 """
@@ -29,6 +30,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path[:0] = [str(ROOT), str(HERE)]
+# One BLAS thread: on a shared 2-core machine OpenBLAS's threads spin against other jobs and
+# made scipy's L-BFGS-B step (setulb) 4x slower; set before numpy is imported.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 import cases  # noqa: E402
 import numpy as np  # noqa: E402
@@ -62,6 +67,7 @@ class Run:
     per: list = field(default_factory=list)
     smooth: float = math.nan
     wall: float = math.nan
+    cpu: float = math.nan
     nfev: int = 0
     error: str | None = None
     heights: np.ndarray | None = None
@@ -98,10 +104,12 @@ def measure(problem: Problem, h: np.ndarray, c: np.ndarray, segments: tuple = ()
     return float(mse), [float(p) for p in per], smooth
 
 
-def _finish(run: Run, problem: Problem, h, c, segments, wall, nfev, stats) -> Run:
-    run.heights, run.colors, run.segments, run.wall, run.nfev, run.stats = h, c, segments, wall, nfev, stats
+def _finish(run: Run, problem: Problem, h, c, segments, clock, nfev, stats) -> Run:
+    run.heights, run.colors, run.segments, run.nfev, run.stats = h, c, segments, nfev, stats
+    run.wall, run.cpu = time.perf_counter() - clock[0], time.process_time() - clock[1]
     run.mse, run.per, run.smooth = measure(problem, h, c, segments)
-    log(f"  {run.label}: exact {run.mse:.4f} smooth {run.smooth:.4f} {wall:.1f} s nfev {nfev}")
+    log(f"  {run.label}: exact {run.mse:.4f} smooth {run.smooth:.4f} {run.wall:.1f} s wall "
+        f"{run.cpu:.1f} s cpu nfev {nfev}")
     return run
 
 
@@ -115,10 +123,9 @@ def ours(problem: Problem, effort: str, label: str | None = None, **options) -> 
     """compiler.optimize.optimize with its defaults (plus ``options``) at ``effort``."""
     run = Run(label or f"ours {effort}")
     try:
-        t0 = time.perf_counter()
+        clock = (time.perf_counter(), time.process_time())
         out = optimize(problem, OptimizeConfig(seed=SEED, effort=effort, time_limit_s=900.0, options=options))
-        wall = time.perf_counter() - t0
-        return _finish(run, problem, out.heights, out.colors, tuple(out.segments), wall,
+        return _finish(run, problem, out.heights, out.colors, tuple(out.segments), clock,
                        int(out.stats.get("nfev", 0)), dict(out.stats))
     except Exception:
         return _failed(run)
@@ -128,10 +135,9 @@ def paper(problem: Problem, steps: int, label: str | None = None, **kw) -> Run:
     """docs/paper_baseline.paper_method."""
     run = Run(label or f"paper {steps}")
     try:
-        t0 = time.perf_counter()
+        clock = (time.perf_counter(), time.process_time())
         out = paper_method(problem, steps, seed=SEED, **kw)
-        wall = time.perf_counter() - t0
-        return _finish(run, problem, out.heights, out.colors, (), wall,
+        return _finish(run, problem, out.heights, out.colors, (), clock,
                        out.stats["nfev"] + out.stats["anneal_proposals"], out.stats)
     except Exception:
         return _failed(run)
@@ -158,7 +164,7 @@ def cell(r: Run, smooth: bool = True) -> str:
 
 
 def tcell(r: Run) -> str:
-    return "—" if r.error else f"{r.wall:.1f} s / {r.nfev}"
+    return "—" if r.error else f"{r.cpu:.1f} s / {r.nfev}"  # cpu seconds / evaluations
 
 
 def table(headers: list[str], rows: list[list[str]]) -> str:
@@ -254,6 +260,7 @@ class Study:
 
     def ours(self, key: str, problem: Problem, effort: str, label: str | None = None, **options) -> Run:
         """``ours`` run, shared between sections (``key`` names the problem uniquely)."""
+        options.setdefault("segments", False)  # one colour per bar unless asked
         opts = {k: v for k, v in sorted(options.items()) if DEFAULTS.get(k, object()) != v}
         ck = ("ours", key, effort, tuple(opts.items()))
         if ck not in self.cache:
@@ -261,6 +268,11 @@ class Study:
         else:
             log(f"  (reused {label or effort} for {key})")
         return self.cache[ck]
+
+    @staticmethod
+    def key_of(keep_key: str) -> str:
+        """Cache key of a problem kept under ``keep_key``."""
+        return keep_key
 
     def paper(self, key: str, problem: Problem, steps: int, label: str | None = None, **kw) -> Run:
         """``paper`` run, shared between sections."""
@@ -297,7 +309,8 @@ def sec_table3(st: Study) -> str:
     md = ["## Table 3: two views (azimuth 0 / 180, elevation 45), 32 x 32 bars of 1 mm\n",
           "h in [0.1, 4] mm (h8 / h16: h_max 8 / 16 mm), base 1 mm.  Cells: **exact MSE** (smooth MSE at "
           "k = 0.1 mm).  The paper-method columns are Adam at k = 0.1 mm with the techniques named "
-          f"(docs/paper_baseline.py); 'ours' is `optimize()` defaults at effort {' / '.join(efforts)} "
+          f"(docs/paper_baseline.py); 'ours' is `optimize()` defaults with `segments: False` (one colour per "
+          f"bar, as the issue's targets ask) at effort {' / '.join(efforts)} "
           "(draft sits next to the 100-step budget, normal next to 1000; their evaluation counts are in the "
           "time table).\n\n"]
     rows, trows = [], []
@@ -320,7 +333,7 @@ def sec_table3(st: Study) -> str:
         rows.append(row)
         trows.append(trow)
     heads = ["case"] + [f"{v} {s}" for s in budgets for v, _ in variants] + [f"ours {e}" for e in efforts]
-    md += [table(heads, rows), "\nWall time and evaluations (nfev; annealing proposals included):\n\n",
+    md += [table(heads, rows), "\nCPU time and evaluations (nfev; annealing proposals included):\n\n",
            table(heads, trows)]
     st.table3 = results  # type: ignore[attr-defined]
     st.table3_budgets = (budgets, efforts)  # type: ignore[attr-defined]
@@ -336,7 +349,7 @@ def sec_cmyk(st: Study) -> str:
     st.keep["cmyk"] = (prob, ro)
     st.cmyk = (rp, ro)  # type: ignore[attr-defined]
     return ("## Four views (CMYK, azimuths 0/90/180/270, elevation 30, 32 x 32 bars of 1 mm, h in [0.1, 4] mm)\n\n"
-            + table(["method", "exact MSE (smooth)", "per view (C, M, Y, K)", "time / nfev"],
+            + table(["method", "exact MSE (smooth)", "per view (C, M, Y, K)", "cpu s / nfev"],
                     [[r.label, cell(r), ", ".join(f4(p) for p in r.per), tcell(r)] for r in (rp, ro)]))
 
 
@@ -346,30 +359,42 @@ def sec_targets(st: Study) -> str:
         return ""
     budgets, efforts = st.table3_budgets  # type: ignore[attr-defined]
     steps, eff = budgets[-1], efforts[-1]
+    variants = ["none", "coarse-to-fine", "coordinate descent", "all (paper)"]
     rows = []
-    ratios, speed_ok = [], []
+    ratios, ratios_here = [], []
     names = [n for n, _ in table3_cases(st)]
-    entries = [(n, res[(n, "all (paper)", steps)], res[(n, "ours", eff)]) for n in names]
+    entries = []
+    for n in names:
+        ok = [res[(n, v, steps)] for v in variants if not res[(n, v, steps)].error]
+        best = min(ok, key=lambda r: r.mse) if ok else res[(n, "all (paper)", steps)]
+        entries.append((n, res[(n, "all (paper)", steps)], best, res[(n, "ours", eff)]))
     if hasattr(st, "cmyk"):
-        entries.append(("cmyk", *st.cmyk))  # type: ignore[attr-defined]
-    for name, rp, ro in entries:
+        rp, ro = st.cmyk  # type: ignore[attr-defined]
+        entries.append(("cmyk", rp, rp, ro))
+    for name, rp, rb, ro in entries:
         tgt = PAPER_TARGETS.get(name)
         bound = 0.05 if name == "cmyk" else tgt
-        q = "—" if bound is None or ro.error else ("met" if ro.mse <= bound else f"missed by {ro.mse - bound:+.4f}")
-        tr = ro.wall / rp.wall if not (ro.error or rp.error) else math.nan
-        sp = "—" if not np.isfinite(tr) else ("met" if tr <= 1 / 3 else f"missed ({tr:.2f}x, need <= 0.33x)")
-        if tgt is not None and name in PAPER_TARGETS and name != "cmyk" and "h16" not in name:
+        q = "—" if bound is None or ro.error else (
+            f"met ({ro.mse / bound:.2f}x)" if ro.mse <= bound
+            else f"missed by {ro.mse - bound:+.4f} ({ro.mse / bound:.2f}x)")
+        tr = ro.cpu / rp.cpu if not (ro.error or rp.error) else math.nan
+        sp = "—" if not np.isfinite(tr) else ("met" if tr <= 1 / 3 else "missed")
+        if tgt is not None and name in PAPER_TARGETS and name != "cmyk" and "h16" not in name and not ro.error:
             ratios.append(ro.mse / tgt)
-        if np.isfinite(tr):
-            speed_ok.append(tr <= 1 / 3)
-        rows.append([name, f4(tgt) if tgt else "—", cell(rp, False), f"{rp.wall:.1f}", cell(ro, False),
-                     f"{ro.wall:.1f}", q, sp])
-    md = [f"## Issue 3 targets (paper method = 'all' at {steps} steps, ours = effort {eff}, same run)\n\n",
-          table(["case", "issue's paper MSE", "paper MSE here", "paper s", "ours MSE", "ours s",
-                 "quality target", "speed target (<= 1/3 time)"], rows)]
+            ratios_here.append(ro.mse / rb.mse)
+        rows.append([name, f4(tgt) if tgt else "—", f"{cell(rp, False)} · {rp.cpu:.1f} s",
+                     f"{f4(rb.mse)} ({rb.label.rsplit(' ', 1)[0]})", f"{cell(ro, False)} · {ro.cpu:.1f} s", q,
+                     f"{tr:.2f}x: {sp}" if np.isfinite(tr) else "—"])
+    md = [f"## Issue 3 targets (paper method at {steps} steps, ours = effort {eff}, same run)\n\n",
+          "Times here are CPU seconds of this process (one BLAS thread), which the other jobs on the machine "
+          "disturb less than wall time.  Quality target: at most the issue's paper figure (CMYK: 0.05); speed "
+          "target: ours at most 1/3 of the paper method's ('all') time.\n\n",
+          table(["case", "issue's paper MSE", "paper 'all' here · cpu", "paper best variant here",
+                 "ours · cpu", "quality target", "cpu ours / paper"], rows)]
     if ratios:
         md.append(f"\nMean over the five Table 3 cases of ours / issue's paper figure: **{np.mean(ratios):.2f}** "
-                  f"(target <= 0.5: {'met' if np.mean(ratios) <= 0.5 else 'missed'}).\n")
+                  f"(target <= 0.5: {'met' if np.mean(ratios) <= 0.5 else 'missed'}); of ours / this run's best "
+                  f"paper variant: **{np.mean(ratios_here):.2f}**.\n")
     return "".join(md)
 
 
@@ -392,8 +417,8 @@ def sec_regularisers(st: Study) -> str:
     return ("## Table 1: regulariser ablation\n\nlam_barrier / lam_neighbour as in compiler/objective.py (the "
             "paper's equations 9 and 10 with their signs fixed).  Paper method: all techniques, "
             f"{steps} steps; ours: effort draft.\n\n"
-            + table(["case", "regulariser", "lam_barrier", "lam_neighbour", "paper exact (smooth)", "paper time / nfev",
-                     "ours exact (smooth)", "ours time / nfev"], rows))
+            + table(["case", "regulariser", "lam_barrier", "lam_neighbour", "paper exact (smooth)",
+                     "paper cpu s / nfev", "ours exact (smooth)", "ours cpu s / nfev"], rows))
 
 
 def sec_heaviside(st: Study) -> str:
@@ -410,7 +435,7 @@ def sec_heaviside(st: Study) -> str:
             rows.append([name, kind, cell(r), tcell(r)])
     return ("## Heaviside ablation (paper Fig. 6)\n\nOurs at effort draft with `heaviside` set; the smooth MSE "
             "in parentheses is always measured with tanh at k = 0.1 mm so that the rows compare.\n\n"
-            + table(["case", "heaviside", "exact (smooth)", "time / nfev"], rows))
+            + table(["case", "heaviside", "exact (smooth)", "cpu s / nfev"], rows))
 
 
 def sec_init(st: Study) -> str:
@@ -425,7 +450,7 @@ def sec_init(st: Study) -> str:
         rows.append([init, cell(ro), tcell(ro), cell(rp), tcell(rp)])
     return ("## Initial configuration (paper Fig. 8), 4-view CMYK problem\n\nOurs: effort draft with "
             f"`portfolio: False` so that the start matters; paper method: all techniques, {steps} steps.\n\n"
-            + table(["init", "ours exact (smooth)", "ours time / nfev", "paper exact (smooth)", "paper time / nfev"],
+            + table(["init", "ours exact (smooth)", "ours cpu s / nfev", "paper exact (smooth)", "paper cpu s / nfev"],
                     rows))
 
 
@@ -433,11 +458,13 @@ def sec_compat(st: Study) -> str:
     azs = [30, 90] if st.quick else [10, 20, 30, 45, 60, 90, 120, 150, 180]
     els = [40] if st.quick else [25, 30, 40, 50, 60, 75, 90]
     steps = 100 if st.quick else 1000
-    md = ["## View compatibility (paper Fig. 13): black vs white\n\n"]
+    md = ["## View compatibility (paper Fig. 13): black vs white\n\n"
+          f"Ours at effort draft with one colour per bar, the paper method (all techniques) at {steps} steps, and ours "
+          "with the default segment-aware side segments.\n\n"]
     out = {}
     for axis, vals in (("azimuth", azs), ("elevation", els)):
         rows = []
-        so, sp = [], []
+        so, sp, ss = [], [], []
         for x in vals:
             if axis == "azimuth":
                 prob = cases.views_problem([(0, 60, "black"), (x, 60, "white")])
@@ -448,24 +475,30 @@ def sec_compat(st: Study) -> str:
             log(f"compat {axis} {x}")
             ro = st.ours(f"compat {axis} {x}", prob, "draft", f"ours {axis} {x}")
             rp = st.paper(f"compat {axis} {x}", prob, steps, f"paper {axis} {x}")
+            rs = st.ours(f"compat {axis} {x}", prob, "draft", f"ours+seg {axis} {x}", segments=True)
             so.append(ro.mse)
             sp.append(rp.mse)
-            rows.append([x, diff, cell(ro), tcell(ro), cell(rp), tcell(rp)])
+            ss.append(rs.mse)
+            rows.append([x, diff, cell(ro), tcell(ro), cell(rp), tcell(rp), cell(rs), tcell(rs)])
         diffs = [x if axis == "azimuth" else x - 20 for x in vals]
         name = f"compat-{axis}.svg"
         svg_plot(st.figures / name, f"black vs white, {axis} difference", f"{axis} difference (degrees)",
-                 [("ours draft", diffs, so), (f"paper {steps}", diffs, sp)],
+                 [("ours draft", diffs, so), (f"paper {steps}", diffs, sp), ("ours+segments", diffs, ss)],
                  vline=30 if axis == "azimuth" else 20)
         out[axis] = dict(zip(diffs, so, strict=True))
+        out[axis + "-seg"] = dict(zip(diffs, ss, strict=True))
         head = ("view 1 el 60 az 0, view 2 el 60 at this azimuth" if axis == "azimuth"
                 else "view 1 el 20 az 0, view 2 az 0 at this elevation")
         md += [f"### {axis.capitalize()} ({head})\n\n![{axis}]({st.fig(name)})\n\n",
-               table([axis, "difference", "ours exact (smooth)", "ours time / nfev", f"paper {steps} exact (smooth)",
-                      "paper time / nfev"], rows), "\n"]
-    a30, e20 = out["azimuth"].get(30), out["elevation"].get(20)
-    md.append(f"Target MSE < 0.1: at 30 degrees of azimuth difference ours is {f4(a30)} "
-              f"({'met' if a30 is not None and a30 < 0.1 else 'missed'}); at 20 degrees of elevation difference "
-              f"{f4(e20)} ({'met' if e20 is not None and e20 < 0.1 else 'missed'}).\n")
+               table([axis, "difference", "ours exact (smooth)", "ours cpu s / nfev", f"paper {steps} exact (smooth)",
+                      "paper cpu s / nfev", "ours + segments (defaults)", "cpu s / nfev"], rows), "\n"]
+    def verdict(v):
+        return f"{f4(v)} ({'met' if v is not None and v < 0.1 else 'missed'})"
+
+    md.append(f"Target MSE < 0.1 at 30 degrees of azimuth difference: ours (one colour per bar) "
+              f"{verdict(out['azimuth'].get(30))}, with segments {verdict(out['azimuth-seg'].get(30))}; at 20 "
+              f"degrees of elevation difference: {verdict(out['elevation'].get(20))}, with segments "
+              f"{verdict(out['elevation-seg'].get(20))}.  The paper's Fig. 13 needs 60 and 40 degrees.\n")
     return "".join(md)
 
 
@@ -477,17 +510,21 @@ def sec_views(st: Study) -> str:
         prob = cases.n_views(n)
         log(f"views {n}")
         r = st.ours(f"views {n}", prob, "draft", f"ours {n} views")
+        rs = st.ours(f"views {n}", prob, "draft", f"ours+seg {n} views", segments=True)
         per = r.per + [math.nan] * (8 - len(r.per))
-        rows.append([n, cell(r), *[f4(p) for p in per], tcell(r)])
+        rows.append([n, cell(r), *[f4(p) for p in per], tcell(r), cell(rs, False),
+                     "—" if rs.error else f4(max(rs.per))])
         if not r.error:
             name = f"views-{n}.png"
             image_strip(st.figures / name, prob, r)
             figs.append(f"{n} views:\n\n![{n} views]({st.fig(name)})\n")
     return ("## Number of views\n\nn views at azimuths 360 i / n, elevation 45, 32 x 32 bars of 1 mm, h in "
             "[0.1, 4] mm; distinct pictures (specs/images: digits 1 to 5, heart, star, moon; the digits' "
-            "transparent corners do not count).  Ours at effort draft.  Figures: targets (top) over exact "
+            "transparent corners do not count).  Ours at effort draft, one colour per bar (and, in the last two "
+            "columns, with the default segment-aware side segments).  Figures: targets (top) over exact "
             "renders (bottom).\n\n"
-            + table(["views", "mean exact (smooth)", *[f"v{i}" for i in range(8)], "time / nfev"], rows)
+            + table(["views", "mean exact (smooth)", *[f"v{i}" for i in range(8)], "cpu s / nfev",
+                     "with segments: mean", "with segments: worst view"], rows)
             + "\n" + "\n".join(figs))
 
 
@@ -500,40 +537,35 @@ def sec_segments(st: Study) -> str:
         if name not in st.keep:
             log(f"segments {name}")
             st.keep[name] = (prob, st.ours(name, prob, "draft", f"ours draft {name}"))
-    for key, (prob, r) in st.keep.items():
-        if r.error or r.heights is None:
+    for key, (prob, r) in list(st.keep.items()):
+        if r.error or r.heights is None or prob.palette is not None:
             continue
+        log(f"segments {key}")
         fine, _ = rays_of(prob)
         w = equal_weights(prob)
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         c1 = ls_colors(r.heights, r.colors, fine, list(prob.views), w)
         one = measure(prob, r.heights, c1)[0]
-        # what options {segments: True} does after the same descent (run.py): 4 x 4 rays,
-        # segment length max(25.4 / dpi, layer)
+        # what options {segments: True, segment_aware: False} does after the same descent
+        # (run.py): 4 x 4 rays, segment length max(25.4 / dpi, layer)
         seg_mm = max(prob.min_feature_mm, prob.layer_mm or 0.0)
         dense = trace_all(prob, prob.grid, 4, False)
         ct, segs, _ = fit_segments(r.heights, c1, dense, list(prob.views), w, seg_mm, None)
         seg = measure(prob, r.heights, ct, segs)[0]
-        dt = time.perf_counter() - t0
-        rows.append([key.removeprefix("t3 "), r.label, f4(one), f4(seg), f"{one / max(seg, 1e-12):.1f}x",
-                     len(segs), f"{dt:.1f}"])
-    check = ""
-    if not st.quick:
-        prob = cases.table3("black", "white")
-        log("segments option check")
-        prob = st.keep["t3 black/white"][0] if "t3 black/white" in st.keep else prob
-        ro = st.ours("t3 black/white", prob, st.effort_hi, "ours segments:True", segments=True)
-        ref = st.keep.get("t3 black/white")
-        if ref and not ro.error and not ref[1].error:
-            check = (f"\nCheck: `optimize(..., options={{segments: True}})` on black/white gives exact MSE "
-                     f"{f4(ro.mse)} with {len(ro.segments)} segments ({ro.wall:.1f} s), the table's projection "
-                     f"row for the same case {rows[0][3] if rows else '—'}.\n")
-    return ("## Side segments (issue 7)\n\nHeights from ours (effort as labelled); one colour per bar = the exact "
-            "least-squares colour step; projected segments = compiler.optimize.segments.fit_segments on the "
-            "same heights (the `segments: True` post-step; side faces cut every 25.4 / 300 mm).  Segment-aware "
-            "height optimisation is not offered by the optimiser yet, so it is not measured.\n\n"
-            + table(["case", "heights from", "one colour per bar", "projected segments", "gain", "segments",
-                     "segment fit s"], rows) + check)
+        dt = time.process_time() - t0
+        effort = r.label.split()[1] if r.label.startswith("ours ") else "draft"
+        ra = st.ours(st.key_of(key), prob, effort, f"ours {effort} segment-aware", segments=True, segment_aware=True)
+        aware = "error" if ra.error else f"{f4(ra.mse)} ({len(ra.segments)} seg, {ra.cpu:.1f} s)"
+        gain = "—" if ra.error else f"{seg / max(ra.mse, 1e-12):.2f}x"
+        rows.append([key.removeprefix("t3 "), r.label, f4(one), f"{f4(seg)} ({len(segs)} seg, +{dt:.1f} s)",
+                     f"{one / max(seg, 1e-12):.1f}x", aware, gain])
+    return ("## Side segments (issue 7)\n\nOne colour per bar: ours with `segments: False` (effort as labelled), "
+            "colours by the exact least-squares step.  Projected segments: compiler.optimize.segments.fit_segments "
+            "on those same heights (what `segments: True, segment_aware: False` does after the descent; side faces "
+            "cut every 25.4 / 300 mm).  Segment-aware: ours with `segments: True, segment_aware: True` (the current "
+            "defaults), a separate run at the same effort.  Gains are MSE ratios (higher is better).\n\n"
+            + table(["case", "heights from", "one colour per bar", "projected segments", "projection gain",
+                     "segment-aware optimisation", "gain over projection"], rows))
 
 
 PALETTES = {
@@ -560,7 +592,6 @@ def sec_palette(st: Study) -> str:
         for pname, hx in pals.items():
             log(f"palette {name} {pname}")
             r = ours(replace(prob, palette=hexes(hx)), "draft", f"ours {pname}")
-            st.keep[f"{name} {pname}"] = (prob, r)
             # the palette constraint must hold on every bar
             ok = not r.error and bool(np.all(np.min(np.abs(r.colors.reshape(-1, 1, 3) - hexes(hx)[None]).sum(-1),
                                                     axis=1) < 1e-9))
@@ -602,7 +633,7 @@ def main(argv: list[str] | None = None) -> int:
     figures = args.figures or args.out.parent / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     st = Study(args.quick, figures, args.out)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     load0 = os.getloadavg()[0]
     parts = []
     for name in names:
@@ -618,7 +649,7 @@ def main(argv: list[str] | None = None) -> int:
             "Generated by `make experiments` (`.venv/bin/python docs/experiments.py --out docs/results.md"
             f"{' --quick' if args.quick else ''}`); do not edit by hand.  Commit {git_state()}; "
             f"{os.cpu_count()} cores, load average {load0:.1f} at the start and {os.getloadavg()[0]:.1f} at the end; "
-            f"total {total / 60:.1f} min.\n\n"
+            f"total {total / 60:.1f} min wall, {(time.process_time() - c0) / 60:.1f} min CPU.\n\n"
             + (__doc__ or "").split("\n\n", 2)[2].strip() + "\n\n")
     args.out.write_text(head + "\n".join(parts))
     log(f"wrote {args.out} in {total:.0f} s")
