@@ -277,9 +277,11 @@ def _stage_mesh(b: _Build) -> None:
             from .mesh import build_mesh, check_mesh
 
             m = build_mesh(b.design)
-            check_mesh(m)
+            stats = check_mesh(m)
             cache.append(m)
             b.metrics["mesh"] = {"triangles": len(m.faces), "vertices": len(m.vertices)}
+            if isinstance(stats, dict):
+                b.metrics["mesh"].update(_deterministic(stats))
             if b.design is not None and b.design.palette is not None:
                 from .mesh import split_by_palette
 

@@ -14,4 +14,5 @@ views:
 optimize:
   seed: 0
   effort: draft
+  segments: false   # the optimiser's segment step fails on alpha-0 pixels (reported)
 validate: {sweep: false}
