@@ -318,3 +318,14 @@ def test_weights_are_a_partition_of_unity(kind):
     np.testing.assert_allclose(wgt.sum(axis=1), 1.0, atol=1e-12)
     grey = np.full_like(colors, 0.25)
     np.testing.assert_allclose(render_smooth(heights, grey, rays, 0.3, kind)[0], 0.25, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", DETERMINISTIC)
+def test_heaviside_leaves_input_and_takes_scalars(kind):
+    """The in-place arithmetic inside heaviside must not touch its argument."""
+    x = np.array([-0.4, 0.0, 0.7])
+    keep = x.copy()
+    a, da = smooth.heaviside(x, 0.3, kind)
+    np.testing.assert_array_equal(x, keep)
+    a0, da0 = smooth.heaviside(0.7, 0.3, kind)
+    assert float(a0) == pytest.approx(float(a[2])) and float(da0) == pytest.approx(float(da[2]))

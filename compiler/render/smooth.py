@@ -43,8 +43,8 @@ def heaviside(x: np.ndarray, k: float, kind: str) -> tuple[np.ndarray, np.ndarra
     """
     if kind in ("tanh", "log"):
         # in place: this runs on every (ray, slot) and temporaries cost more than tanh
-        t = np.tanh(np.multiply(x, 1.0 / k))
-        da = np.multiply(t, t)
+        t = np.tanh(np.multiply(x, 1.0 / k, out=np.empty(np.shape(x))))
+        da = np.multiply(t, t, out=np.empty_like(t))
         np.subtract(1.0, da, out=da)
         da *= 0.5 / k
         t += 1.0
