@@ -45,6 +45,7 @@ DEFAULTS = {
     "coarse_supersample": 1,
     "k_start": 0.5,  # bar widths * tan(el_max): the smooth step's width, first phase
     "k_end": 0.02,  # ... and last phase
+    "k_mm": None,  # absolute width of the last phase, mm (overrides k_end)
     "lam_barrier": 0.0,
     "lam_neighbour": 0.0,
     "color_step": True,
@@ -115,21 +116,18 @@ def trace_all(problem: Problem, grid, s: int, periodic: bool) -> list[ViewRays]:
 
 
 def k_schedule(opts: dict, problem: Problem, w: float) -> list[float]:
-    """Geometric Heaviside widths in mm, scaled by the bar's offset span w * tan(el)."""
+    """Geometric Heaviside widths in mm, from ``k_start`` to ``k_end`` (both in units of the
+    bar's offset span w * tan(el)), or ending at ``k_mm`` millimetres when that is given."""
     tan_max = max(math.tan(math.radians(min(v.elevation, 89.0))) for v in problem.views)
     scale = w * max(tan_max, 0.05)
     n = max(int(opts["phases"]), 1)
+    k0 = opts["k_start"] * scale
+    k1 = float(opts["k_mm"]) if opts.get("k_mm") else opts["k_end"] * scale
+    k0 = max(k0, k1)
     if n == 1:
-        return [opts["k_end"] * scale]
-    r = (opts["k_end"] / opts["k_start"]) ** (1.0 / (n - 1))
-    return [opts["k_start"] * scale * r**i for i in range(n)]
-
-
-def color_step(h, c, rays, targets, weights, palette) -> tuple[np.ndarray, np.ndarray | None]:
-    """Exact colour step: pixel-level least squares in full colour, per-ray argmin with a palette."""
-    if palette is None:
-        return ls_colors(h, c, rays, targets, weights), None
-    return best_colors(h, c, rays, targets, weights, palette)
+        return [k1]
+    r = (k1 / k0) ** (1.0 / (n - 1))
+    return [k0 * r**i for i in range(n)]
 
 
 def coarse_targets(targets: list[ViewTarget], f: int) -> list[ViewTarget]:
