@@ -130,6 +130,13 @@ def k_schedule(opts: dict, problem: Problem, w: float) -> list[float]:
     return [k0 * r**i for i in range(n)]
 
 
+def color_step(h, c, rays, targets, weights, palette) -> tuple[np.ndarray, np.ndarray | None]:
+    """Exact colour step: pixel-level least squares in full colour, per-ray argmin with a palette."""
+    if palette is None:
+        return ls_colors(h, c, rays, targets, weights), None
+    return best_colors(h, c, rays, targets, weights, palette)
+
+
 def coarse_targets(targets: list[ViewTarget], f: int) -> list[ViewTarget]:
     """Targets box-averaged by f x f (alpha-weighted), for cheap coarse levels."""
     if f == 1:
