@@ -170,6 +170,7 @@ def worker(cfg: dict) -> dict:
         "peak_mb": peak_kb / 1024.0,
         "peak_tracemalloc_mb": traced_mb,
         "ns_per_crossing": t_fa / crossings * 1e9,
+        "ns_per_crossing_min": t_fa_min / crossings * 1e9,
         "crossings": crossings,
         "repeats": repeats,
         "peak_exact": exact_peak,
@@ -257,14 +258,18 @@ def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
     for thr in THREADS:
         for views in VIEWS:
             for el in ELEVATIONS:
-                ns = [by[("parallax", n, views, el, thr)]["ns_per_crossing"] for n in GRIDS
-                      if ("parallax", n, views, el, thr) in by]
-                if ns:
-                    spread = max(ns) / min(ns)
+                recs = [by[("parallax", n, views, el, thr)] for n in GRIDS
+                        if ("parallax", n, views, el, thr) in by]
+                if recs:
+                    ns = [r["ns_per_crossing"] for r in recs]
+                    ns_min = [r["ns_per_crossing_min"] for r in recs]
+                    spread, spread_min = max(ns) / min(ns), max(ns_min) / min(ns_min)
                     lines.append(
-                        f"- ns/crossing 32..256, {views} views, el {el:g}, {thr} thread(s): "
-                        f"{' / '.join(f'{x:.0f}' for x in ns)}, max/min {spread:.2f} "
-                        f"(target <= 1.5: {'met' if spread <= 1.5 else 'MISSED'})")
+                        f"- parallax ns/crossing 32..256, {views} views, el {el:g}, {thr} "
+                        f"thread(s): {' / '.join(f'{x:.0f}' for x in ns)}, max/min {spread:.2f}"
+                        f" (of fastest runs: {' / '.join(f'{x:.0f}' for x in ns_min)}, "
+                        f"{spread_min:.2f}; target <= 1.5: "
+                        f"{'met' if spread <= 1.5 else 'MISSED'})")
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -289,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
                 for n in args.grids:
                     for impl in IMPLS:
                         cfg = {"impl": impl, "grid": n, "views": views, "elevation": el,
-                               "threads": thr, "repeats": 7 if n <= 128 else 5}
+                               "threads": thr, "repeats": 7 if n <= 64 else 5}
                         rec = run_one(cfg)
                         records.append(rec)
                         print(f"{impl:8s} n={n:3d} v={views} el={el:g} thr={thr}: "
