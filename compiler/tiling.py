@@ -51,6 +51,7 @@ from .render.rays import ViewRays
 TILE_DEFAULTS = {
     "tile_sweeps": 1,  # refine sweeps over the colouring after the free pass
     "tile_refine_phases": 2,  # last sharpness phases re-run in a refine step
+    "tile_anneal_sweeps": 2,  # pinned annealing sweeps of a refine step (seams are discrete)
 }
 
 
@@ -304,6 +305,72 @@ def pinned_ls_colors(
     return out.reshape(colors.shape)
 
 
+def anneal_core(
+    heights: np.ndarray, colors: np.ndarray, rays_list: list[ViewRays], targets: list[ViewTarget],
+    weights: np.ndarray, h_min: float, h_max: float, rng: np.random.Generator, free: np.ndarray,
+    refit: Callable[[np.ndarray, np.ndarray], np.ndarray], sweeps: int, deadline: float = math.inf,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """``optimize.anneal.anneal_heights`` (the paper's Algorithm 1, same moves, energy scale
+    and cooling) with proposals drawn only from the ``free`` bars (flat indices).
+
+    ``refit(h, c) -> c`` is the colour step run after every sweep (with the halo's colours
+    pinned).  Returns (heights, colours, stats) of the best state seen under the exact loss.
+    """
+    from .optimize.anneal import COOLING, T_MAX, T_MIN, _ViewState
+
+    h, c = heights.copy(), refit(heights, colors)
+    mse0 = _exact(h, c, rays_list, targets, weights)
+    best = (mse0, h.copy(), c.copy())
+    n = int(free.size)
+    if sweeps <= 0 or mse0 <= 0 or n == 0:
+        return h, c, {"proposals": 0, "accepted": 0, "mse": mse0}
+    scale = 10.0 * n / mse0
+    n_temps = math.ceil(math.log(T_MIN / T_MAX) / math.log(COOLING))
+    per_temp = max(1, (sweeps * n) // n_temps)
+    span = h_max - h_min
+    proposals = accepted = 0
+    temp = T_MAX
+    while temp >= T_MIN:
+        h_ext = np.append(h.ravel(), -np.inf)
+        c_flat = c.reshape(-1, 3)
+        states = [_ViewState(h_ext, c_flat, r, t, w) for r, t, w in zip(rays_list, targets, weights, strict=True)]
+        for _ in range(n // per_temp + 1):
+            bars = free[rng.integers(0, n, per_temp)]
+            kinds = rng.integers(0, 3, per_temp)
+            u = rng.random(per_temp)
+            g = rng.normal(0.0, 0.15 * span, per_temp)
+            acc = rng.random(per_temp)
+            for i in range(per_temp):
+                b = int(bars[i])
+                old = h_ext[b]
+                if kinds[i] == 0:
+                    h_ext[b] = h_min + u[i] * span
+                elif kinds[i] == 1:
+                    h_ext[b] = h_min if u[i] < 0.5 else h_max
+                else:
+                    h_ext[b] = min(max(old + g[i], h_min), h_max)
+                changes = [st.delta(h_ext, c_flat, b) for st in states]
+                de = sum(ch[0] for ch in changes) * scale
+                proposals += 1
+                if de <= 0 or acc[i] < math.exp(-de / temp):
+                    accepted += 1
+                    for st, ch in zip(states, changes, strict=True):
+                        st.accept(c_flat, ch[1])
+                else:
+                    h_ext[b] = old
+            temp *= COOLING
+            if temp < T_MIN or time.monotonic() > deadline:
+                break
+        h = h_ext[:-1].reshape(h.shape).copy()
+        c = refit(h, c)
+        mse = _exact(h, c, rays_list, targets, weights)
+        if mse < best[0]:
+            best = (mse, h.copy(), c.copy())
+        if time.monotonic() > deadline:
+            break
+    return best[1], best[2], {"proposals": proposals, "accepted": accepted, "mse": best[0]}
+
+
 def _exact(h, c, rays, targets, weights) -> float:
     from .optimize.colors import exact_mse
 
@@ -356,7 +423,7 @@ def solve_free(task: dict) -> dict:
 def solve_refine(task: dict) -> dict:
     """Re-optimise a tile's core with its halo pinned; keep the result only if it is better."""
     from .optimize.colors import best_colors
-    from .optimize.run import k_schedule
+    from .optimize.run import k_schedule, quantize
     from .optimize.solvers import solve
 
     t0 = time.monotonic()
@@ -396,12 +463,22 @@ def solve_refine(task: dict) -> dict:
         nfev += obj.nfev
         if palette is None and opts["color_step"]:
             c = pinned_ls_colors(h, c, rays, targets, wts, pinned)
+    def refit(hh: np.ndarray, cc: np.ndarray) -> np.ndarray:
+        if palette is None:
+            return pinned_ls_colors(hh, cc, fine, targets, wts, pinned)
+        c_new, _ = best_colors(hh, cc, fine, targets, wts, palette)
+        return np.where(pinned[..., None], cc, c_new)
+
+    if int(opts["tile_anneal_sweeps"]) > 0:
+        h, c, ann = anneal_core(h, c, fine, targets, wts, prob.h_min, prob.h_max, rng,
+                                np.flatnonzero(~pinned.ravel()), refit, int(opts["tile_anneal_sweeps"]), deadline)
+        nfev += ann["proposals"]
+    if prob.layer_mm:
+        h = np.where(pinned, h, quantize(h, prob.layer_mm, prob.h_min, prob.h_max))
+    c = refit(h, c)
     pidx = None
-    if palette is None:
-        c = pinned_ls_colors(h, c, fine, targets, wts, pinned)
-    else:
-        c_new, pidx = best_colors(h, c, fine, targets, wts, palette)
-        c[~pinned] = c_new[~pinned]
+    if palette is not None:
+        _, pidx = best_colors(h, c, fine, targets, wts, palette)
     after = _exact(h, c, fine, targets, wts)
     stats = {"mse_before": float(before), "nfev": nfev}
     if after < before:
