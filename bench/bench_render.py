@@ -71,14 +71,20 @@ def _peak_rss_kb(fn) -> tuple[int, bool]:
     return _status_kb("VmHWM") - baseline, exact
 
 
-def _times(fn, repeats: int) -> tuple[float, float]:
-    """(median, min) wall time of fn over repeats runs, s."""
-    times = []
+def _times(fn, repeats: int) -> tuple[float, float, float]:
+    """(median wall, min wall, median CPU time of the whole process) of fn, s.
+
+    On a machine shared with other jobs the wall time includes time spent preempted; the
+    process CPU time does not, and for one thread on one core it is the wall time an idle
+    machine would show.
+    """
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), min(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), min(wall), statistics.median(cpu)
 
 
 def worker(cfg: dict) -> dict:
@@ -145,8 +151,8 @@ def worker(cfg: dict) -> dict:
 
     forward()  # warm-up (caches, page faults); JAX is already compiled
     forward_adjoint()
-    t_fwd, t_fwd_min = _times(forward, repeats)
-    t_fa, t_fa_min = _times(forward_adjoint, repeats)
+    t_fwd, t_fwd_min, t_fwd_cpu = _times(forward, repeats)
+    t_fa, t_fa_min, t_fa_cpu = _times(forward_adjoint, repeats)
     peak_kb, exact_peak = _peak_rss_kb(forward_adjoint)
     traced_mb = None
     if cfg["impl"] == "parallax":
@@ -166,11 +172,15 @@ def worker(cfg: dict) -> dict:
         "forward_s": t_fwd,
         "forward_adjoint_s": t_fa,
         "forward_min_s": t_fwd_min,
+        "forward_cpu_s": t_fwd_cpu,
+        "forward_adjoint_cpu_s": t_fa_cpu,
         "forward_adjoint_min_s": t_fa_min,
         "peak_mb": peak_kb / 1024.0,
         "peak_tracemalloc_mb": traced_mb,
         "ns_per_crossing": t_fa / crossings * 1e9,
         "ns_per_crossing_min": t_fa_min / crossings * 1e9,
+        "ns_per_crossing_cpu": t_fa_cpu / crossings * 1e9,
+        "load_avg_1min": os.getloadavg()[0],
         "crossings": crossings,
         "repeats": repeats,
         "peak_exact": exact_peak,
@@ -209,22 +219,27 @@ def _fmt_ms(x: float) -> str:
 
 def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
     by = {(r["impl"], r["grid"], r["views"], r["elevation"], r["threads"]): r for r in records}
+    loads = [r["load_avg_1min"] for r in records]
     lines = [
         "# Smooth renderer benchmark: parallax (NumPy, hand-written adjoint) vs JAX (jit, autograd)",
         "",
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}; float64; s = {S}; heights uniform in "
         f"[{H_RANGE[0]}, {H_RANGE[1]}] bar widths; tanh, k = {K_MM} mm (bar width 1 mm). "
-        f"Times are medians of >= 5 runs after warm-up; whole run {wall_s:.0f} s.",
+        f"Times are medians of >= 5 runs after warm-up; whole run {wall_s:.0f} s; "
+        f"1-min load average during the run {min(loads):.1f} .. {max(loads):.1f} "
+        "(on 2 cores: above ~2 means other jobs were competing and wall times are inflated).",
         "",
         "fwd / f+a: forward, forward + adjoint for all views (ms). peak: MB above the resident "
         "set after inputs were built. ns/x: forward+adjoint ns per ray-cell crossing. "
         "ratio: jax / parallax of the medians (> 1 means parallax is faster or smaller); "
-        "(of mins): the same ratio of the fastest runs, less sensitive to other load.",
+        "(of mins): the same ratio of the fastest runs; (CPU, 1 thr): of the median process "
+        "CPU times, which leave out time spent preempted by other jobs (1-thread runs only).",
         "",
         "| grid | views | el | thr | px fwd | jax fwd | px f+a | jax f+a | f+a ratio "
-        "| (of mins) | px peak | jax peak | mem ratio | px ns/x | jax ns/x |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| (of mins) | (CPU, 1 thr) | px peak | jax peak | mem ratio | px ns/x | jax ns/x "
+        "| px ns/x CPU |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for thr in THREADS:
         for views in VIEWS:
@@ -233,15 +248,18 @@ def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
                     p, j = by.get(("parallax", n, views, el, thr)), by.get(("jax", n, views, el, thr))
                     if p is None or j is None:
                         continue
+                    cpu_ratio = (f"{j['forward_adjoint_cpu_s'] / p['forward_adjoint_cpu_s']:.2f}"
+                                 if thr == 1 else "-")
                     lines.append(
                         f"| {n} | {views} | {el:g} | {thr} | {_fmt_ms(p['forward_s'])} | "
                         f"{_fmt_ms(j['forward_s'])} | {_fmt_ms(p['forward_adjoint_s'])} | "
                         f"{_fmt_ms(j['forward_adjoint_s'])} | "
                         f"{j['forward_adjoint_s'] / p['forward_adjoint_s']:.2f} | "
                         f"{j['forward_adjoint_min_s'] / p['forward_adjoint_min_s']:.2f} | "
-                        f"{p['peak_mb']:.0f} | {j['peak_mb']:.0f} | "
+                        f"{cpu_ratio} | {p['peak_mb']:.0f} | {j['peak_mb']:.0f} | "
                         f"{j['peak_mb'] / max(p['peak_mb'], 1e-9):.2f} | "
-                        f"{p['ns_per_crossing']:.0f} | {j['ns_per_crossing']:.0f} |")
+                        f"{p['ns_per_crossing']:.0f} | {j['ns_per_crossing']:.0f} | "
+                        f"{p['ns_per_crossing_cpu']:.0f} |")
     lines += ["", "## Targets", ""]
     for thr in THREADS:
         for el in ELEVATIONS:
@@ -249,9 +267,11 @@ def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
             if p and j:
                 ratio = j["forward_adjoint_s"] / p["forward_adjoint_s"]
                 ratio_min = j["forward_adjoint_min_s"] / p["forward_adjoint_min_s"]
+                ratio_cpu = j["forward_adjoint_cpu_s"] / p["forward_adjoint_cpu_s"]
+                cpu_txt = f", of CPU times {ratio_cpu:.2f}" if thr == 1 else ""
                 lines.append(
                     f"- 128x128 x 4 views, el {el:g}, {thr} thread(s): f+a jax/parallax = "
-                    f"{ratio:.2f} (of minima {ratio_min:.2f}; target >= 2: "
+                    f"{ratio:.2f} (of minima {ratio_min:.2f}{cpu_txt}; target >= 2: "
                     f"{'met' if ratio >= 2 else 'MISSED'}); peak "
                     f"{p['peak_mb']:.0f} MB vs jax {j['peak_mb']:.0f} MB "
                     f"({'met' if p['peak_mb'] <= j['peak_mb'] else 'MISSED'})")
@@ -263,12 +283,15 @@ def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
                 if recs:
                     ns = [r["ns_per_crossing"] for r in recs]
                     ns_min = [r["ns_per_crossing_min"] for r in recs]
+                    ns_cpu = [r["ns_per_crossing_cpu"] for r in recs]
                     spread, spread_min = max(ns) / min(ns), max(ns_min) / min(ns_min)
+                    spread_cpu = max(ns_cpu) / min(ns_cpu)
                     lines.append(
                         f"- parallax ns/crossing 32..256, {views} views, el {el:g}, {thr} "
                         f"thread(s): {' / '.join(f'{x:.0f}' for x in ns)}, max/min {spread:.2f}"
                         f" (of fastest runs: {' / '.join(f'{x:.0f}' for x in ns_min)}, "
-                        f"{spread_min:.2f}; target <= 1.5: "
+                        f"{spread_min:.2f}; CPU time: {' / '.join(f'{x:.0f}' for x in ns_cpu)}, "
+                        f"{spread_cpu:.2f}; target <= 1.5: "
                         f"{'met' if spread <= 1.5 else 'MISSED'})")
     path.write_text("\n".join(lines) + "\n")
 
