@@ -171,6 +171,11 @@ def _stage_design(b: _Build) -> None:
     if pidx is not None:
         assert spec.printer.palette is not None and pidx.shape == g.shape
         assert pidx.min() >= 0 and pidx.max() < len(spec.printer.palette), "palette index range"
+        pal = np.array([hex_to_rgb(c) for c in spec.printer.palette])
+        err = float(np.abs(pal[pidx] - colors).max())
+        assert err <= 1e-6, f"bar colours differ from their palette colours by {err}"
+        for sg in segments:
+            assert 0 <= sg.palette_index < len(pal), f"segment palette index {sg.palette_index}"
 
 
 def exact_view_metrics(design: Design, target: ViewTarget, h_max: float, s: int,

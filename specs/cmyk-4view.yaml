@@ -17,3 +17,4 @@ optimize:
   effort: normal
   segments: true           # each side face its own colour: each view sees its own faces
 validate: {sweep: false}
+outputs: [scad, 3mf, stl, obj, pov]   # STEP of many side segments is slow; see paper-bw

@@ -20,3 +20,4 @@ optimize:
   seed: 1
   effort: draft
 validate: {sweep: false}
+outputs: [scad, 3mf, stl, obj, pov]   # STEP of many side segments is slow; see paper-bw
