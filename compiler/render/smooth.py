@@ -89,7 +89,10 @@ def cummax_fwd(y: np.ndarray) -> tuple[np.ndarray, Any]:
     m[:, 0] = y[:, 0]
     for i in range(1, k):
         np.maximum(m[:, i - 1], y[:, i], out=m[:, i])
-        arg[:, i] = np.where(y[:, i] >= m[:, i - 1], np.int32(i), arg[:, i - 1])
+    new = y >= m  # slot i sets a new running max (ties: the later slot wins)
+    for i in range(1, k):
+        arg[:, i] = arg[:, i - 1]
+        np.copyto(arg[:, i], np.int32(i), where=new[:, i])
     return m, arg
 
 
@@ -134,8 +137,10 @@ def blend_fwd(wgt: np.ndarray, c_flat: np.ndarray, rays: ViewRays) -> tuple[np.n
     c_ext = np.zeros((3, c_flat.shape[0] + 1))
     c_ext[:, :-1] = c_flat.T
     ray_rgb = np.empty((rays.n_rays, 3))
+    gathered = np.empty(rays.cell.shape)  # one buffer for the three channels
     for ch in range(3):
-        ray_rgb[:, ch] = np.einsum("nk,nk->n", wgt, np.take(c_ext[ch], rays.cell))
+        np.take(c_ext[ch], rays.cell, out=gathered, mode="clip")  # clip: unbuffered out
+        ray_rgb[:, ch] = np.einsum("nk,nk->n", wgt, gathered)
     img = ray_rgb.reshape(rays.height, rays.width, rays.s * rays.s, 3).mean(axis=2)
     return img, (wgt, c_ext, rays)
 
@@ -145,13 +150,18 @@ def blend_vjp(cache: Any, d_img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     wgt, c_ext, rays = cache
     ss = rays.s * rays.s
     d_ray = np.repeat(d_img.reshape(-1, 3) / ss, ss, axis=0)
-    cell = rays.cell.ravel()
-    d_w = np.zeros_like(wgt)
+    cell = rays.cell.ravel().astype(np.intp)  # bincount wants intp: convert once, not 3x
+    d_w = np.empty_like(wgt)
     d_c = np.zeros((rays.n_cells, 3))
     tmp = np.empty_like(wgt)
     for ch in range(3):
-        np.multiply(np.take(c_ext[ch], rays.cell), d_ray[:, ch : ch + 1], out=tmp)
-        d_w += tmp
+        # d_w = sum over channels of c[cell] * d_ray, gathered into reused buffers
+        np.take(c_ext[ch], rays.cell, out=d_w if ch == 0 else tmp, mode="clip")
+        if ch == 0:
+            d_w *= d_ray[:, :1]
+        else:
+            tmp *= d_ray[:, ch : ch + 1]
+            d_w += tmp
         np.multiply(wgt, d_ray[:, ch : ch + 1], out=tmp)
         d_c[:, ch] += np.bincount(cell, weights=tmp.ravel(), minlength=rays.n_cells + 1)[
             : rays.n_cells
