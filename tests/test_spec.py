@@ -322,3 +322,42 @@ def test_fuzzed_specs_never_traceback(spec_dir: Path, text: str) -> None:
         assert str(e).startswith(str(f)) and "\n" not in str(e).strip()
         return
     to_problem(s, targets)
+
+
+_NUM = st.one_of(st.integers(-5, 2000), st.floats(allow_nan=True, allow_infinity=True),
+                 st.sampled_from(["1e-3", ".inf", "-.nan", "0x10", "1_000", "'3'", "true",
+                                  "null", "[1]", "{a: 1}"]))
+
+
+@st.composite
+def valued(draw: st.DrawFn) -> str:
+    """Structurally valid specs with random values in every numeric slot."""
+    def v() -> str:
+        x = draw(_NUM)
+        return x if isinstance(x, str) else repr(x).replace("inf", ".inf").replace("nan", ".nan")
+
+    return (f"surface:\n  size_mm: [{v()}, {v()}]\n  bars: [{v()}, {v()}]\n"
+            f"  height_mm: [{v()}, {v()}]\n  base_mm: {v()}\n"
+            f"printer: {{dpi: {v()}, layer_mm: {v()}}}\n"
+            f"views:\n  - {{azimuth: {v()}, elevation: {v()}, image: img.png, weight: {v()},"
+            f" resolution: [{v()}, {v()}], min_psnr: {v()}}}\n"
+            f"repeat: {{unit: [{v()}, {v()}]}}\n"
+            f"optimize: {{seed: {v()}, time_limit_s: {v()}, k_mm: {v()}}}\n"
+            f"render: {{supersample: {v()}, metrics_supersample: {v()}}}\n")
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[
+    HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(text=valued())
+def test_fuzzed_values_never_traceback(spec_dir: Path, text: str) -> None:
+    f = spec_dir / "values.yaml"
+    f.write_text(text, encoding="utf-8")
+    try:
+        s, targets = prepare(f)
+    except SpecError as e:
+        assert e.file == str(f) and e.key_path and e.line is not None, str(e)
+        return
+    problem, _ = to_problem(s, targets)
+    g = problem.grid
+    assert g.nx % (problem.repeat or (1, 1))[0] == 0 and 0 < problem.h_min < problem.h_max
+    assert 0 < problem.views[0].elevation <= 90 and 0 <= problem.views[0].azimuth < 360
