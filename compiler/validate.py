@@ -8,9 +8,12 @@ the exact renderer see the same rays and must agree to quantisation (8-bit PNG) 
 of them is wrong.  Photo renders (perspective, area light, table) and a sweep GIF are
 optional extras for people.
 
-POV-Ray runs as a subprocess with a timeout, in the output folder, with a private HOME whose
-``povray.conf`` restricts file I/O to reading its include folder and writing the current
-folder, and forbids shell-outs.
+POV-Ray runs as a subprocess with a timeout, in the output folder, with a private HOME (so no
+user ``povray.ini``/``povray.conf`` is read and nothing is written to the real HOME) whose
+``povray.conf`` asks for restricted file I/O and forbids shell-outs.  Because Debian's
+POV-Ray 3.7.0.10 does not enforce the file I/O restriction on ``#fopen``, every scene is
+also checked before rendering (``check_scene``): no string literal, no file or string
+keyword.
 """
 
 from __future__ import annotations
@@ -29,6 +32,16 @@ import numpy as np
 from .design import Design
 from .errors import BuildError
 from .geometry import pixel_anchors
+
+#: identifiers that could name, read or write a file (every file name is a string, and these
+#: are the ways to make one without a quote) or print; an emitted scene has none of them
+_BANNED_WORDS = frozenset({
+    "fopen", "fclose", "read", "write", "include", "debug", "warning", "error", "render",
+    "statistics", "chr", "concat", "str", "vstr", "substr", "strlwr", "strupr", "datetime",
+    "file_exists", "image_map", "height_map", "bump_map", "material_map", "density_file",
+    "df3", "ttf", "text", "iff", "gif", "tga", "png", "ppm", "pgm", "jpeg", "tiff", "exr",
+    "hdr", "sys",
+})
 
 _POVRAY_CONF = """[File I/O Security]
 restricted
@@ -95,9 +108,29 @@ def _povray() -> str:
     if exe is None:
         raise BuildError(
             "POV-Ray is not installed: validation renders need the 'povray' program "
-            "(Debian: apt-get install povray), or switch validation off"
+            "(Debian: apt-get install povray), or leave 'pov' out of the spec's outputs"
         )
     return exe
+
+
+def check_scene(path: Path) -> None:
+    """Refuse a scene that could touch files: any string literal or file/string keyword.
+
+    Debian's POV-Ray 3.7.0.10 does not enforce ``povray.conf``'s file I/O restrictions on
+    ``#fopen`` (measured: a scene wrote outside every permitted path), so this check, on
+    the file actually rendered, is what keeps a tampered ``.pov`` from reading or writing.
+    """
+    import re
+
+    text = Path(path).read_text(encoding="utf-8", errors="replace")
+    code = re.sub(r"/\*.*?\*/", " ", re.sub(r"//[^\n]*", " ", text), flags=re.S)
+    if '"' in code:
+        raise BuildError(f"refusing to render {Path(path).name}: it contains a string literal "
+                         "(emitted scenes hold numbers only)")
+    bad = sorted(set(re.findall(r"[A-Za-z_][A-Za-z_0-9]*", code)) & _BANNED_WORDS)
+    if bad:
+        raise BuildError(f"refusing to render {Path(path).name}: it uses {', '.join(bad)} "
+                         "(emitted scenes hold numbers only)")
 
 
 class PovRunner:
@@ -113,6 +146,7 @@ class PovRunner:
     def __init__(self, scene: Path, timeout_s: float = 300.0, threads: int = 0) -> None:
         self.exe = _povray()
         self.scene = Path(scene).resolve()
+        check_scene(self.scene)
         self.cwd = self.scene.parent
         self.timeout_s = float(timeout_s)
         self.threads = int(threads)
