@@ -24,7 +24,10 @@ Schedule (:func:`optimize_tiled`):
    pinned (equal lower and upper bounds), then the exact colour step with the halo colours
    pinned; the result is kept only if the tile's exact loss went down, so a sweep never
    makes the design worse.
-3. ``measure`` pass: exact per-view MSE with ``final_supersample`` rays, each pixel counted
+3. ``segments`` pass (when the ``segments`` option is on): side segments and top colours of
+   every core (``optimize.segments.fit_segments`` on the tile; each colour key of a core bar
+   is fitted from rays that all lie in the tile, so this equals the whole-plate fit).
+4. ``measure`` pass: exact per-view MSE with ``final_supersample`` rays, each pixel counted
    in the one tile whose core holds its anchor, so no full-grid ray array is ever built.
 
 Tiles run through ``compiler.cluster.TileRunner`` (Dask or in-process), which checkpoints
@@ -492,14 +495,53 @@ def solve_refine(task: dict) -> dict:
     return keep
 
 
+#: weight of the pixels outside a tile's mask in the segment fit (see solve_segments)
+_EPS_ALPHA = 1e-9
+
+
+def solve_segments(task: dict) -> dict:
+    """Side segments and top colours of the core's bars (``optimize.segments.fit_segments``).
+
+    Every colour key of a core bar is fitted from the rays that hit it, and all of those
+    rays are kept by the core mask, so the core's segments equal the whole plate's.
+    """
+    from .optimize.run import segment_length
+    from .optimize.segments import fit_segments
+
+    t0 = time.monotonic()
+    sub, core, cfg = task["problem"], task["core"], task["cfg"]
+    opts = _tile_opts(cfg)
+    dense = trace_tile(sub, int(opts["segment_supersample"]))
+    prob = masked(sub, core_mask(sub, task.get("fit_core", core), dense), task["alpha_totals"])
+    r0, r1, c0, c1 = core
+    h, c = task["h"], task["c"]
+    wts = _weights(prob)
+    res = {"key": task["key"], "h": h[r0:r1, c0:c1].copy(), "c": c[r0:r1, c0:c1].copy(),
+           "pidx": None if task.get("pidx") is None else task["pidx"][r0:r1, c0:c1].copy(), "segments": []}
+    if wts is not None:
+        # fit_segments' pixel least squares fails on a face that only zero-weight rays see
+        # (a key with no equation): give those pixels a negligible weight instead
+        views = [replace(v, alpha=np.where(v.alpha > 0, v.alpha, _EPS_ALPHA)) for v in prob.views]
+        c_new, segs, pidx = fit_segments(h, c, dense, views, wts, segment_length(prob), prob.palette)
+        R0, C0 = task["origin"]
+        res["c"] = c_new[r0:r1, c0:c1].copy()
+        res["pidx"] = None if pidx is None else pidx[r0:r1, c0:c1].copy()
+        res["segments"] = [replace(sg, r=sg.r + R0, c=sg.c + C0) for sg in segs
+                           if r0 <= sg.r < r1 and c0 <= sg.c < c1]
+    res["stats"] = {"seconds": time.monotonic() - t0, "segments": len(res["segments"])}
+    return res
+
+
 def solve_measure(task: dict) -> dict:
     """Exact per-view squared-error sums over the pixels anchored in the core."""
     sub, core = task["problem"], task["core"]
     s = int(task["s"])
     rays = trace_tile(sub, s)
+    R0, C0 = task["origin"]
+    segs = tuple(replace(sg, r=sg.r - R0, c=sg.c - C0) for sg in task.get("segments", ()))
     sq, wsum = [], []
     for v, ry, m in zip(sub.views, rays, anchor_mask(sub, core), strict=True):
-        img = render_exact(task["h"], task["c"], ry)
+        img = render_exact(task["h"], task["c"], ry, segs)
         a = np.where(m, v.alpha, 0.0)
         sq.append(float((a[..., None] * (img - v.rgb) ** 2).sum()))
         wsum.append(float(a.sum()))
@@ -507,7 +549,8 @@ def solve_measure(task: dict) -> dict:
 
 
 #: worker entry points by pass name (module-level functions: picklable by reference)
-SOLVERS: dict[str, Callable[[dict], dict]] = {"free": solve_free, "refine": solve_refine, "measure": solve_measure}
+SOLVERS: dict[str, Callable[[dict], dict]] = {"free": solve_free, "refine": solve_refine,
+                                               "segments": solve_segments, "measure": solve_measure}
 
 
 def run_task(task: dict) -> dict:
@@ -543,8 +586,27 @@ def _task(problem, plan_tile: Tile, state: _State, mode: str, key: str, cfg, see
         "key": key, "mode": mode, "problem": tile_problem(problem, plan_tile), "core": plan_tile.local_core(),
         "h": state.h[R0:R1, C0:C1].copy(), "c": state.c[R0:R1, C0:C1].copy(),
         "pidx": None if state.pidx is None else state.pidx[R0:R1, C0:C1].copy(),
-        "cfg": cfg, "seed": seed, "alpha_totals": totals,
+        "cfg": cfg, "seed": seed, "alpha_totals": totals, "origin": (R0, C0),
     }
+
+
+def _segment_task(problem: Problem, plan: TilePlan, tile: Tile, state: _State, cfg, totals) -> dict:
+    """A segments task on a box two halos wide, fitting every pixel whose rays cross the core
+    or its halo: the halo's faces, which share pixels with the core's, then see all their
+    pixels too, so the coupling of the pixel least squares is cut one ring further out."""
+    ny, nx = plan.shape
+    r0, r1, c0, c1 = tile.core
+    hh = plan.halo
+
+    def grow(d: int) -> tuple[int, int, int, int]:
+        return (max(0, r0 - d), min(ny, r1 + d), max(0, c0 - d), min(nx, c1 + d))
+
+    wide = replace(tile, box=grow(2 * hh))
+    task = _task(problem, wide, state, "segments", f"g-{tile.key}", cfg, 0, totals)
+    R0, _, C0, _ = wide.box
+    m0, m1, n0, n1 = grow(hh)
+    task["fit_core"] = (m0 - R0, m1 - R0, n0 - C0, n1 - C0)
+    return task
 
 
 def _seed(cfg: OptimizeConfig, *parts: int) -> int:
@@ -649,8 +711,25 @@ def optimize_tiled(
                     state.put(by_key[res["key"].split("-")[-1]], res)
         times["refine_s"] = time.monotonic() - t0
         t0 = time.monotonic()
+        seg_of: dict[str, list] = {}
+        if opts["segments"]:
+            tasks = [_segment_task(problem, plan, t, state, cfg, totals) for t in plan.tiles]
+            for res in runner.run(run_task, tasks, None, None):
+                key = res["key"].split("-")[-1]
+                state.put(by_key[key], res)
+                seg_of[key] = res["segments"]
+        segments = sorted((sg for t in plan.tiles for sg in seg_of.get(t.key, ())),
+                          key=lambda sg: (sg.r, sg.c, sg.face, sg.z0))
+        times["segments_s"] = time.monotonic() - t0
+        t0 = time.monotonic()
+
+        def inside(t: Tile) -> list:
+            R0, R1, C0, C1 = t.box
+            near = [u for u in plan.tiles if u.core[0] < R1 and u.core[1] > R0 and u.core[2] < C1 and u.core[3] > C0]
+            return [sg for u in near for sg in seg_of.get(u.key, ()) if R0 <= sg.r < R1 and C0 <= sg.c < C1]
+
         tasks = [{**_task(problem, t, state, "measure", f"m-{t.key}", cfg, 0, totals),
-                  "s": int(opts["final_supersample"])} for t in plan.tiles]
+                  "s": int(opts["final_supersample"]), "segments": inside(t)} for t in plan.tiles]
         sq = np.zeros(len(problem.views))
         ws = np.zeros(len(problem.views))
         for res in runner.run(run_task, tasks, None, None):
@@ -673,4 +752,5 @@ def optimize_tiled(
     c = state.c
     if problem.palette is not None and state.pidx is not None:
         c = np.asarray(problem.palette, np.float64)[state.pidx]
-    return Outcome(state.h, c, (), state.pidx, state.history, stats, False)
+    stats["segments"] = len(segments)
+    return Outcome(state.h, c, tuple(segments), state.pidx, state.history, stats, False)

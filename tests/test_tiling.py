@@ -56,15 +56,18 @@ def blobs(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.clip(img / img.max(), 0, 1)
 
 
-def make_problem(n: int = 24, res: tuple[int, int] | None = None, az=(250.0, 70.0), el=45.0, palette=None) -> Problem:
-    """n x n bars of 0.25 mm, heights 0.2..0.6 mm, two views at elevation el."""
+def make_problem(n: int = 24, res: tuple[int, int] | None = None, az=(250.0, 70.0), el=45.0, palette=None,
+                 opaque: bool = False) -> Problem:
+    """n x n bars of 0.25 mm, heights 0.2..0.6 mm, two views at elevation el (a transparent
+    corner unless opaque)."""
     rng = np.random.default_rng(7)
     views = []
     for i, a in enumerate(az):
         h = n if res is None else res[i]
         rgb = blobs(h, rng)
         alpha = np.ones((h, h))
-        alpha[: h // 6, : h // 6] = 0.0  # a transparent corner
+        if not opaque:
+            alpha[: h // 6, : h // 6] = 0.0
         views.append(ViewTarget(f"v{i}", a, el, rgb, alpha, 1.0 + i))
     return Problem(Grid(0.25 * n, 0.25 * n, n, n, 1.0), 0.2, 0.6, tuple(views), palette)
 
@@ -170,7 +173,8 @@ def test_tiled_outcome_and_progress(tiled_inline):
             assert np.isfinite(r["exact_mse"])
     fine = trace_all(p, p.grid, 4, False)
     w = np.array([v.weight for v in p.views]) / sum(v.weight for v in p.views)
-    total, per = exact_mse(out.heights, out.colors, fine, list(p.views), w)
+    total, per = exact_mse(out.heights, out.colors, fine, list(p.views), w, out.segments)
+    assert out.stats["segments"] == len(out.segments) > 0
     assert out.stats["exact_mse"] == pytest.approx(total, rel=1e-9)
     assert out.stats["exact_mse_views"] == pytest.approx(per, rel=1e-9)
 
@@ -335,3 +339,51 @@ def test_killed_build_resumes(tmp_path):
     run = subprocess.run([sys.executable, str(script), "0"], cwd=tmp_path, capture_output=True, text=True,
                          timeout=600, check=True)
     assert int(run.stdout.split()[-1]) >= done
+
+
+def test_tiled_segments_match_whole_plate_fit():
+    """Per-tile segment fitting gives the whole plate's segments, and about its colours.
+
+    Not exactly its colours: fit_segments refines them by pixel-level least squares (a fixed
+    number of FISTA steps, whose progress depends on the system's size), which also couples
+    the faces one pixel's rays see, and a tile sees only part of a halo face's pixels.
+    """
+    from compiler.optimize.run import segment_length
+    from compiler.optimize.segments import fit_segments
+    from compiler.tiling import _segment_task, _State, _task, solve_measure, solve_segments
+
+    p = make_problem(24, opaque=True)
+    rng = np.random.default_rng(5)
+    h = rng.uniform(p.h_min, p.h_max, p.grid.shape)
+    c = rng.random((*p.grid.shape, 3))
+    w = np.array([v.weight for v in p.views]) / sum(v.weight for v in p.views)
+    dense = trace_all(p, p.grid, 4, False)
+    c_ref, segs_ref, _ = fit_segments(h, c, dense, list(p.views), w, segment_length(p))
+    plan = plan_tiles(p, 10)
+    state = _State(h.copy(), c.copy(), None)
+    totals = [float(v.alpha.sum()) for v in p.views]
+    cfg = OptimizeConfig(0, "draft", 600.0, {})
+    got = []
+    tasks = [_segment_task(p, plan, t, state, cfg, totals) for t in plan.tiles]
+    for t, task in zip(plan.tiles, tasks, strict=True):
+        res = solve_segments(task)
+        state.put(t, res)
+        got += res["segments"]
+    key = lambda sg: (sg.r, sg.c, sg.face, round(sg.z0, 9))  # noqa: E731
+    assert sorted(map(key, got)) == sorted(map(key, segs_ref))
+    ref = {key(sg): sg.color for sg in segs_ref}
+    err = np.array([np.abs(np.subtract(sg.color, ref[key(sg)])).max() for sg in got])
+    assert np.median(err) < 0.05  # FISTA's 200 iterations converge differently on a box and the plate
+    # the tiled exact measure with segments equals the whole-plate exact MSE of that design
+    sq = np.zeros(2)
+    ws = np.zeros(2)
+    for t in plan.tiles:
+        R0, R1, C0, C1 = t.box
+        inside = [sg for sg in got if R0 <= sg.r < R1 and C0 <= sg.c < C1]
+        r = solve_measure({**_task(p, t, state, "measure", t.key, cfg, 0, totals), "s": 4, "segments": inside})
+        sq += r["sq"]
+        ws += r["wsum"]
+    total, per = exact_mse(state.h, state.c, dense, list(p.views), w, tuple(got))
+    np.testing.assert_allclose(sq / (3 * ws), per, rtol=1e-9)
+    ref_total, _ = exact_mse(h, c_ref, dense, list(p.views), w, segs_ref)
+    assert total <= ref_total * 1.02
