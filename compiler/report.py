@@ -215,9 +215,12 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
     for part in tri["per_part"]:
         info.append((f"triangles, palette {part['index']}", f"{part['triangles']:,}"))
     pov = metrics.get("povray", {}) if isinstance(metrics, dict) else {}
-    if "seconds" in pov:
-        info.append(("POV-Ray validation", f"{pov['seconds']:.1f} s, {pov['supersample']}x"
-                     f"{pov['supersample']} samples per pixel"))
+    if "supersample" in pov:
+        text = f"POV-Ray {pov.get('version', '')}, {pov['supersample']}x{pov['supersample']} "
+        text += "samples per pixel"
+        if "seconds" in pov:
+            text += f", {pov['seconds']:.1f} s"
+        info.append(("validation", text.replace("POV-Ray ,", "POV-Ray,")))
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(_TEMPLATE.parent)), autoescape=True,
         undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,

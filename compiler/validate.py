@@ -156,6 +156,19 @@ class PovRunner:
         (conf / "povray.conf").write_text(_POVRAY_CONF)
         self.seconds = 0.0
 
+    def version(self) -> str:
+        """POV-Ray's version string, e.g. "3.7.0.10.unofficial" ("" if it cannot be read)."""
+        env = {**os.environ, "HOME": self._home.name}
+        try:
+            proc = subprocess.run([self.exe, "--version"], capture_output=True, text=True,
+                                  timeout=30, env=env, check=False)
+        except (OSError, subprocess.TimeoutExpired):
+            return ""
+        for line in (proc.stdout + proc.stderr).splitlines():
+            if line.startswith("POV-Ray "):
+                return line.split()[1]
+        return ""
+
     def close(self) -> None:
         """Remove the private HOME."""
         self._home.cleanup()
@@ -327,6 +340,7 @@ def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None
     index = {v.name: k for k, v in enumerate(design.views)}
     result: dict[str, Any] = {"views": {}, "povray": {"supersample": s}}
     with PovRunner(scene, float(opt["timeout_s"]), int(opt["threads"])) as pov:
+        result["povray"]["version"] = pov.version()
         for t in targets:
             if t.name not in index:
                 raise BuildError(f"validate: view {t.name!r} is not a view of the design")

@@ -45,7 +45,8 @@ def make_build(tmp: Path, photo: bool = True) -> tuple[Design, tuple, dict, list
                                rng.uniform(0, 1, (6, 8))) for v in views)
     renders = tmp / "renders"
     renders.mkdir(parents=True)
-    metrics: dict = {"views": {}, "povray": {"seconds": 1.25, "supersample": 4}}
+    metrics: dict = {"views": {}, "povray": {"seconds": 1.25, "supersample": 4,
+                                             "version": "3.7.0.10"}}
     for v in views:
         for suffix in ("", "-exact") + (("-photo",) if photo else ()):
             a = rng.integers(0, 256, (6, 8, 3) if suffix != "-photo" else (48, 64, 3))
@@ -83,6 +84,7 @@ def test_report_contents(tmp_path):
     assert "8 x 6 bars" in html and "4 mm" in html  # grid, bar width
     assert re.search(r"triangles</td><td>[\d,]+</td>", html)
     assert "rep.pov" in html and "renders/sweep.gif" in html
+    assert "POV-Ray 3.7.0.10, 4x4 samples per pixel, 1.2 s" in html
     for link in links(html):
         assert not re.match(r"^[a-z]+:", link), link  # relative: no http:, file:, data:
         target = tmp_path / urllib.parse.unquote(link)
