@@ -131,7 +131,7 @@ class TileRunner:
                  scratch_dir=None):
         if workers is not None and workers < 0:
             raise ValueError(f"workers must be >= 0, got {workers}")
-        self.workers = os.cpu_count() or 1 if workers is None else int(workers)
+        self.workers = (os.cpu_count() or 1) if workers is None else int(workers)
         self.scheduler = scheduler
         self.retries = int(retries)
         self.scratch_dir = None if scratch_dir is None else Path(scratch_dir)

@@ -387,3 +387,12 @@ def test_tiled_segments_match_whole_plate_fit():
     np.testing.assert_allclose(sq / (3 * ws), per, rtol=1e-9)
     ref_total, _ = exact_mse(h, c_ref, dense, list(p.views), w, segs_ref)
     assert total <= ref_total * 1.02
+
+
+def test_runner_modes():
+    assert TileRunner(workers=0).inline
+    assert TileRunner(workers=None).workers == (os.cpu_count() or 1)
+    assert not TileRunner(workers=3).inline and TileRunner(workers=3).workers == 3
+    assert not TileRunner(workers=0, scheduler="tcp://127.0.0.1:1").inline
+    with pytest.raises(ValueError, match="workers"):
+        TileRunner(workers=-1)
