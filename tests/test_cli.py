@@ -255,10 +255,11 @@ def test_progress_bar_on_tty() -> None:
     for k in range(3):
         p({"stage": "solve", "level": 0, "step": k + 1, "total": 3, "loss": 0.5 / (k + 1)})
     assert p._bar.n == 3 and "loss=0.1667" in p._bar.postfix
-    p({"stage": "anneal", "step": 1, "total": None, "exact_mse": 0.01})
-    assert p._bar.total is None and "exact_mse" in p._bar.postfix
+    p({"stage": "anneal", "level": 1, "step": 4, "total": 6, "exact_mse": 0.01})
+    assert p._bar.total == 6 and p._bar.n == 4 and "exact_mse" in p._bar.postfix
+    assert p._bar.desc == "x anneal L1"
     p.close()
-    assert "x solve L0" in buf.getvalue() and p._bar is None
+    assert buf.getvalue().startswith("\rx") and p._bar is None
     q = Progress("x", enabled=False, stream=buf)
     q({"step": 1})
     assert q._bar is None
