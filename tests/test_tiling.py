@@ -396,3 +396,12 @@ def test_runner_modes():
     assert not TileRunner(workers=0, scheduler="tcp://127.0.0.1:1").inline
     with pytest.raises(ValueError, match="workers"):
         TileRunner(workers=-1)
+
+
+def test_tiled_palette():
+    pal = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.9, 0.2, 0.1], [0.1, 0.3, 0.9]])
+    p = make_problem(24, palette=pal)
+    out = optimize_tiled(p, OptimizeConfig(1, "draft", 600.0, {**FAST, "segments": False}), tile=12, workers=0)
+    assert out.palette_index is not None and out.palette_index.shape == (24, 24)
+    assert out.palette_index.min() >= 0 and out.palette_index.max() < 4
+    np.testing.assert_array_equal(out.colors, pal[out.palette_index])
