@@ -113,13 +113,18 @@ def cmd_check(args: argparse.Namespace) -> int:
     from .pipeline import prepare
 
     worst = EXIT_OK
+    names: dict[str, str] = {}
     for spec in args.specs:
         try:
             s, targets = prepare(spec)
+            if s.name in names:
+                raise s.error("name", f"design name '{s.name}' is also the name of "
+                              f"{names[s.name]}: both would build into the same folder")
         except SpecError as e:
             _err(f"error: {e}")
             worst = EXIT_BAD_INPUT
             continue
+        names[s.name] = spec
         g = s.grid
         _say(args, f"ok {spec}: {s.name}, {g.nx}x{g.ny} bars of {g.w:g} mm, "
                    f"{len(targets)} view(s): {', '.join(t.name for t in targets)}")

@@ -311,7 +311,7 @@ def _stage_emit(b: _Build) -> None:
     mesh = b.mesh
     for fmt in spec.outputs:
         ctx = EmitContext(design=b.design, out_dir=tmp, mesh=mesh,
-                          options={"format": fmt,
+                          options={**spec.validate, "format": fmt,
                                    "metrics_supersample": spec.render.metrics_supersample})
         try:
             paths = EMITTERS[fmt](ctx)

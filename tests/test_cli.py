@@ -82,6 +82,13 @@ def test_info_and_check(spec_dir: Path, tmp_path: Path, capsys) -> None:
     assert "ok" in capsys.readouterr().out
 
 
+def test_check_rejects_shared_names(spec_dir: Path, capsys) -> None:
+    (spec_dir / "twin.yaml").write_text(TINY)
+    assert main(["check", str(spec_dir / "tiny.yaml"), str(spec_dir / "twin.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert f"{spec_dir / 'twin.yaml'}:1:7: name: design name 'tiny' is also the name of" in err
+
+
 def test_bad_input_leaves_earlier_output(spec_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert _build(spec_dir / "tiny.yaml", out) == 0
