@@ -13,6 +13,7 @@ Usage::
 
     .venv/bin/python bench/bench_scale.py --out bench/scale.json --md docs/scale.md
     .venv/bin/python bench/bench_scale.py --grids 128 256 --budget-s 120   # quicker
+    .venv/bin/python bench/bench_scale.py --grids 512 --append --budget-s 3000   # one more grid
 
 A grid whose predicted time (linear in bars from the previous grid) exceeds what is left of
 ``--budget-s`` is skipped and recorded as such.
@@ -146,6 +147,7 @@ def main() -> None:
     ap.add_argument("--tile", type=int, default=64)
     ap.add_argument("--effort", default="draft")
     ap.add_argument("--budget-s", type=float, default=600.0)
+    ap.add_argument("--append", action="store_true", help="add to the records already in --out")
     ap.add_argument("--one", type=int, nargs=2, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one is not None:
@@ -153,7 +155,10 @@ def main() -> None:
         return
     t_start = time.monotonic()
     records: list[dict] = []
-    prev = None
+    if args.append and args.out.exists():
+        records = [r for r in json.loads(args.out.read_text())["records"]
+                   if not (r["skipped"] and r["grid"] in args.grids)]
+    prev = next((r for r in reversed(records) if r["kind"] == "scale" and not r["skipped"]), None)
     for n in args.grids:
         left = args.budget_s - (time.monotonic() - t_start)
         guess = prev["wall_s"] * (n * n) / prev["bars"] if prev else 0.0
@@ -170,6 +175,7 @@ def main() -> None:
             one_w = {"kind": "speedup", **run_child(n, 1, args)}
             records += [one_w, {**r, "kind": "speedup"}]
             sys.stderr.write(f"grid {n}, 1 worker: {one_w['wall_s']:.1f} s\n")
+    records.sort(key=lambda r: (r["kind"] != "scale", r["grid"], r["workers"]))
     meta = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "machine": platform.machine(),
             "cpus": os.cpu_count(), "load": ", ".join(f"{x:.1f}" for x in os.getloadavg()),
             "effort": args.effort, "options": LIGHT, "tile": args.tile, "total_s": time.monotonic() - t_start}

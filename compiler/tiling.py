@@ -117,13 +117,21 @@ class TilePlan:
 
 
 def halo_bars(problem: Problem) -> int:
-    """Halo width in bars: max over views of ``ceil(h_max / tan(el) / w) + 1``."""
-    w = problem.grid.w
+    """Halo width in bars: max over views of ``ceil((h_max / tan(el) + max(p, w)) / w)``.
+
+    With pixels no larger than bars (p <= w) this is ``ceil(reach / w) + 1``.  A pixel is
+    kept by a tile when one of its rays crosses the core; its other rays start up to a pixel
+    from that one and travel up to ``reach`` towards the viewer, so they stay inside
+    ``reach + p`` of the core, and so inside the box.
+    """
+    g = problem.grid
     best = 1
     for v in problem.views:
         t = tan_elevation(v.elevation)
         reach = 0.0 if math.isinf(t) else problem.h_max / t
-        best = max(best, math.ceil(reach / w - 1e-9) + 1)
+        h, wd = v.alpha.shape
+        p = max(g.size_y / h, g.size_x / wd, g.w)
+        best = max(best, math.ceil((reach + p) / g.w - 1e-9))
     return best
 
 

@@ -31,6 +31,7 @@ from compiler.problem import OptimizeConfig, Problem, ViewTarget
 from compiler.render.exact import render_exact
 from compiler.tiling import (
     PinnedObjective,
+    _pixel_rows,
     core_mask,
     halo_bars,
     optimize_tiled,
@@ -76,6 +77,7 @@ def test_halo_formula():
     p = make_problem(el=45.0)  # reach 0.6 mm = 2.4 bars
     assert halo_bars(p) == 4
     assert halo_bars(make_problem(el=90.0)) == 1
+    assert halo_bars(make_problem(res=(24, 6))) == 7  # pixels 4 bars wide: ceil(2.4 + 4)
     # 1 mm at 45 deg over 0.25 mm bars: exactly 4 bars of reach, plus one
     q = Problem(p.grid, 0.2, 1.0, p.views)
     assert halo_bars(q) == 5
@@ -113,10 +115,11 @@ def test_plan_is_pixel_aligned():
         assert sub.views[1].alpha.shape == (nby // 2, nbx // 2)
 
 
-@pytest.mark.parametrize("az", [(250.0, 70.0), (270.0, 0.0), (135.0, 315.0)])
-def test_box_renders_kept_pixels_like_the_plate(az):
+@pytest.mark.parametrize(("az", "res"), [((250.0, 70.0), None), ((270.0, 0.0), None), ((135.0, 315.0), None),
+                                         ((250.0, 70.0), (48, 12))])
+def test_box_renders_kept_pixels_like_the_plate(az, res):
     """The locality lemma: a pixel whose rays cross the core sees the same in the box."""
-    p = make_problem(24, az=az, el=35.0)
+    p = make_problem(24, res=res, az=az, el=35.0)
     rng = np.random.default_rng(1)
     h = rng.uniform(p.h_min, p.h_max, p.grid.shape)
     c = rng.random((*p.grid.shape, 3))
@@ -128,7 +131,9 @@ def test_box_renders_kept_pixels_like_the_plate(az):
         rays = trace_tile(sub, 3)
         for img_full, ry, m in zip(full, rays, core_mask(sub, t.local_core(), rays), strict=True):
             img = render_exact(h[R0:R1, C0:C1], c[R0:R1, C0:C1], ry)
-            np.testing.assert_array_equal(img[m], img_full[R0:R1, C0:C1][m])
+            rs = _pixel_rows(24, img_full.shape[0], R0, R1)
+            cs = _pixel_rows(24, img_full.shape[1], C0, C1)
+            np.testing.assert_array_equal(img[m], img_full[rs, cs][m])
             assert m.any()
 
 
