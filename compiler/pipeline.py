@@ -1,7 +1,7 @@
 """The build: a named list of stages from a spec file to a published ``out/<name>/``.
 
-    load spec -> load targets -> optimise -> design -> exact metrics -> quality gate
-    -> mesh -> emit -> validate -> report -> publish
+    load spec -> load targets -> workspace -> optimise -> design -> exact metrics
+    -> quality gate -> mesh -> emit -> validate -> report -> publish
 
 The first two stages only read (bad input leaves nothing behind).  Everything after is
 written into ``out_root/.tmp-<name>-<pid>-<random>/`` and published by an atomic directory
