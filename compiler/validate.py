@@ -364,19 +364,40 @@ def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None
                 "pov_seconds": pov.seconds - t0,
             }
         result["povray"]["seconds"] = pov.seconds
-        if opt["photo"]:
-            t0 = pov.seconds
-            pw, ph = opt["photo_size"]
-            for k, v in enumerate(design.views):
-                img = pov.render_temp(pw, ph, {"VIEW": k, "MODE": 1}, aa=True)
-                # re-encoded: POV-Ray's PNG carries a render date (tIME, tEXt)
-                _save_png(renders / f"{v.name}-photo.png", img)
-            result["povray"]["photo_seconds"] = pov.seconds - t0
-        if opt["sweep"]:
-            t0 = pov.seconds
-            _sweep(design, pov, renders, opt)
-            result["povray"]["sweep_seconds"] = pov.seconds - t0
+    if opt["photo"] or opt["sweep"]:
+        result["povray"].update(_people_renders(design, out_dir, opt))
     return result
+
+
+def _people_renders(design: Design, out_dir: Path, opt: dict) -> dict[str, float]:
+    """Photos and sweep, from a temporary ``boxes`` scene of the same design.
+
+    They only show what the print looks like, so they use the boxes form (same numbers,
+    cameras and lights as ``<name>.pov``): POV-Ray parses it about twice and traces it about
+    three times as fast as the mesh form at 128 x 128 bars.
+    """
+    from .emit.pov import render_scene
+
+    scene = out_dir / f".{design.name}-photo.pov"
+    scene.write_text(render_scene(design, geometry="boxes"), encoding="utf-8", newline="\n")
+    times: dict[str, float] = {}
+    renders = out_dir / "renders"
+    try:
+        with PovRunner(scene, float(opt["timeout_s"]), int(opt["threads"])) as pov:
+            if opt["photo"]:
+                pw, ph = opt["photo_size"]
+                for k, v in enumerate(design.views):
+                    img = pov.render_temp(pw, ph, {"VIEW": k, "MODE": 1}, aa=True)
+                    # re-encoded: POV-Ray's PNG carries a render date (tIME, tEXt)
+                    _save_png(renders / f"{v.name}-photo.png", img)
+                times["photo_seconds"] = pov.seconds
+            if opt["sweep"]:
+                t0 = pov.seconds
+                _sweep(design, pov, renders, opt)
+                times["sweep_seconds"] = pov.seconds - t0
+    finally:
+        scene.unlink(missing_ok=True)
+    return times
 
 
 def _sweep(design: Design, pov: PovRunner, renders: Path, opt: dict) -> Path:
