@@ -182,7 +182,19 @@ class PovRunner:
     def render(
         self, out_rel: str, width: int, height: int, declares: dict[str, float], aa: bool = False
     ) -> np.ndarray:
-        """Render to ``cwd/out_rel`` (PNG) and return it as float sRGB, shape (height, width, 3)."""
+        """Render the scene with POV-Ray.
+
+        Parameters
+        ----------
+        out_rel : str, output PNG path relative to the scene's folder.
+        width, height : int, image size in pixels.
+        declares : dict of identifier -> number, passed as ``Declare=K=V`` (numbers only).
+        aa : bool, adaptive anti-aliasing (photos); validation renders use none.
+
+        Returns
+        -------
+        ndarray of shape (height, width, 3), float64, sRGB in [0, 1] (8-bit values / 255).
+        """
         from PIL import Image
 
         args = [

@@ -203,7 +203,18 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh") -> d
 
 
 def render_scene(design: Design, mesh: Any = None, geometry: str = "mesh") -> str:
-    """The ``.pov`` text of a design (deterministic)."""
+    """The ``.pov`` text of a design (deterministic: same design, same bytes).
+
+    Parameters
+    ----------
+    design : Design.
+    mesh : compiler.mesh.Mesh or None; built from the design when needed and None.
+    geometry : "mesh" (default, the 3MF's triangles) or "boxes".
+
+    Returns
+    -------
+    str, the scene (numbers only; see templates/scene.pov.tmpl for the declared switches).
+    """
     import jinja2
 
     env = jinja2.Environment(
@@ -218,7 +229,18 @@ def render_scene(design: Design, mesh: Any = None, geometry: str = "mesh") -> st
 
 
 def write_scene(design: Design, out_dir: Path, mesh: Any = None, geometry: str = "mesh") -> Path:
-    """Write ``out_dir/<name>.pov`` and return its path."""
+    """Write ``out_dir/<name>.pov``.
+
+    Parameters
+    ----------
+    design : Design; its name must match ``[a-z0-9_-]+``.
+    out_dir : Path, existing folder.
+    mesh, geometry : as for ``render_scene``.
+
+    Returns
+    -------
+    Path of the written scene.
+    """
     if not _NAME.match(design.name):
         raise BuildError(f"POV-Ray scene: design name {design.name!r} is not [a-z0-9_-]+")
     path = Path(out_dir) / f"{design.name}.pov"
