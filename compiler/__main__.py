@@ -102,10 +102,15 @@ def cmd_build(args: argparse.Namespace) -> int:
         if args.verbose:
             for stage, t in res.timings.items():
                 _say(args, f"  {stage:<32} {t:8.2f} s")
-        if args.depfile:
-            write_depfile(args.depfile, args.stamp or str(res.out_dir / "design.json"), res.deps)
-        if args.stamp:
-            touch_stamp(args.stamp)
+        try:
+            if args.depfile:
+                write_depfile(args.depfile, args.stamp or str(res.out_dir / "design.json"),
+                              res.deps)
+            if args.stamp:
+                touch_stamp(args.stamp)
+        except OSError as e:
+            _err(f"build failed: cannot write {e.filename}: {e.strerror}")
+            worst = max(worst, EXIT_FAILED)
     return worst
 
 

@@ -179,6 +179,15 @@ def test_depfile_and_stamp(spec_dir: Path, tmp_path: Path, fake_backends, monkey
     assert f"{rel}:\n" in rest, "an empty rule per prerequisite (gcc -MP)"
 
 
+def test_unwritable_depfile_is_exit_1(spec_dir: Path, tmp_path: Path, fake_backends,
+                                      capsys) -> None:
+    # TEST DOUBLE optimiser
+    (tmp_path / "file").write_text("x")
+    code = main(["build", str(spec_dir / "tiny.yaml"), "--out", str(tmp_path / "o"), "-q",
+                 "--depfile", str(tmp_path / "file" / "d.mk")])
+    assert code == 1 and "cannot write" in capsys.readouterr().err
+
+
 def test_depfile_escapes(tmp_path: Path) -> None:
     dep = tmp_path / "d.mk"
     pipeline.write_depfile(dep, "out/.stamps/a", (tmp_path / "my img$#.png",))
