@@ -151,7 +151,9 @@ def log(msg: str) -> None:
 
 
 def f4(x: float) -> str:
-    return "—" if x is None or not np.isfinite(x) else f"{x:.4f}"
+    if x is None or not np.isfinite(x):
+        return "—"
+    return f"{x:.4f}" if x == 0 or x >= 1e-4 else f"{x:.1e}"
 
 
 def cell(r: Run, smooth: bool = True) -> str:
@@ -301,7 +303,7 @@ def table3_cases(st: Study) -> list[tuple[str, Problem]]:
 
 def sec_table3(st: Study) -> str:
     budgets = [100] if st.quick else [100, 1000]
-    efforts = ["draft"] if st.quick else ["draft", "normal"]
+    efforts = ["draft"] if st.quick else ["draft", "normal", "best"]
     variants = [("none", dict(coarse_to_fine=False, block_coordinate=False, anneal=False)),
                 ("coarse-to-fine", dict(coarse_to_fine=True, block_coordinate=False, anneal=False)),
                 ("coordinate descent", dict(coarse_to_fine=False, block_coordinate=True, anneal=False)),
@@ -311,8 +313,8 @@ def sec_table3(st: Study) -> str:
           "k = 0.1 mm).  The paper-method columns are Adam at k = 0.1 mm with the techniques named "
           f"(docs/paper_baseline.py); 'ours' is `optimize()` defaults with `segments: False` (one colour per "
           f"bar, as the issue's targets ask) at effort {' / '.join(efforts)} "
-          "(draft sits next to the 100-step budget, normal next to 1000; their evaluation counts are in the "
-          "time table).\n\n"]
+          "(draft sits next to the 100-step budget, normal, the default, next to 1000; best is the largest budget; "
+          "their evaluation counts are in the time table).\n\n"]
     rows, trows = [], []
     results = {}
     for name, prob in table3_cases(st):
@@ -329,7 +331,7 @@ def sec_table3(st: Study) -> str:
             results[(name, "ours", eff)] = r
             row.append(cell(r))
             trow.append(tcell(r))
-        st.keep[f"t3 {name}"] = (prob, results[(name, "ours", efforts[-1])])
+        st.keep[f"t3 {name}"] = (prob, results[(name, "ours", st.effort_hi)])
         rows.append(row)
         trows.append(trow)
     heads = ["case"] + [f"{v} {s}" for s in budgets for v, _ in variants] + [f"ours {e}" for e in efforts]
@@ -346,19 +348,25 @@ def sec_cmyk(st: Study) -> str:
     steps = 100 if st.quick else 1000
     rp = st.paper("cmyk", prob, steps, f"all (paper) {steps}")
     ro = st.ours("cmyk", prob, st.effort_hi)
+    runs = [rp, ro]
+    if not st.quick:
+        runs.append(st.ours("cmyk", prob, "best"))
+    runs.append(st.ours("cmyk", prob, st.effort_hi, f"ours {st.effort_hi} + segments (defaults)", segments=True))
     st.keep["cmyk"] = (prob, ro)
     st.cmyk = (rp, ro)  # type: ignore[attr-defined]
+    st.cmyk_runs = runs  # type: ignore[attr-defined]
     return ("## Four views (CMYK, azimuths 0/90/180/270, elevation 30, 32 x 32 bars of 1 mm, h in [0.1, 4] mm)\n\n"
+            "Ours with one colour per bar unless the row says segments.\n\n"
             + table(["method", "exact MSE (smooth)", "per view (C, M, Y, K)", "cpu s / nfev"],
-                    [[r.label, cell(r), ", ".join(f4(p) for p in r.per), tcell(r)] for r in (rp, ro)]))
+                    [[r.label, cell(r), ", ".join(f4(p) for p in r.per), tcell(r)] for r in runs]))
 
 
 def sec_targets(st: Study) -> str:
     res = getattr(st, "table3", None)
     if res is None:
         return ""
-    budgets, efforts = st.table3_budgets  # type: ignore[attr-defined]
-    steps, eff = budgets[-1], efforts[-1]
+    budgets, _ = st.table3_budgets  # type: ignore[attr-defined]
+    steps, eff = budgets[-1], st.effort_hi
     variants = ["none", "coarse-to-fine", "coordinate descent", "all (paper)"]
     rows = []
     ratios, ratios_here = [], []
@@ -367,35 +375,52 @@ def sec_targets(st: Study) -> str:
     for n in names:
         ok = [res[(n, v, steps)] for v in variants if not res[(n, v, steps)].error]
         best = min(ok, key=lambda r: r.mse) if ok else res[(n, "all (paper)", steps)]
-        entries.append((n, res[(n, "all (paper)", steps)], best, res[(n, "ours", eff)]))
+        entries.append((n, res[(n, "all (paper)", steps)], best, res[(n, "ours", eff)], res.get((n, "ours", "best"))))
     if hasattr(st, "cmyk"):
         rp, ro = st.cmyk  # type: ignore[attr-defined]
-        entries.append(("cmyk", rp, rp, ro))
-    for name, rp, rb, ro in entries:
+        rbest = next((r for r in getattr(st, "cmyk_runs", []) if r.label == "ours best"), None)
+        entries.append(("cmyk", rp, rp, ro, rbest))
+    for name, rp, rb, ro, robest in entries:
         tgt = PAPER_TARGETS.get(name)
         bound = 0.05 if name == "cmyk" else tgt
-        q = "—" if bound is None or ro.error else (
-            f"met ({ro.mse / bound:.2f}x)" if ro.mse <= bound
-            else f"missed by {ro.mse - bound:+.4f} ({ro.mse / bound:.2f}x)")
-        tr = ro.cpu / rp.cpu if not (ro.error or rp.error) else math.nan
+        q = verdict(ro, bound)
+        qb = "—" if robest is None else f"{f4(robest.mse)} · {robest.cpu:.1f} s: {verdict(robest, bound)}"
+        tr = ro.cpu / rp.cpu if not (ro.error or rp.error) and rp.cpu > 0 else math.nan
         sp = "—" if not np.isfinite(tr) else ("met" if tr <= 1 / 3 else "missed")
         if tgt is not None and name in PAPER_TARGETS and name != "cmyk" and "h16" not in name and not ro.error:
             ratios.append(ro.mse / tgt)
-            ratios_here.append(ro.mse / rb.mse)
+            if rb.mse > 0:
+                ratios_here.append(ro.mse / rb.mse)
         rows.append([name, f4(tgt) if tgt else "—", f"{cell(rp, False)} · {rp.cpu:.1f} s",
                      f"{f4(rb.mse)} ({rb.label.rsplit(' ', 1)[0]})", f"{cell(ro, False)} · {ro.cpu:.1f} s", q,
-                     f"{tr:.2f}x: {sp}" if np.isfinite(tr) else "—"])
+                     f"{tr:.2f}x: {sp}" if np.isfinite(tr) else "—", qb])
     md = [f"## Issue 3 targets (paper method at {steps} steps, ours = effort {eff}, same run)\n\n",
           "Times here are CPU seconds of this process (one BLAS thread), which the other jobs on the machine "
           "disturb less than wall time.  Quality target: at most the issue's paper figure (CMYK: 0.05); speed "
           "target: ours at most 1/3 of the paper method's ('all') time.\n\n",
           table(["case", "issue's paper MSE", "paper 'all' here · cpu", "paper best variant here",
-                 "ours · cpu", "quality target", "cpu ours / paper"], rows)]
+                 f"ours {eff} · cpu", "quality target", "cpu ours / paper", "ours best · cpu: quality"], rows)]
     if ratios:
         md.append(f"\nMean over the five Table 3 cases of ours / issue's paper figure: **{np.mean(ratios):.2f}** "
                   f"(target <= 0.5: {'met' if np.mean(ratios) <= 0.5 else 'missed'}); of ours / this run's best "
-                  f"paper variant: **{np.mean(ratios_here):.2f}**.\n")
+                  f"paper variant (cases where it is > 0): **{np.mean(ratios_here):.2f}**.\n")
     return "".join(md)
+
+
+def verdict(r: Run, bound: float | None) -> str:
+    """Met / missed against an upper bound on the exact MSE."""
+    if bound is None or r.error:
+        return "—"
+    if r.mse <= bound:
+        return f"met ({r.mse / bound:.2f}x)" if bound > 0 else "met"
+    return f"missed by {r.mse - bound:+.4f} ({r.mse / bound:.2f}x)" if bound > 0 else "missed"
+
+
+def ratio(a: float, b: float) -> str:
+    """a / b as 'N.NNx', or '—' when both are ~0."""
+    if not (np.isfinite(a) and np.isfinite(b)) or max(a, b) < 1e-9:
+        return "—"
+    return f"{a / b:.2f}x" if b > 0 else "inf"
 
 
 def sec_regularisers(st: Study) -> str:
@@ -434,7 +459,8 @@ def sec_heaviside(st: Study) -> str:
             r = st.ours(f"t3 {name}", prob, "draft", f"ours {kind}", heaviside=kind)
             rows.append([name, kind, cell(r), tcell(r)])
     return ("## Heaviside ablation (paper Fig. 6)\n\nOurs at effort draft with `heaviside` set; the smooth MSE "
-            "in parentheses is always measured with tanh at k = 0.1 mm so that the rows compare.\n\n"
+            "in parentheses is always measured with tanh at k = 0.1 mm so that the rows compare.  circle-distance "
+            "and log are the stochastic kinds (sampled visibility); a low nfev there means L-BFGS-B stopped early.\n\n"
             + table(["case", "heaviside", "exact (smooth)", "cpu s / nfev"], rows))
 
 
@@ -541,24 +567,29 @@ def sec_segments(st: Study) -> str:
         if r.error or r.heights is None or prob.palette is not None:
             continue
         log(f"segments {key}")
-        fine, _ = rays_of(prob)
-        w = equal_weights(prob)
-        t0 = time.process_time()
-        c1 = ls_colors(r.heights, r.colors, fine, list(prob.views), w)
-        one = measure(prob, r.heights, c1)[0]
-        # what options {segments: True, segment_aware: False} does after the same descent
-        # (run.py): 4 x 4 rays, segment length max(25.4 / dpi, layer)
-        seg_mm = max(prob.min_feature_mm, prob.layer_mm or 0.0)
-        dense = trace_all(prob, prob.grid, 4, False)
-        ct, segs, _ = fit_segments(r.heights, c1, dense, list(prob.views), w, seg_mm, None)
-        seg = measure(prob, r.heights, ct, segs)[0]
-        dt = time.process_time() - t0
-        effort = r.label.split()[1] if r.label.startswith("ours ") else "draft"
-        ra = st.ours(st.key_of(key), prob, effort, f"ours {effort} segment-aware", segments=True, segment_aware=True)
-        aware = "error" if ra.error else f"{f4(ra.mse)} ({len(ra.segments)} seg, {ra.cpu:.1f} s)"
-        gain = "—" if ra.error else f"{seg / max(ra.mse, 1e-12):.2f}x"
-        rows.append([key.removeprefix("t3 "), r.label, f4(one), f"{f4(seg)} ({len(segs)} seg, +{dt:.1f} s)",
-                     f"{one / max(seg, 1e-12):.1f}x", aware, gain])
+        try:
+            fine, _ = rays_of(prob)
+            w = equal_weights(prob)
+            t0 = time.process_time()
+            c1 = ls_colors(r.heights, r.colors, fine, list(prob.views), w)
+            one = measure(prob, r.heights, c1)[0]
+            # what options {segments: True, segment_aware: False} does after the same descent
+            # (run.py): 4 x 4 rays, segment length max(25.4 / dpi, layer)
+            seg_mm = max(prob.min_feature_mm, prob.layer_mm or 0.0)
+            dense = trace_all(prob, prob.grid, 4, False)
+            ct, segs, _ = fit_segments(r.heights, c1, dense, list(prob.views), w, seg_mm, None)
+            seg = measure(prob, r.heights, ct, segs)[0]
+            dt = time.process_time() - t0
+            effort = r.label.split()[1] if r.label.startswith("ours ") else "draft"
+            ra = st.ours(st.key_of(key), prob, effort, f"ours {effort} segment-aware", segments=True,
+                         segment_aware=True)
+            aware = "error" if ra.error else f"{f4(ra.mse)} ({len(ra.segments)} seg, {ra.cpu:.1f} s)"
+            gain = "—" if ra.error else ratio(seg, ra.mse)
+            rows.append([key.removeprefix("t3 "), r.label, f4(one), f"{f4(seg)} ({len(segs)} seg, +{dt:.1f} s)",
+                         ratio(one, seg), aware, gain])
+        except Exception:
+            err = traceback.format_exc(limit=1).strip().splitlines()[-1][:60]
+            rows.append([key.removeprefix("t3 "), r.label, f"error: {err}", "", "", "", ""])
     return ("## Side segments (issue 7)\n\nOne colour per bar: ours with `segments: False` (effort as labelled), "
             "colours by the exact least-squares step.  Projected segments: compiler.optimize.segments.fit_segments "
             "on those same heights (what `segments: True, segment_aware: False` does after the descent; side faces "
