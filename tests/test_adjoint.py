@@ -142,10 +142,14 @@ def test_weights_vjp(kind):
     assert ok, err
 
 
-def test_blend_vjp_weights_and_colors():
+@pytest.mark.parametrize("zero_fraction", [0.0, 0.8])
+def test_blend_vjp_weights_and_colors(zero_fraction):
+    """Dense weights, and mostly-zero ones (blend_fwd's sparse path, taken when a narrow
+    Heaviside saturates)."""
     cfg = CONFIGS["blend"]
     _, colors, rays, rng = tiny_view(s=2, seed=cfg.seed)
     wgt = rng.uniform(0, 1, rays.cell.shape)
+    wgt[rng.uniform(size=wgt.shape) < zero_fraction] = 0.0
     c_flat = colors.reshape(-1, 3)
     d_img = rng.normal(size=(rays.height, rays.width, 3))
     d_w, d_c = smooth.blend_vjp(smooth.blend_fwd(wgt, c_flat, rays)[1], d_img)
@@ -184,14 +188,18 @@ def test_image_directional_derivative(kind, az, el):
 
 
 @pytest.mark.parametrize("kind", DETERMINISTIC)
-def test_image_gradient_all_heights(kind):
-    """Every height coordinate on a 4 x 4 field (level (a) applied to the whole image)."""
+@pytest.mark.parametrize("k", [CONFIGS["image"].k, 0.03])
+def test_image_gradient_all_heights_and_colors(kind, k):
+    """Every height and colour coordinate on a 4 x 4 field (level (a) applied to the whole
+    image); k = 0.03 mm saturates tanh so that blend takes its sparse path."""
     cfg = CONFIGS["image"]
     heights, colors, rays, rng = tiny_view(300.0, 35.0, n=4, s=2, seed=cfg.seed + 1)
     d_img = rng.normal(size=(rays.height, rays.width, 3))
-    g_h, _ = render_smooth_vjp(render_smooth(heights, colors, rays, cfg.k, kind)[1], d_img)
-    f = _objective(heights, colors, rays, cfg.k, kind, d_img)
+    g_h, g_c = render_smooth_vjp(render_smooth(heights, colors, rays, k, kind)[1], d_img)
+    f = _objective(heights, colors, rays, k, kind, d_img)
     ok, err = grad_ok(lambda h: f(h, colors), g_h, heights.copy(), cfg)
+    assert ok, err
+    ok, err = grad_ok(lambda c: f(heights, c), g_c, colors.copy(), cfg)
     assert ok, err
 
 

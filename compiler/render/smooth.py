@@ -29,6 +29,8 @@ DETERMINISTIC = ("tanh", "erfc", "circle")
 _SQRT2 = np.sqrt(2.0)
 _SQRT_2PI = np.sqrt(2.0 * np.pi)
 _NEVER = -1e30
+#: blend_fwd switches to its sparse path below this fraction of non-zero weights
+_SPARSE_BELOW = 0.5
 
 
 # --- smooth Heaviside A(x / k) and its derivative -------------------------------------------
@@ -137,20 +139,34 @@ def blend_fwd(wgt: np.ndarray, c_flat: np.ndarray, rays: ViewRays) -> tuple[np.n
     c_ext = np.zeros((3, c_flat.shape[0] + 1))
     c_ext[:, :-1] = c_flat.T
     ray_rgb = np.empty((rays.n_rays, 3))
-    gathered = np.empty(rays.cell.shape)  # one buffer for the three channels
-    for ch in range(3):
-        np.take(c_ext[ch], rays.cell, out=gathered, mode="clip")  # clip: unbuffered out
-        ray_rgb[:, ch] = np.einsum("nk,nk->n", wgt, gathered)
+    # with a narrow Heaviside most weights are exactly 0 (tanh saturates in float64), so
+    # blend only the non-zero slots when they are few; results equal up to summation order
+    nz = np.flatnonzero(wgt)
+    sparse = None
+    if nz.size < _SPARSE_BELOW * wgt.size:
+        w_nz = wgt.ravel()[nz]
+        cell_nz = rays.cell.ravel()[nz].astype(np.intp)
+        ray_nz = nz // wgt.shape[1]
+        sparse = (w_nz, cell_nz, ray_nz)
+        for ch in range(3):
+            ray_rgb[:, ch] = np.bincount(
+                ray_nz, weights=w_nz * np.take(c_ext[ch], cell_nz), minlength=rays.n_rays
+            )
+    else:
+        gathered = np.empty(rays.cell.shape)  # one buffer for the three channels
+        for ch in range(3):
+            np.take(c_ext[ch], rays.cell, out=gathered, mode="clip")  # clip: unbuffered out
+            ray_rgb[:, ch] = np.einsum("nk,nk->n", wgt, gathered)
     img = ray_rgb.reshape(rays.height, rays.width, rays.s * rays.s, 3).mean(axis=2)
-    return img, (wgt, c_ext, rays)
+    return img, (wgt, c_ext, rays, sparse)
 
 
 def blend_vjp(cache: Any, d_img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(d_w (N, K), d_c (n_cells, 3)) from d_img (H, W, 3)."""
-    wgt, c_ext, rays = cache
+    wgt, c_ext, rays, sparse = cache
     ss = rays.s * rays.s
     d_ray = np.repeat(d_img.reshape(-1, 3) / ss, ss, axis=0)
-    cell = rays.cell.ravel().astype(np.intp)  # bincount wants intp: convert once, not 3x
+    cell = None if sparse else rays.cell.ravel().astype(np.intp)  # intp once, not 3x
     d_w = np.empty_like(wgt)
     d_c = np.zeros((rays.n_cells, 3))
     tmp = np.empty_like(wgt)
@@ -162,6 +178,13 @@ def blend_vjp(cache: Any, d_img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         else:
             tmp *= d_ray[:, ch : ch + 1]
             d_w += tmp
+        if sparse:  # d_c only gets contributions from slots with non-zero weight
+            w_nz, cell_nz, ray_nz = sparse
+            contrib = w_nz * np.take(d_ray[:, ch], ray_nz)
+            d_c[:, ch] += np.bincount(cell_nz, weights=contrib, minlength=rays.n_cells + 1)[
+                : rays.n_cells
+            ]
+            continue
         np.multiply(wgt, d_ray[:, ch : ch + 1], out=tmp)
         d_c[:, ch] += np.bincount(cell, weights=tmp.ravel(), minlength=rays.n_cells + 1)[
             : rays.n_cells
