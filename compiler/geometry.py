@@ -15,6 +15,8 @@ import numpy as np
 #: face ids used by every renderer and emitter
 FACE_TOP, FACE_PX, FACE_NX, FACE_PY, FACE_NY = 0, 1, 2, 3, 4
 FACE_NAMES = ("top", "+x", "-x", "+y", "-y")
+#: offset of the stratified sub-ray grid (s > 1), in sub-cells, x then image rows (see pixel_anchors)
+SUB_SHIFT = (0.0137, -0.0291)
 
 
 @dataclass(frozen=True)
@@ -78,13 +80,18 @@ def pixel_anchors(grid: Grid, height: int, width: int, s: int = 1) -> tuple[np.n
     Returns
     -------
     x, y : ndarray of shape (height, width, s, s), float64, mm.
-        Pixel (i, j) sub-ray (a, b) is at x = (j + (b + 0.5)/s) * size_x / width,
-        y = size_y - (i + (a + 0.5)/s) * size_y / height.  With s = 1 these are
-        geometry.md's pixel anchors.
+        Pixel (i, j) sub-ray (a, b) is at x = (j + (b + 0.5 + SUB_SHIFT[0])/s) * size_x / width,
+        y = size_y - (i + (a + 0.5 + SUB_SHIFT[1])/s) * size_y / height.  With s = 1 there is
+        no shift: these are geometry.md's pixel anchors.  With s > 1 the stratified grid is
+        shifted by a small odd fraction of a sub-cell so that no sub-ray runs exactly through
+        bar corners or along bar edges (at 45 degrees a regular grid does so systematically,
+        and a measure-zero graze would then decide whole sub-rays).
     """
-    sub = (np.arange(s) + 0.5) / s
-    jj = np.arange(width)[None, :, None, None] + sub[None, None, None, :]
-    ii = np.arange(height)[:, None, None, None] + sub[None, None, :, None]
+    dx, dy = SUB_SHIFT if s > 1 else (0.0, 0.0)
+    subx = (np.arange(s) + 0.5 + dx) / s
+    suby = (np.arange(s) + 0.5 + dy) / s
+    jj = np.arange(width)[None, :, None, None] + subx[None, None, None, :]
+    ii = np.arange(height)[:, None, None, None] + suby[None, None, :, None]
     x = np.broadcast_to(jj * (grid.size_x / width), (height, width, s, s))
     y = np.broadcast_to(grid.size_y - ii * (grid.size_y / height), (height, width, s, s))
     return np.ascontiguousarray(x), np.ascontiguousarray(y)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
+from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, SUB_SHIFT, Grid
 
 #: an intersection interval shorter than this (in t, mm) is a graze, not a hit
 GRAZE = 1e-12
@@ -161,12 +161,14 @@ def _render(heights, colors, grid, azimuth, elevation, height, width, s, size, o
     # image footprint: [offset_x, offset_x + size_x] x [offset_y, offset_y + size_y];
     # pixel (i, j) is the cell whose top-left corner is (offset_x + j*px, top - i*py)
     top = offset[1] + size[1]
+    # geometry.pixel_anchors' stratification: sub-cell centres, shifted off grid lines for s > 1
+    sx, sy = SUB_SHIFT if s > 1 else (0.0, 0.0)
     for i in range(height):
         for j in range(width):
             for a in range(s):
                 for b in range(s):
-                    x = offset[0] + (j + (b + 0.5) / s) * size[0] / width
-                    y = top - (i + (a + 0.5) / s) * size[1] / height
+                    x = offset[0] + (j + (b + 0.5 + sx) / s) * size[0] / width
+                    y = top - (i + (a + 0.5 + sy) / s) * size[1] / height
                     r, c, f, zz = trace_ray((x, y, grid.base), d, heights, grid)
                     row[i, j, a, b], col[i, j, a, b] = r, c
                     face[i, j, a, b], z[i, j, a, b] = f, zz

@@ -233,3 +233,15 @@ def test_palette_design_uses_only_palette_colours_everywhere():
     np.testing.assert_allclose(out.colors, pal[out.palette_index])
     for s in out.segments:
         np.testing.assert_allclose(s.color, pal[s.palette_index])
+
+
+def test_transparent_target_pixels_with_segments():
+    """Alpha-0 pixels carry no weight; their rays must not break the least-squares steps."""
+    p = _problem(n=8)
+    v0 = p.views[0]
+    alpha = v0.alpha.copy()
+    alpha[:2, :2] = 0.0
+    views = (ViewTarget(v0.name, v0.azimuth, v0.elevation, v0.rgb, alpha), *p.views[1:])
+    p = Problem(p.grid, p.h_min, p.h_max, views)
+    out = optimize(p, OptimizeConfig(seed=0, effort="draft", options={"segments": True}))
+    assert np.all(np.isfinite(out.heights)) and out.segments

@@ -310,74 +310,13 @@ def test_scene_has_no_user_strings():
     assert "rand" not in words and "v0" not in words
 
 
-def _tie_samples(grid: Grid, az: float, el: float, hgt: int, wid: int, s: int) -> np.ndarray:
-    """Sub-rays whose line meets bar boundaries degenerately, shape (hgt*s, wid*s) bool:
-    sliding along a bar face (axis-aligned azimuth, or straight down) or passing exactly
-    through vertical grid corner edges (odd multiples of 45).  For these measure-zero rays
-    "the first surface met" is a tie that each renderer breaks its own way."""
-    px, py = pixel_anchors(grid, hgt, wid, s)
-    x = px.transpose(0, 2, 1, 3).reshape(hgt * s, wid * s) / grid.w
-    v = (grid.size_y - py.transpose(0, 2, 1, 3).reshape(hgt * s, wid * s)) / grid.w
-
-    def integral(a: np.ndarray) -> np.ndarray:
-        return np.abs(a - np.round(a)) < 1e-9
-
-    a = az % 360.0
-    top = el >= 90.0
-    tie = (integral(x) & (top or a in (90.0, 270.0))) | (integral(v) & (top or a in (0.0, 180.0)))
-    if not top and a % 90.0 == 45.0:
-        # (x, v) moves along (cos az, -sin az): corners are met iff x -/+ v is an integer
-        tie |= integral(x + v) if a in (45.0, 225.0) else integral(x - v)
-    return tie
-
-
 @pytest.mark.povray
 @needs_povray
-@pytest.mark.parametrize(("az", "el", "hw", "s"), [
-    (0.0, 90.0, (12, 14), 3), (90.0, 15.0, (12, 14), 3), (45.0, 35.0, None, 4),
-    (135.0, 45.0, None, 4), (225.0, 60.0, None, 2), (315.0, 20.0, None, 4)])
-def test_disagreements_are_only_tie_samples(tmp_path, az, el, hw, s):
-    """Where POV-Ray and the exact renderer differ sample by sample, the sample's ray is a
-    tie (see _tie_samples): nothing else.  These configurations do produce ties (with the
-    regular stratified sub-rays of geometry.pixel_anchors); other tests avoid them."""
-    rng = np.random.default_rng(12)
-    d = random_design(rng, nx=8, ny=6, n_seg=8, views=[(az, el)])
-    hgt, wid = hw or d.grid.shape
-    write_scene(d, tmp_path)
-    with PovRunner(tmp_path / "rand.pov") as pov:
-        big = pov.render("x.png", wid * s, hgt * s, {"VIEW": 0, "MODE": 0})
-    from compiler.render.exact import shade, trace_hits
-
-    rays = trace_view(d.grid, az, el, float(d.heights.max()), height=hgt, width=wid, s=s)
-    rgb = shade(trace_hits(d.heights, rays), d.colors, d.segments)
-    ex = rgb.reshape(hgt, wid, s, s, 3).transpose(0, 2, 1, 3, 4).reshape(hgt * s, wid * s, 3)
-    differ = np.abs(ex - big).max(axis=2) > 1 / 255
-    tie = _tie_samples(d.grid, az, el, hgt, wid, s)
-    assert not np.any(differ & ~tie), np.argwhere(differ & ~tie)[:10]
-
-
-@pytest.mark.povray
-@needs_povray
-@pytest.mark.parametrize("shift", [(0.0137, -0.0291), (0.3183, 0.1414)])
-def test_shifted_sample_lattice_is_followed(tmp_path, monkeypatch, shift):
-    """If pixel_anchors moves the s x s lattice off bar edges and corners by a constant
-    sub-sample offset, validate moves the POV-Ray camera with it, and the 45-degree ties
-    disappear: full agreement at odd multiples of 45 and on edge-aligned grids."""
-    import compiler.geometry as geometry
-    import compiler.render.rays as rays_mod
-    import compiler.validate as validate_mod
-
-    orig = geometry.pixel_anchors
-
-    def shifted(grid, height, width, s=1):
-        x, y = orig(grid, height, width, s)
-        if s == 1:
-            return x, y
-        return (x + shift[0] * grid.size_x / (width * s),
-                y + shift[1] * grid.size_y / (height * s))
-
-    for mod in (geometry, rays_mod, validate_mod):
-        monkeypatch.setattr(mod, "pixel_anchors", shifted)
+def test_diagonal_views_agree_with_the_shifted_lattice(tmp_path):
+    """geometry.pixel_anchors moves the s x s lattice (s > 1) off bar edges and corners by a
+    constant sub-sample offset; validate moves the POV-Ray camera with it, so the 45-degree
+    ties of a regular lattice do not arise: full agreement at odd multiples of 45 and on
+    edge-aligned grids."""
     rng = np.random.default_rng(13)
     d = random_design(rng, nx=8, ny=6, n_seg=8,
                       views=[(45.0, 35.0), (135.0, 45.0), (225.0, 60.0), (0.0, 90.0)])

@@ -175,3 +175,24 @@ def test_smooth_tends_to_exact_as_k_shrinks(kind):
            for k in (1.0, 0.3, 0.1, 0.03, 0.01, 1e-3, 1e-5)]
     assert all(b < a for a, b in itertools.pairwise(mse)), mse
     assert mse[-1] < 1e-4
+
+
+@pytest.mark.parametrize("az", [45.0, 135.0, 225.0, 315.0])
+def test_diagonal_views_match_reference_with_shifted_subrays(az):
+    """At odd multiples of 45 degrees a regular sub-ray grid runs through bar corners; the
+    shifted stratification of geometry.pixel_anchors (s > 1) avoids those ties, so the exact
+    renderer and the ray-box reference agree ray for ray there too."""
+    grid = Grid(6.0, 6.0, 6, 6)
+    heights, colors = random_field(11, 6, 6, 1.0, 0.05, 4.0)
+    rays = trace_view(grid, az, 45.0, 4.0, s=2)
+    ref = render_reference(heights, colors, grid, az, 45.0, s=2)
+    assert_same_hits(trace_hits(heights, rays), ref, 6)
+
+
+def test_grazing_elevation_stays_bounded():
+    """At el -> 0 the reach h_max / tan(el) is clamped to the footprint: few slots per ray."""
+    grid = Grid(32.0, 32.0, 32, 32)
+    rays = trace_view(grid, 0.0, 0.05, 4.0, s=1)
+    assert rays.cell.shape[1] <= 2 * 32 + 4
+    heights, colors = random_field(3, 32, 32, 1.0, 0.1, 4.0)
+    assert render_exact(heights, colors, rays).shape == (32, 32, 3)

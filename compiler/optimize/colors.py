@@ -111,9 +111,11 @@ def pixel_system(
         px = np.arange(rays.n_rays) // ss
         wsum = float(target.alpha.sum())
         sw = np.sqrt(wv * target.alpha.ravel() / (3.0 * wsum)) if wsum > 0 else np.zeros(target.alpha.size)
-        rows.append(px + off)
-        cols.append(key)
-        vals.append(sw[px] / ss)
+        # rays of zero-weight pixels may see unknowns that are not in the system (key < 0)
+        keep = key >= 0
+        rows.append(px[keep] + off)
+        cols.append(key[keep])
+        vals.append(sw[px[keep]] / ss)
         rhs.append(target.rgb.reshape(-1, 3) * sw[:, None])
         off += target.alpha.size
     a = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(off, n_keys))

@@ -21,7 +21,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid, horizontal_dir, pixel_anchors, tan_elevation
+from ..geometry import (
+    FACE_NX,
+    FACE_NY,
+    FACE_PX,
+    FACE_PY,
+    FACE_TOP,
+    Grid,
+    horizontal_dir,
+    pixel_anchors,
+    tan_elevation,
+)
 
 #: a slot is degenerate (a ray grazing a vertical corner edge) below this length, in bar widths
 _ZERO_LEN = 1e-9
@@ -123,8 +133,12 @@ def trace_view(
     vx, vv = ux, -uy
     pv = grid.size_y - py
     reach = 0.0 if math.isinf(tan_el) else h_max / tan_el
-    mx = int(math.floor(reach * abs(vx) / w)) + 2 if vx != 0 and reach > 0 else 0
-    mv = int(math.floor(reach * abs(vv) / w)) + 2 if vv != 0 and reach > 0 else 0
+    # a ray cannot cross more than the footprint (or, wrapping, a few dozen units): at grazing
+    # elevations h_max / tan(el) alone would allocate without bound
+    span = math.hypot(grid.size_x, grid.size_y) + 2 * w
+    reach = min(reach, span * (64 if periodic else 1))
+    mx = math.floor(reach * abs(vx) / w) + 2 if vx != 0 and reach > 0 else 0
+    mv = math.floor(reach * abs(vv) / w) + 2 if vv != 0 and reach > 0 else 0
     c0, sx, stepx = _axis_crossings(px, vx, w, mx)
     r0, sv, stepv = _axis_crossings(pv, vv, w, mv)
     dist = np.concatenate([sx, sv], axis=1)
