@@ -14,5 +14,4 @@ views:
 optimize:
   seed: 0
   effort: draft
-  segments: false   # the optimiser's segment step fails on alpha-0 pixels (reported)
 validate: {sweep: false}

@@ -289,8 +289,7 @@ def _slow_spec(spec_dir: Path, tmp_name: str = "slowpoke") -> Path:
             .replace("size_mm: [8, 8]", "size_mm: [24, 24]")
             .replace("bars: [8, 8]", "bars: [24, 24]")
             .replace("unit: [4, 4]", "unit: [24, 24]")
-            # segments off: the optimiser's segment step fails on alpha-0 pixels (reported)
-            .replace("effort: draft", "effort: best\n  segments: false"))
+            .replace("effort: draft", "effort: best"))
     f = spec_dir / f"{tmp_name}.yaml"
     f.write_text(text)
     return f
