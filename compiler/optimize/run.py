@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..design import Segment
 from ..objective import Objective
@@ -315,6 +316,13 @@ def optimize(
     configuration, and one at the final grid from a flat start (structured targets favour
     the first, bar-level detail the second); the better under the exact loss goes on.
     """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _optimize(problem, cfg, progress)
+
+
+def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], None] | None) -> Outcome:
+    # (BLAS threads are limited by the caller: L-BFGS-B's small vector ops spend most of
+    # their time in thread start-up otherwise, 30x slower here on two cores)
     opts = resolve_options(cfg)
     rng = np.random.default_rng(cfg.seed)
     deadline = time.monotonic() + float(cfg.time_limit_s)
