@@ -74,7 +74,9 @@ def tan_elevation(elevation: float) -> float:
     return math.tan(math.radians(elevation))
 
 
-def pixel_anchors(grid: Grid, height: int, width: int, s: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def pixel_anchors(
+    grid: Grid, height: int, width: int, s: int = 1, shift: tuple[float, float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Ray anchors on the anchor plane, s x s stratified per pixel cell.
 
     Returns
@@ -85,9 +87,10 @@ def pixel_anchors(grid: Grid, height: int, width: int, s: int = 1) -> tuple[np.n
         no shift: these are geometry.md's pixel anchors.  With s > 1 the stratified grid is
         shifted by a small odd fraction of a sub-cell so that no sub-ray runs exactly through
         bar corners or along bar edges (at 45 degrees a regular grid does so systematically,
-        and a measure-zero graze would then decide whole sub-rays).
+        and a measure-zero graze would then decide whole sub-rays).  ``shift`` overrides the
+        offset (in sub-cells; the optimiser varies it between phases).
     """
-    dx, dy = SUB_SHIFT if s > 1 else (0.0, 0.0)
+    dx, dy = (SUB_SHIFT if s > 1 else (0.0, 0.0)) if shift is None else shift
     subx = (np.arange(s) + 0.5 + dx) / s
     suby = (np.arange(s) + 0.5 + dy) / s
     jj = np.arange(width)[None, :, None, None] + subx[None, None, None, :]

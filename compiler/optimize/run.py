@@ -108,10 +108,11 @@ def reduce_repeat(problem: Problem) -> tuple[Problem, bool]:
     return sub, True
 
 
-def trace_all(problem: Problem, grid, s: int, periodic: bool) -> list[ViewRays]:
+def trace_all(problem: Problem, grid, s: int, periodic: bool, shift=None) -> list[ViewRays]:
     """Rays of every view on a grid, at each target's sample grid."""
     return [
-        trace_view(grid, v.azimuth, v.elevation, problem.h_max, v.rgb.shape[0], v.rgb.shape[1], s, periodic)
+        trace_view(grid, v.azimuth, v.elevation, problem.h_max, v.rgb.shape[0], v.rgb.shape[1], s, periodic,
+                   shift=shift)
         for v in problem.views
     ]
 

@@ -109,6 +109,7 @@ def trace_view(
     s: int = 2,
     periodic: bool = False,
     dtype: type = np.float64,
+    shift: tuple[float, float] | None = None,
 ) -> ViewRays:
     """Trace every ray of a view through the grid.
 
@@ -120,11 +121,12 @@ def trace_view(
     height, width : int, image rows and columns (default: one pixel per bar).
     s : int, s x s stratified rays per pixel cell.
     dtype : float64 (default) or float32 for ``off`` / ``off_out``.
+    shift : sub-ray lattice offset in sub-cells (default geometry.SUB_SHIFT for s > 1).
     """
     height = grid.ny if height is None else height
     width = grid.nx if width is None else width
     w = grid.w
-    px, py = pixel_anchors(grid, height, width, s)
+    px, py = pixel_anchors(grid, height, width, s, shift)
     px, py = px.ravel(), py.ravel()
     n = px.size
     tan_el = tan_elevation(elevation)
