@@ -147,7 +147,8 @@ def main() -> None:
     ap.add_argument("--tile", type=int, default=64)
     ap.add_argument("--effort", default="draft")
     ap.add_argument("--budget-s", type=float, default=600.0)
-    ap.add_argument("--append", action="store_true", help="add to the records already in --out")
+    ap.add_argument("--append", action="store_true",
+                    help="keep the records of other grids already in --out (this run's grids are replaced)")
     ap.add_argument("--one", type=int, nargs=2, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one is not None:
@@ -156,8 +157,7 @@ def main() -> None:
     t_start = time.monotonic()
     records: list[dict] = []
     if args.append and args.out.exists():
-        records = [r for r in json.loads(args.out.read_text())["records"]
-                   if not (r["skipped"] and r["grid"] in args.grids)]
+        records = [r for r in json.loads(args.out.read_text())["records"] if r["grid"] not in args.grids]
     prev = next((r for r in reversed(records) if r["kind"] == "scale" and not r["skipped"]), None)
     for n in args.grids:
         left = args.budget_s - (time.monotonic() - t_start)
