@@ -437,11 +437,11 @@ def sec_regularisers(st: Study) -> str:
         log(f"regularisers {name}")
         for cname, lb, ln in combos:
             rp = st.paper(f"t3 {name}", prob, steps, f"paper {cname}", lam_barrier=lb, lam_neighbour=ln)
-            ro = st.ours(f"t3 {name}", prob, "draft", f"ours {cname}", lam_barrier=lb, lam_neighbour=ln)
+            ro = st.ours(f"t3 {name}", prob, st.effort_hi, f"ours {cname}", lam_barrier=lb, lam_neighbour=ln)
             rows.append([name, cname, lb, ln, cell(rp), tcell(rp), cell(ro), tcell(ro)])
     return ("## Table 1: regulariser ablation\n\nlam_barrier / lam_neighbour as in compiler/objective.py (the "
             "paper's equations 9 and 10 with their signs fixed).  Paper method: all techniques, "
-            f"{steps} steps; ours: effort draft.\n\n"
+            f"{steps} steps; ours: effort {st.effort_hi}.\n\n"
             + table(["case", "regulariser", "lam_barrier", "lam_neighbour", "paper exact (smooth)",
                      "paper cpu s / nfev", "ours exact (smooth)", "ours cpu s / nfev"], rows))
 
@@ -456,11 +456,12 @@ def sec_heaviside(st: Study) -> str:
     for name, prob in probs:
         log(f"heaviside {name}")
         for kind in kinds:
-            r = st.ours(f"t3 {name}", prob, "draft", f"ours {kind}", heaviside=kind)
+            r = st.ours(f"t3 {name}", prob, st.effort_hi, f"ours {kind}", heaviside=kind)
             rows.append([name, kind, cell(r), tcell(r)])
-    return ("## Heaviside ablation (paper Fig. 6)\n\nOurs at effort draft with `heaviside` set; the smooth MSE "
-            "in parentheses is always measured with tanh at k = 0.1 mm so that the rows compare.  circle-distance "
-            "and log are the stochastic kinds (sampled visibility); a low nfev there means L-BFGS-B stopped early.\n\n"
+    return (f"## Heaviside ablation (paper Fig. 6)\n\nOurs at effort {st.effort_hi} with `heaviside` set; the "
+            "smooth MSE in parentheses is always measured with tanh at k = 0.1 mm so that the rows compare.  "
+            "circle-distance and log are the stochastic kinds (sampled visibility); a low nfev there means "
+            "L-BFGS-B stopped early.\n\n"
             + table(["case", "heaviside", "exact (smooth)", "cpu s / nfev"], rows))
 
 
@@ -471,10 +472,10 @@ def sec_init(st: Study) -> str:
     rows = []
     log("init cmyk")
     for init in inits:
-        ro = st.ours("cmyk", prob, "draft", f"ours {init}", init=init, portfolio=False)
+        ro = st.ours("cmyk", prob, st.effort_hi, f"ours {init}", init=init, portfolio=False)
         rp = st.paper("cmyk", prob, steps, f"paper {init}", init=init)
         rows.append([init, cell(ro), tcell(ro), cell(rp), tcell(rp)])
-    return ("## Initial configuration (paper Fig. 8), 4-view CMYK problem\n\nOurs: effort draft with "
+    return (f"## Initial configuration (paper Fig. 8), 4-view CMYK problem\n\nOurs: effort {st.effort_hi} with "
             f"`portfolio: False` so that the start matters; paper method: all techniques, {steps} steps.\n\n"
             + table(["init", "ours exact (smooth)", "ours cpu s / nfev", "paper exact (smooth)", "paper cpu s / nfev"],
                     rows))
@@ -485,8 +486,8 @@ def sec_compat(st: Study) -> str:
     els = [40] if st.quick else [25, 30, 40, 50, 60, 75, 90]
     steps = 100 if st.quick else 1000
     md = ["## View compatibility (paper Fig. 13): black vs white\n\n"
-          f"Ours at effort draft with one colour per bar, the paper method (all techniques) at {steps} steps, and ours "
-          "with the default segment-aware side segments.\n\n"]
+          f"Ours at effort {st.effort_hi} with one colour per bar, the paper method (all techniques) at {steps} "
+          "steps, and ours with the default segment-aware side segments.\n\n"]
     out = {}
     for axis, vals in (("azimuth", azs), ("elevation", els)):
         rows = []
@@ -499,9 +500,9 @@ def sec_compat(st: Study) -> str:
                 prob = cases.views_problem([(0, 20, "black"), (0, x, "white")])
                 diff = x - 20
             log(f"compat {axis} {x}")
-            ro = st.ours(f"compat {axis} {x}", prob, "draft", f"ours {axis} {x}")
+            ro = st.ours(f"compat {axis} {x}", prob, st.effort_hi, f"ours {axis} {x}")
             rp = st.paper(f"compat {axis} {x}", prob, steps, f"paper {axis} {x}")
-            rs = st.ours(f"compat {axis} {x}", prob, "draft", f"ours+seg {axis} {x}", segments=True)
+            rs = st.ours(f"compat {axis} {x}", prob, st.effort_hi, f"ours+seg {axis} {x}", segments=True)
             so.append(ro.mse)
             sp.append(rp.mse)
             ss.append(rs.mse)
@@ -509,7 +510,7 @@ def sec_compat(st: Study) -> str:
         diffs = [x if axis == "azimuth" else x - 20 for x in vals]
         name = f"compat-{axis}.svg"
         svg_plot(st.figures / name, f"black vs white, {axis} difference", f"{axis} difference (degrees)",
-                 [("ours draft", diffs, so), (f"paper {steps}", diffs, sp), ("ours+segments", diffs, ss)],
+                 [(f"ours {st.effort_hi}", diffs, so), (f"paper {steps}", diffs, sp), ("ours+segments", diffs, ss)],
                  vline=30 if axis == "azimuth" else 20)
         out[axis] = dict(zip(diffs, so, strict=True))
         out[axis + "-seg"] = dict(zip(diffs, ss, strict=True))
@@ -535,8 +536,8 @@ def sec_views(st: Study) -> str:
     for n in ns:
         prob = cases.n_views(n)
         log(f"views {n}")
-        r = st.ours(f"views {n}", prob, "draft", f"ours {n} views")
-        rs = st.ours(f"views {n}", prob, "draft", f"ours+seg {n} views", segments=True)
+        r = st.ours(f"views {n}", prob, st.effort_hi, f"ours {n} views")
+        rs = st.ours(f"views {n}", prob, st.effort_hi, f"ours+seg {n} views", segments=True)
         per = r.per + [math.nan] * (8 - len(r.per))
         rows.append([n, cell(r), *[f4(p) for p in per], tcell(r), cell(rs, False),
                      "—" if rs.error else f4(max(rs.per))])
@@ -546,8 +547,8 @@ def sec_views(st: Study) -> str:
             figs.append(f"{n} views:\n\n![{n} views]({st.fig(name)})\n")
     return ("## Number of views\n\nn views at azimuths 360 i / n, elevation 45, 32 x 32 bars of 1 mm, h in "
             "[0.1, 4] mm; distinct pictures (specs/images: digits 1 to 5, heart, star, moon; the digits' "
-            "transparent corners do not count).  Ours at effort draft, one colour per bar (and, in the last two "
-            "columns, with the default segment-aware side segments).  Figures: targets (top) over exact "
+            f"transparent corners do not count).  Ours at effort {st.effort_hi}, one colour per bar (and, in the "
+            "last two columns, with the default segment-aware side segments).  Figures: targets (top) over exact "
             "renders (bottom).\n\n"
             + table(["views", "mean exact (smooth)", *[f"v{i}" for i in range(8)], "cpu s / nfev",
                      "with segments: mean", "with segments: worst view"], rows)
@@ -562,7 +563,7 @@ def sec_segments(st: Study) -> str:
     for name, prob in extra:
         if name not in st.keep:
             log(f"segments {name}")
-            st.keep[name] = (prob, st.ours(name, prob, "draft", f"ours draft {name}"))
+            st.keep[name] = (prob, st.ours(name, prob, st.effort_hi, f"ours {st.effort_hi} {name}"))
     for key, (prob, r) in list(st.keep.items()):
         if r.error or r.heights is None or prob.palette is not None:
             continue
@@ -618,18 +619,18 @@ def sec_palette(st: Study) -> str:
     pals = dict(list(PALETTES.items())[:1]) if st.quick else PALETTES
     rows = []
     for name, prob in probs:
-        full = st.ours(name, prob, "draft", f"ours draft {name}")
+        full = st.ours(name, prob, st.effort_hi, f"ours {st.effort_hi} {name}")
         row = [name, cell(full, False)]
         for pname, hx in pals.items():
             log(f"palette {name} {pname}")
-            r = ours(replace(prob, palette=hexes(hx)), "draft", f"ours {pname}")
+            r = ours(replace(prob, palette=hexes(hx)), st.effort_hi, f"ours {pname}")
             # the palette constraint must hold on every bar
             ok = not r.error and bool(np.all(np.min(np.abs(r.colors.reshape(-1, 1, 3) - hexes(hx)[None]).sum(-1),
                                                     axis=1) < 1e-9))
             row.append(f"{cell(r, False)}{'' if ok or r.error else ' (off-palette colours!)'}")
         rows.append(row)
     legend = "; ".join(f"{k}: {' '.join(v)}" for k, v in pals.items())
-    return ("## Palettes (issue 7)\n\nOurs at effort draft, one colour per bar, every bar one filament "
+    return (f"## Palettes (issue 7)\n\nOurs at effort {st.effort_hi}, one colour per bar, every bar one filament "
             f"({legend}).\n\n"
             + table(["case", "full colour", *pals], rows))
 
