@@ -2,14 +2,13 @@
 
 Every value is read from the ``yaml.compose`` node tree, so every error names the file,
 the key path (``views[0].elevation``), the line and the column.  Validation is by hand
-(one small reader per type), which keeps each message a sentence we chose and tested.
+(one small typed reader per value, ``yamlnodes.NodeReader``), which keeps each message a
+sentence we chose and tested.
 Nothing here touches the output folder; image *contents* are read by ``images.py``.
 """
 
 from __future__ import annotations
 
-import difflib
-import math
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -20,10 +19,10 @@ import yaml
 
 from .errors import SpecError
 from .geometry import Grid
+from .yamlnodes import HEX_RE as HEX_RE  # re-exported: part of this module's interface
+from .yamlnodes import NodeReader, fmt_num, read_document
 
 NAME_RE = re.compile(r"[a-z0-9_-]+")
-_FLOAT12 = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?")
-HEX_RE = re.compile(r"#([0-9a-fA-F]{6}|[0-9a-fA-F]{3})")
 EFFORTS = ("draft", "normal", "best")
 OUTPUTS = ("scad", "step", "3mf", "stl", "obj", "pov")
 #: optimize: keys passed through to OptimizeConfig.options, with their allowed values
@@ -203,148 +202,6 @@ class Spec:
         return out
 
 
-# ----------------------------------------------------------------------------- reading nodes
-
-
-class _Reader:
-    """Typed reads from a composed YAML node tree, every failure a located SpecError."""
-
-    def __init__(self, file: str, loader: yaml.SafeLoader) -> None:
-        self.file = file
-        self.loader = loader
-        self.locs: dict[str, tuple[int, int]] = {}
-
-    def fail(self, node: yaml.Node | None, path: str, message: str,
-             hint: str | None = None) -> SpecError:
-        line, col = self.locs.get(path, (None, None))
-        if node is not None:
-            line, col = node.start_mark.line + 1, node.start_mark.column + 1
-        return SpecError(message, file=self.file, key_path=path or None, line=line, column=col,
-                         hint=hint)
-
-    def mapping(self, node: yaml.Node, path: str, section: str) -> dict[str, yaml.Node]:
-        """Keys -> value nodes; unknown, duplicate and missing keys are errors."""
-        if not isinstance(node, yaml.MappingNode):
-            raise self.fail(node, path, f"must be a mapping (key: value lines), got {_kind(node)}")
-        allowed = SECTIONS[section]
-        out: dict[str, yaml.Node] = {}
-        for knode, vnode in node.value:
-            key = knode.value if isinstance(knode, yaml.ScalarNode) else None
-            kpath = _join(path, str(key))
-            if not isinstance(key, str) or key not in allowed:
-                close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
-                hint = f"did you mean '{close[0]}'?" if close else (
-                    "allowed keys: " + ", ".join(allowed))
-                raise self.fail(knode, kpath, f"unknown key '{key}'", hint)
-            if key in out:
-                raise self.fail(knode, kpath, "duplicate key")
-            out[key] = vnode
-            self.locs[kpath] = (vnode.start_mark.line + 1, vnode.start_mark.column + 1)
-        for key in REQUIRED.get(section, ()):
-            if key not in out:
-                raise self.fail(node, _join(path, key), "missing required key")
-        return out
-
-    def scalar(self, node: yaml.Node, path: str) -> Any:
-        if not isinstance(node, yaml.ScalarNode):
-            raise self.fail(node, path, f"must be a single value, got {_kind(node)}")
-        try:
-            return self.loader.construct_object(node, deep=True)
-        except (yaml.YAMLError, ValueError, OverflowError) as e:
-            raise self.fail(node, path, f"cannot read value: {e}") from None
-
-    def number(self, node: yaml.Node, path: str) -> float:
-        v = self.scalar(node, path)
-        if isinstance(v, str) and node.style is None and _FLOAT12.fullmatch(v):
-            v = float(v)  # YAML 1.2 floats such as 1e-3, which YAML 1.1 reads as text
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise self.fail(node, path, f"must be a number, got {_show(v)}")
-        if not math.isfinite(v):
-            raise self.fail(node, path, f"must be a finite number, got {v}")
-        return float(v)
-
-    def positive(self, node: yaml.Node, path: str) -> float:
-        v = self.number(node, path)
-        if v <= 0:
-            raise self.fail(node, path, f"must be > 0, got {_g(v)}")
-        return v
-
-    def integer(self, node: yaml.Node, path: str, lo: int, hi: int) -> int:
-        v = self.scalar(node, path)
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise self.fail(node, path, f"must be an integer, got {_show(v)}")
-        if not lo <= v <= hi:
-            raise self.fail(node, path, f"must be in [{lo}, {hi}], got {v}")
-        return v
-
-    def boolean(self, node: yaml.Node, path: str) -> bool:
-        v = self.scalar(node, path)
-        if not isinstance(v, bool):
-            raise self.fail(node, path, f"must be true or false, got {_show(v)}")
-        return v
-
-    def string(self, node: yaml.Node, path: str) -> str:
-        v = self.scalar(node, path)
-        if not isinstance(v, str):
-            raise self.fail(node, path, f"must be a string, got {_show(v)}")
-        return v
-
-    def choice(self, node: yaml.Node, path: str, choices: tuple[str, ...]) -> str:
-        v = self.scalar(node, path)
-        if not isinstance(v, str) or v not in choices:
-            close = difflib.get_close_matches(str(v), choices, n=1, cutoff=0.6)
-            hint = f"did you mean '{close[0]}'?" if close else None
-            raise self.fail(node, path, f"must be one of {', '.join(choices)}; got {_show(v)}",
-                            hint)
-        return v
-
-    def color(self, node: yaml.Node, path: str) -> str:
-        v = self.scalar(node, path)
-        if v is None:
-            raise self.fail(node, path, "missing colour",
-                            "quote it, e.g. \"#ff0000\": an unquoted # starts a YAML comment")
-        if not isinstance(v, str) or not HEX_RE.fullmatch(v):
-            raise self.fail(node, path, f"must be a hex colour \"#rrggbb\", got {_show(v)}")
-        h = v[1:].lower()
-        return "#" + (h if len(h) == 6 else "".join(ch * 2 for ch in h))
-
-    def sequence(self, node: yaml.Node, path: str, n: int | None = None) -> list[yaml.Node]:
-        if not isinstance(node, yaml.SequenceNode):
-            what = f"a list of {n}" if n else "a list"
-            raise self.fail(node, path, f"must be {what}, got {_kind(node)}")
-        if n is not None and len(node.value) != n:
-            raise self.fail(node, path, f"must be a list of {n} values, got {len(node.value)}")
-        return list(node.value)
-
-    def pair(self, node: yaml.Node, path: str, read: Any) -> tuple[Any, Any]:
-        a, b = self.sequence(node, path, 2)
-        return read(a, f"{path}[0]"), read(b, f"{path}[1]")
-
-
-def _join(path: str, key: str) -> str:
-    return f"{path}.{key}" if path else key
-
-
-def _kind(node: yaml.Node | None) -> str:
-    if isinstance(node, yaml.MappingNode):
-        return "a mapping"
-    if isinstance(node, yaml.SequenceNode):
-        return "a list"
-    return f"'{getattr(node, 'value', '')}'"
-
-
-def _show(v: Any) -> str:
-    if v is None:
-        return "nothing (null)"
-    if isinstance(v, bool):
-        return str(v).lower()
-    return repr(v) if isinstance(v, str) else f"{v}"
-
-
-def _g(v: float) -> str:
-    return f"{v:g}"
-
-
 # ----------------------------------------------------------------------------- the language
 
 
@@ -368,44 +225,12 @@ def load_spec(path: str | Path) -> Spec:
 def parse_spec(text: str, *, file: str = "<spec>", base_dir: Path = Path("."),
                stem: str | None = None) -> Spec:
     """Validate spec text; image paths are resolved against ``base_dir``."""
-    try:
-        loader = yaml.SafeLoader(text)
-    except yaml.reader.ReaderError as e:
-        raise _reader_error(e, text, file) from None
-    try:
-        try:
-            root = loader.get_single_node()
-        except yaml.reader.ReaderError as e:
-            raise _reader_error(e, text, file) from None
-        except yaml.MarkedYAMLError as e:
-            mark = e.problem_mark or e.context_mark
-            msg = f"YAML syntax error: {e.problem or e.context}"
-            raise SpecError(msg, file=file, line=mark.line + 1 if mark else None,
-                            column=mark.column + 1 if mark else None) from None
-        except yaml.YAMLError as e:
-            raise SpecError(f"YAML error: {e}", file=file) from None
-        except RecursionError:
-            raise SpecError("YAML nested too deeply", file=file) from None
-        if root is None:
-            raise SpecError("empty spec: expected keys surface: and views:", file=file)
-        try:
-            return _read_spec(_Reader(file, loader), root, base_dir, stem)
-        except RecursionError:
-            raise SpecError("YAML nested too deeply", file=file) from None
-    finally:
-        loader.dispose()
+    return read_document(text, file, lambda rd, root: _read_spec(rd, root, base_dir, stem),
+                         sections=SECTIONS, required=REQUIRED,
+                         empty="empty spec: expected keys surface: and views:")
 
 
-def _reader_error(e: yaml.reader.ReaderError, text: str, file: str) -> SpecError:
-    before = text[: e.position]
-    line = before.count("\n") + 1
-    col = e.position - (before.rfind("\n") + 1) + 1
-    ch = f"U+{e.character:04X}" if isinstance(e.character, int) else repr(e.character)
-    return SpecError(f"character {ch} is not allowed in YAML", file=file,
-                     line=line, column=col, hint="remove control characters")
-
-
-def _read_spec(rd: _Reader, root: yaml.Node, base_dir: Path, stem: str | None) -> Spec:
+def _read_spec(rd: NodeReader, root: yaml.Node, base_dir: Path, stem: str | None) -> Spec:
     top = rd.mapping(root, "", "")
     if "name" in top:
         name = rd.string(top["name"], "name")
@@ -478,28 +303,29 @@ def _read_spec(rd: _Reader, root: yaml.Node, base_dir: Path, stem: str | None) -
                 locs=dict(rd.locs))
 
 
-def _read_surface(rd: _Reader, node: yaml.Node) -> Surface:
+def _read_surface(rd: NodeReader, node: yaml.Node) -> Surface:
     m = rd.mapping(node, "surface", "surface")
     size = rd.pair(m["size_mm"], "surface.size_mm", rd.positive)
     bars = rd.pair(m["bars"], "surface.bars", lambda n, p: rd.integer(n, p, 1, MAX_BARS))
     h_min, h_max = rd.pair(m["height_mm"], "surface.height_mm", rd.number)
     if h_min <= 0:
         raise rd.fail(m["height_mm"].value[0], "surface.height_mm[0]",
-                      f"h_min must be > 0 (every bar must exist), got {_g(h_min)}")
+                      f"h_min must be > 0 (every bar must exist), got {fmt_num(h_min)}")
     if h_min >= h_max:
         raise rd.fail(m["height_mm"], "surface.height_mm",
-                      f"h_min must be < h_max, got [{_g(h_min)}, {_g(h_max)}]")
+                      f"h_min must be < h_max, got [{fmt_num(h_min)}, {fmt_num(h_max)}]")
     base = rd.positive(m["base_mm"], "surface.base_mm")
     wx, wy = size[0] / bars[0], size[1] / bars[1]
     if abs(wx - wy) > 1e-9 * max(wx, wy):
         raise rd.fail(m["bars"], "surface.bars",
-                      f"bars must be square: size_x/nx = {_g(wx)} mm but size_y/ny = {_g(wy)} mm",
+                      f"bars must be square: size_x/nx = {fmt_num(wx)} mm "
+                      f"but size_y/ny = {fmt_num(wy)} mm",
                       f"try bars: [{bars[0]}, {round(size[1] / wx)}]"
                       if abs(size[1] / wx - round(size[1] / wx)) < 1e-9 else None)
     return Surface(size_mm=size, bars=bars, height_mm=(h_min, h_max), base_mm=base)
 
 
-def _read_printer(rd: _Reader, node: yaml.Node | None, surface: Surface) -> Printer:
+def _read_printer(rd: NodeReader, node: yaml.Node | None, surface: Surface) -> Printer:
     if node is None:
         printer = Printer()
         m: dict[str, yaml.Node] = {}
@@ -523,20 +349,20 @@ def _read_printer(rd: _Reader, node: yaml.Node | None, surface: Surface) -> Prin
             layer = rd.positive(m["layer_mm"], "printer.layer_mm")
             if layer > surface.height_mm[1]:
                 raise rd.fail(m["layer_mm"], "printer.layer_mm",
-                              f"layer {_g(layer)} mm is taller than h_max "
-                              f"{_g(surface.height_mm[1])} mm")
+                              f"layer {fmt_num(layer)} mm is taller than h_max "
+                              f"{fmt_num(surface.height_mm[1])} mm")
         printer = Printer(dpi=dpi, palette=palette, layer_mm=layer)
     w = surface.size_mm[0] / surface.bars[0]
     if w < printer.min_feature_mm * (1 - 1e-9):
         at = m.get("dpi")
         raise rd.fail(at, "printer.dpi" if at is not None else "surface.bars",
-                      f"bar width {_g(w)} mm is narrower than the printer's smallest feature "
-                      f"25.4/{_g(printer.dpi)} = {printer.min_feature_mm:.4g} mm",
+                      f"bar width {fmt_num(w)} mm is narrower than the printer's smallest feature "
+                      f"25.4/{fmt_num(printer.dpi)} = {printer.min_feature_mm:.4g} mm",
                       "use fewer bars or a larger size_mm")
     return printer
 
 
-def _read_views(rd: _Reader, node: yaml.Node, base_dir: Path) -> tuple[View, ...]:
+def _read_views(rd: NodeReader, node: yaml.Node, base_dir: Path) -> tuple[View, ...]:
     nodes = rd.sequence(node, "views")
     if not nodes:
         raise rd.fail(node, "views", "needs at least one view")
@@ -561,7 +387,7 @@ def _read_views(rd: _Reader, node: yaml.Node, base_dir: Path) -> tuple[View, ...
         el = rd.number(m["elevation"], f"{p}.elevation")
         if not 0 < el <= 90:
             raise rd.fail(m["elevation"], f"{p}.elevation",
-                          f"must be in (0, 90] degrees above the plate, got {_g(el)}")
+                          f"must be in (0, 90] degrees above the plate, got {fmt_num(el)}")
         if ("image" in m) == ("color" in m):
             raise rd.fail(vn, p, "needs exactly one of image: or color:")
         image = image_text = color = None
@@ -582,7 +408,7 @@ def _read_views(rd: _Reader, node: yaml.Node, base_dir: Path) -> tuple[View, ...
     return tuple(views)
 
 
-def _resolve_image(rd: _Reader, node: yaml.Node, path: str, text: str, base_dir: Path) -> Path:
+def _resolve_image(rd: NodeReader, node: yaml.Node, path: str, text: str, base_dir: Path) -> Path:
     if not text.strip() or "\0" in text:
         raise rd.fail(node, path, f"not a file path: {text!r}")
     f = Path(text) if Path(text).is_absolute() else base_dir / text
@@ -597,7 +423,7 @@ def _resolve_image(rd: _Reader, node: yaml.Node, path: str, text: str, base_dir:
     return f
 
 
-def _read_optimize(rd: _Reader, node: yaml.Node | None) -> OptimizeSpec:
+def _read_optimize(rd: NodeReader, node: yaml.Node | None) -> OptimizeSpec:
     if node is None:
         return OptimizeSpec()
     m = rd.mapping(node, "optimize", "optimize")
