@@ -84,13 +84,15 @@ def one(n: int, workers: int, tile: int, effort: str, options: dict) -> dict:
             out = optimize_tiled(problem, cfg, tile=tile, scheduler=cluster.scheduler_address, scratch_dir=tmp)
             wall = time.monotonic() - t0
             peaks = sorted(client.run(lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0).values())
+            cpu = sum(client.run(lambda: sum(resource.getrusage(resource.RUSAGE_SELF)[:2])).values())
     st = out.stats
     return {"grid": n, "bars": n * n, "views": 2, "workers": workers, "tile": tile, "halo": st["halo"],
             "tiles": st["tiles"], "effort": effort, "options": options, "wall_s": wall, "startup_s": startup,
             "free_s": st["free_s"], "refine_s": st["refine_s"], "measure_s": st["measure_s"],
             "us_per_bar": 1e6 * wall / (n * n), "exact_mse": st["exact_mse"],
             "peak_driver_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "peak_worker_mb": max(peaks), "skipped": False}
+            "peak_worker_mb": max(peaks), "worker_cpu_s": cpu, "tile_s": st["tile_seconds"],
+            "concurrency": st["tile_seconds"] / wall, "skipped": False}
 
 
 def run_child(n: int, workers: int, args) -> dict:
@@ -120,11 +122,14 @@ def table(records: list[dict]) -> str:
         prev = r
     sp = [r for r in records if r["kind"] == "speedup" and not r["skipped"]]
     if sp:
-        lines += ["", "| grid | workers | wall s | speed-up vs 1 worker |", "|---|---|---|---|"]
+        lines += ["", "| grid | workers | wall s | speed-up vs 1 worker | worker CPU s | tiles in flight "
+                  "(tile s / wall s) |", "|---|---|---|---|---|---|"]
         base = next((r for r in sp if r["workers"] == 1), None)
         for r in sp:
             s = f"{base['wall_s'] / r['wall_s']:.2f}" if base else ""
-            lines.append(f"| {r['grid']} | {r['workers']} | {r['wall_s']:.1f} | {s} |")
+            cpu = f"{r['worker_cpu_s']:.0f}" if "worker_cpu_s" in r else ""
+            conc = f"{r['concurrency']:.2f}" if "concurrency" in r else ""
+            lines.append(f"| {r['grid']} | {r['workers']} | {r['wall_s']:.1f} | {s} | {cpu} | {conc} |")
     return "\n".join(lines)
 
 

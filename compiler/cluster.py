@@ -198,61 +198,80 @@ class TileRunner:
         store=None,
         report: Callable[[dict, bool], None] | None = None,
     ) -> Iterator[dict]:
-        """Yield ``fn(task)`` for every task: saved results first, then in finishing order.
+        """Yield ``fn(task)`` for every task, saved results at once, the others as they finish.
+
+        ``tasks`` is consumed lazily and at most ``2 * slots + 2`` tasks are in flight, so the
+        driver never holds every tile's data at once.
 
         Parameters
         ----------
         fn : module-level callable (picklable by reference) from a task dict to a result dict
             with at least ``key``.
-        tasks : dicts with a unique ``key``.
+        tasks : iterable of dicts with a unique ``key``.
         store : Checkpoints or None; saved results are reused and new ones saved.
         report : callable(result, cached) or None, called once per result.
         """
-        pending = []
-        for t in tasks:
-            res = store.load(t["key"]) if store is not None else None
-            if res is None:
-                pending.append(t)
-                continue
-            if report is not None:
-                report(res, True)
-            yield res
-        for res in (self._run_inline(fn, pending) if self.inline else self._run_dask(fn, pending)):
-            if store is not None:
+
+        def done(res: dict, cached: bool) -> dict:
+            if store is not None and not cached:
                 store.save(res)
             if report is not None:
-                report(res, False)
-            yield res
+                report(res, cached)
+            return res
 
-    def _run_inline(self, fn, tasks: list[dict]) -> Iterator[dict]:
-        for t in tasks:
-            for attempt in range(self.retries + 1):
-                try:
-                    res = fn(t)
-                    break
-                except Exception as err:
-                    if attempt == self.retries:
-                        raise TileFailed(f"tile {t['key']} failed {attempt + 1} times: {err}") from err
-            yield res
-
-    def _run_dask(self, fn, tasks: list[dict]) -> Iterator[dict]:
+        if self.inline:
+            for t in tasks:
+                res = store.load(t["key"]) if store is not None else None
+                yield done(res, True) if res is not None else done(self._call_inline(fn, t), False)
+            return
         from dask.distributed import as_completed
 
         assert self.client is not None
-        futs = {self.client.submit(fn, t, key=f"tile-{t['key']}-{os.urandom(4).hex()}",
-                                   retries=self.retries, pure=False): t["key"] for t in tasks}
+        limit = 2 * self.slots() + 2
+        keys: dict = {}
+        queue = as_completed([])
         try:
-            for fut in as_completed(list(futs)):
-                try:
-                    res = fut.result()
-                except Exception as err:
-                    raise TileFailed(f"tile {futs[fut]} failed after {self.retries} retries: {err}") from err
-                fut.release()
-                yield res
+            for t in tasks:
+                res = store.load(t["key"]) if store is not None else None
+                if res is not None:
+                    yield done(res, True)
+                    continue
+                fut = self.client.submit(fn, t, key=f"tile-{t['key']}-{os.urandom(4).hex()}",
+                                         retries=self.retries, pure=False)
+                keys[fut] = t["key"]
+                queue.add(fut)
+                while queue.count() >= limit:
+                    yield done(self._result(next(queue), keys), False)
+            for fut in queue:
+                yield done(self._result(fut, keys), False)
         finally:
-            pending = [f for f in futs if not f.done()]
+            pending = [f for f in keys if not f.done()]
             if pending:
                 self.client.cancel(pending)
+
+    def slots(self) -> int:
+        """Worker threads available (at least 1)."""
+        if self.client is None:
+            return 1
+        info = self.client.scheduler_info(n_workers=-1)["workers"]
+        return max(1, sum(int(w.get("nthreads", 1)) for w in info.values()))
+
+    def _call_inline(self, fn, t: dict) -> dict:
+        for attempt in range(self.retries + 1):
+            try:
+                return fn(t)
+            except Exception as err:
+                if attempt == self.retries:
+                    raise TileFailed(f"tile {t['key']} failed {attempt + 1} times: {err}") from err
+        raise AssertionError("unreachable")
+
+    def _result(self, fut, keys: dict) -> dict:
+        try:
+            res = fut.result()
+        except Exception as err:
+            raise TileFailed(f"tile {keys[fut]} failed after {self.retries} retries: {err}") from err
+        fut.release()
+        return res
 
 
 # ----------------------------------------------------------------------------- fault drills

@@ -705,23 +705,23 @@ def optimize_tiled(
                     scratch_dir=scratch_dir if scratch_dir is not None else
                     (None if checkpoint_dir is None else checkpoint_dir)) as runner:
         t0 = time.monotonic()
-        tasks = [_task(problem, t, state, "free", f"s0-r0-{t.key}", cfg, _seed(cfg, 0, *t.index), totals)
-                 for t in plan.tiles]
+        tasks = (_task(problem, t, state, "free", f"s0-r0-{t.key}", cfg, _seed(cfg, 0, *t.index), totals)
+                 for t in plan.tiles)
         for res in runner.run(fn, tasks, store, report("free", 0, 0)):
             state.put(by_key[res["key"].split("-")[-1]], res)
         times["free_s"] = time.monotonic() - t0
         t0 = time.monotonic()
         for sw in range(1, sweeps + 1):
             for ri, group in enumerate(rounds):
-                tasks = [_task(problem, t, state, "refine", f"s{sw}-r{ri}-{t.key}", cfg,
-                               _seed(cfg, sw, *t.index), totals) for t in group]
+                tasks = (_task(problem, t, state, "refine", f"s{sw}-r{ri}-{t.key}", cfg,
+                               _seed(cfg, sw, *t.index), totals) for t in group)
                 for res in runner.run(fn, tasks, store, report("refine", sw, ri)):
                     state.put(by_key[res["key"].split("-")[-1]], res)
         times["refine_s"] = time.monotonic() - t0
         t0 = time.monotonic()
         seg_of: dict[str, list] = {}
         if opts["segments"]:
-            tasks = [_segment_task(problem, plan, t, state, cfg, totals) for t in plan.tiles]
+            tasks = (_segment_task(problem, plan, t, state, cfg, totals) for t in plan.tiles)
             for res in runner.run(run_task, tasks, None, None):
                 key = res["key"].split("-")[-1]
                 state.put(by_key[key], res)
@@ -736,8 +736,8 @@ def optimize_tiled(
             near = [u for u in plan.tiles if u.core[0] < R1 and u.core[1] > R0 and u.core[2] < C1 and u.core[3] > C0]
             return [sg for u in near for sg in seg_of.get(u.key, ()) if R0 <= sg.r < R1 and C0 <= sg.c < C1]
 
-        tasks = [{**_task(problem, t, state, "measure", f"m-{t.key}", cfg, 0, totals),
-                  "s": int(opts["final_supersample"]), "segments": inside(t)} for t in plan.tiles]
+        tasks = ({**_task(problem, t, state, "measure", f"m-{t.key}", cfg, 0, totals),
+                  "s": int(opts["final_supersample"]), "segments": inside(t)} for t in plan.tiles)
         sq = np.zeros(len(problem.views))
         ws = np.zeros(len(problem.views))
         for res in runner.run(run_task, tasks, None, None):
@@ -755,6 +755,7 @@ def optimize_tiled(
         "nfev": int(sum(r.get("nfev", 0) for r in state.history)),
         "accepted": int(sum(1 for r in state.history if r["pass"] == "refine" and r["accepted"])),
         "cached": int(sum(1 for r in state.history if r["cached"])),
+        "tile_seconds": float(sum(r["seconds"] for r in state.history)),
         "wall_s": time.monotonic() - t_start, **times,
     }
     c = state.c
