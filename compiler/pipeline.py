@@ -5,21 +5,17 @@
 
 The first two stages only read (bad input leaves nothing behind).  Everything after is
 written into ``out_root/.tmp-<name>-<pid>-<random>/`` and published by an atomic directory
-exchange (``renameat2(RENAME_EXCHANGE)``; where that is unavailable, by two renames that the
-next build repairs), so a build killed at any moment leaves either the old or the new complete
-``out_root/<name>/``.  Stale temporary folders of crashed builds are removed by the next build
-of the same name.  The library never prints: stage messages go to the ``parallax`` logger.
+exchange (``compiler.publish``: a build killed at any moment leaves either the old or the new
+complete ``out_root/<name>/``; stale temporary folders of crashed builds are removed by the
+next build of the same name).  The library never prints: stage messages go to the
+``parallax`` logger.
 """
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
-import errno
 import logging
 import math
 import os
-import secrets
 import shutil
 import time
 from dataclasses import dataclass, field, replace
@@ -28,19 +24,24 @@ from typing import Any
 
 import numpy as np
 
+from . import publish as _publish
 from .design import Design, Segment, ViewInfo, canonical_json, check_design
 from .errors import BuildError, SpecError
 from .problem import ViewTarget
+from .publish import TEMPLATES as TEMPLATES  # re-exported (X as X): __main__ and tests use them
+from .publish import dependencies, fsync_tree, make_workspace
+from .publish import exchange_dirs as _exchange
+from .publish import recover as recover
+from .publish import touch_stamp as touch_stamp
+from .publish import write_depfile as write_depfile
 from .spec import Spec, hex_to_rgb, load_spec, to_problem
 
 log = logging.getLogger("parallax")
 
-TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
 #: a perfect match would have infinite PSNR; MSE is floored here so metrics stay JSON numbers
 MSE_FLOOR = 1e-12
 #: outputs that are written from the triangle mesh
 MESH_FORMATS = {"3mf", "obj", "step"}
-#: validate() options set by the pipeline (POV-Ray samples exactly the metrics' rays)
 
 
 class QualityError(BuildError):
@@ -114,14 +115,7 @@ def _stage_targets(b: _Build) -> None:
 def _stage_workspace(b: _Build) -> None:
     """-> tmp: a fresh temporary folder beside the final one (stale ones of crashes removed)."""
     assert b.spec is not None
-    root = b.out_root
-    if root.exists() and not root.is_dir():
-        raise SpecError("--out must be a directory", file=str(root))
-    root.mkdir(parents=True, exist_ok=True)
-    recover(root, b.spec.name)
-    tmp = root / f".tmp-{b.spec.name}-{os.getpid()}-{secrets.token_hex(4)}"
-    tmp.mkdir()
-    b.tmp = tmp
+    b.tmp = make_workspace(b.out_root, b.spec.name)
 
 
 # ----------------------------------------------------------------------------- compute stages
@@ -383,7 +377,7 @@ def _stage_publish(b: _Build) -> None:
     (tmp / "timings.json").write_text(
         canonical_json({"stages_s": stages, "details_s": details, "total_s": total}),
         encoding="utf-8")
-    _fsync_tree(tmp)
+    fsync_tree(tmp)
     final = b.out_root / spec.name
     assert final.parent == b.out_root, "the name cannot escape the output folder"
     publish(tmp, final)
@@ -450,133 +444,10 @@ def compile_spec(spec_path: str | Path, out_root: str | Path, *, quiet: bool = T
                        metrics=b.metrics, timings=dict(b.timings))
 
 
-# ----------------------------------------------------------------------------- publishing
-
-
 def publish(tmp: Path, final: Path) -> None:
-    """Make ``tmp`` be ``final``; whatever moment this is killed at, one complete folder is
-    ``final`` or (two-rename fallback only) is recoverable by ``recover``."""
-    if not final.exists():
-        os.rename(tmp, final)
-        return
-    if _exchange(tmp, final):
-        shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the old build
-        return
-    old = final.parent / f".old-{final.name}-{os.getpid()}-{secrets.token_hex(4)}"
-    os.rename(final, old)
-    os.rename(tmp, final)
-    shutil.rmtree(old, ignore_errors=True)
-
-
-def recover(root: Path, name: str) -> None:
-    """Repair what a killed build of ``name`` left in ``root``: restore an old folder moved
-    aside by an interrupted two-rename publish, remove temporary folders of dead builds."""
-    final = root / name
-    for p in sorted(root.glob(f".old-{name}-*")):
-        if _owner(p, ".old-", name) is None:
-            continue
-        if not final.exists():
-            os.rename(p, final)
-        else:
-            shutil.rmtree(p, ignore_errors=True)
-    for p in sorted(root.glob(f".tmp-{name}-*")):
-        pid = _owner(p, ".tmp-", name)
-        if pid is not None and not _alive(pid):
-            shutil.rmtree(p, ignore_errors=True)
-
-
-def _owner(p: Path, prefix: str, name: str) -> int | None:
-    """pid of a '<prefix><name>-<pid>-<hex>' folder, None if the name is another design's."""
-    parts = p.name[len(prefix):].rsplit("-", 2)
-    if len(parts) != 3 or parts[0] != name or not parts[1].isdigit():
-        return None
-    return int(parts[1])
-
-
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-_RENAME_EXCHANGE = 2
-_AT_FDCWD = -100
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Atomically swap two directories (Linux renameat2); False if not supported here."""
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        fn = libc.renameat2
-    except (OSError, AttributeError):
-        return False
-    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
-    if fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
-        return True
-    err = ctypes.get_errno()
-    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EXDEV):
-        return False
-    raise OSError(err, os.strerror(err), str(b))
-
-
-def _fsync_tree(root: Path) -> None:
-    for p in sorted(root.rglob("*")):
-        if p.is_file():
-            with open(p, "rb") as f:
-                os.fsync(f.fileno())
-
-
-# ----------------------------------------------------------------------------- make support
-
-
-def dependencies(spec: Spec) -> tuple[Path, ...]:
-    """Files a build depends on: the spec, its images, the templates."""
-    deps = [Path(spec.file)] + [v.image for v in spec.views if v.image is not None]
-    if TEMPLATES.is_dir():
-        deps += sorted(p for p in TEMPLATES.iterdir() if p.is_file())
-    seen: dict[str, Path] = {}
-    for d in deps:
-        seen.setdefault(str(d), d)
-    return tuple(seen.values())
-
-
-def write_depfile(depfile: str | Path, target: str, deps: tuple[Path, ...]) -> None:
-    """gcc -MD -MP style make rule ``target: deps`` plus an empty rule per dependency
-    (a deleted image then triggers a rebuild instead of a make error)."""
-    names = [_make_escape(_rel(d)) for d in deps]
-    lines = [f"{_make_escape(target)}: \\"] + [f"  {n} \\" for n in names[:-1]] + [f"  {names[-1]}"]
-    text = "\n".join(lines) + "\n\n" + "".join(f"{n}:\n" for n in names)
-    _atomic_write(Path(depfile), text)
-
-
-def touch_stamp(stamp: str | Path) -> None:
-    """Create or update the make stamp file."""
-    p = Path(stamp)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.touch()
-    os.utime(p)
-
-
-def _rel(p: Path) -> str:
-    r = os.path.relpath(os.path.abspath(p))
-    return r if not r.startswith("..") else os.path.abspath(p)
-
-
-def _make_escape(s: str) -> str:
-    return s.replace("$", "$$").replace("#", "\\#").replace(" ", "\\ ").replace(":", "\\:")
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    """``compiler.publish.publish`` with this module's ``_exchange`` (tests replace
+    ``pipeline._exchange`` to exercise the two-rename fallback)."""
+    _publish.publish(tmp, final, exchange=_exchange)
 
 
 def _inside(root: Path, p: Path) -> str:

@@ -1,0 +1,170 @@
+"""Publishing a build: its temporary folder, the atomic swap into ``out_root/<name>/``, the
+repair of what killed builds left behind, and the files ``make`` reads (depfile, stamp).
+
+A build writes into ``out_root/.tmp-<name>-<pid>-<random>/`` (``make_workspace``) and is
+published by an atomic directory exchange (``renameat2(RENAME_EXCHANGE)``; where that is
+unavailable, by two renames that the next build repairs), so a build killed at any moment
+leaves either the old or the new complete ``out_root/<name>/``.  ``recover`` removes the
+temporary folders of dead builds of the same name and restores a folder moved aside.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import errno
+import os
+import secrets
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+from .errors import SpecError
+from .spec import Spec
+
+TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
+
+
+def make_workspace(root: Path, name: str) -> Path:
+    """A fresh temporary folder for a build of ``name`` beside ``root/<name>`` (``root`` is
+    created; stale folders of crashed builds of ``name`` are removed first)."""
+    if root.exists() and not root.is_dir():
+        raise SpecError("--out must be a directory", file=str(root))
+    root.mkdir(parents=True, exist_ok=True)
+    recover(root, name)
+    tmp = root / f".tmp-{name}-{os.getpid()}-{secrets.token_hex(4)}"
+    tmp.mkdir()
+    return tmp
+
+
+def publish(tmp: Path, final: Path,
+            exchange: Callable[[Path, Path], bool] | None = None) -> None:
+    """Make ``tmp`` be ``final``; whatever moment this is killed at, one complete folder is
+    ``final`` or (two-rename fallback only) is recoverable by ``recover``.
+
+    ``exchange(a, b)`` swaps two folders atomically or returns False where it cannot
+    (default ``exchange_dirs``).
+    """
+    if not final.exists():
+        os.rename(tmp, final)
+        return
+    if (exchange or exchange_dirs)(tmp, final):
+        shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the old build
+        return
+    old = final.parent / f".old-{final.name}-{os.getpid()}-{secrets.token_hex(4)}"
+    os.rename(final, old)
+    os.rename(tmp, final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def recover(root: Path, name: str) -> None:
+    """Repair what a killed build of ``name`` left in ``root``: restore an old folder moved
+    aside by an interrupted two-rename publish, remove temporary folders of dead builds."""
+    final = root / name
+    for p in sorted(root.glob(f".old-{name}-*")):
+        if _owner(p, ".old-", name) is None:
+            continue
+        if not final.exists():
+            os.rename(p, final)
+        else:
+            shutil.rmtree(p, ignore_errors=True)
+    for p in sorted(root.glob(f".tmp-{name}-*")):
+        pid = _owner(p, ".tmp-", name)
+        if pid is not None and not _alive(pid):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _owner(p: Path, prefix: str, name: str) -> int | None:
+    """pid of a '<prefix><name>-<pid>-<hex>' folder, None if the name is another design's."""
+    parts = p.name[len(prefix):].rsplit("-", 2)
+    if len(parts) != 3 or parts[0] != name or not parts[1].isdigit():
+        return None
+    return int(parts[1])
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def exchange_dirs(a: Path, b: Path) -> bool:
+    """Atomically swap two directories (Linux renameat2); False if not supported here."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    if fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EXDEV):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def fsync_tree(root: Path) -> None:
+    """fsync every file under ``root`` (before publishing it)."""
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            with open(p, "rb") as f:
+                os.fsync(f.fileno())
+
+
+# ----------------------------------------------------------------------------- make support
+
+
+def dependencies(spec: Spec) -> tuple[Path, ...]:
+    """Files a build depends on: the spec, its images, the templates."""
+    deps = [Path(spec.file)] + [v.image for v in spec.views if v.image is not None]
+    if TEMPLATES.is_dir():
+        deps += sorted(p for p in TEMPLATES.iterdir() if p.is_file())
+    seen: dict[str, Path] = {}
+    for d in deps:
+        seen.setdefault(str(d), d)
+    return tuple(seen.values())
+
+
+def write_depfile(depfile: str | Path, target: str, deps: tuple[Path, ...]) -> None:
+    """gcc -MD -MP style make rule ``target: deps`` plus an empty rule per dependency
+    (a deleted image then triggers a rebuild instead of a make error)."""
+    names = [_make_escape(_rel(d)) for d in deps]
+    lines = [f"{_make_escape(target)}: \\"] + [f"  {n} \\" for n in names[:-1]] + [f"  {names[-1]}"]
+    text = "\n".join(lines) + "\n\n" + "".join(f"{n}:\n" for n in names)
+    _atomic_write(Path(depfile), text)
+
+
+def touch_stamp(stamp: str | Path) -> None:
+    """Create or update the make stamp file."""
+    p = Path(stamp)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.touch()
+    os.utime(p)
+
+
+def _rel(p: Path) -> str:
+    r = os.path.relpath(os.path.abspath(p))
+    return r if not r.startswith("..") else os.path.abspath(p)
+
+
+def _make_escape(s: str) -> str:
+    return s.replace("$", "$$").replace("#", "\\#").replace(" ", "\\ ").replace(":", "\\:")
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
