@@ -261,6 +261,7 @@ def test_repeat_problems_are_not_tiled():
 @pytest.mark.slow
 def test_local_dask_cluster_with_failures(tiled_inline, tmp_path):
     """Two worker processes; one tile kills its worker, another raises, both once."""
+    pytest.importorskip("distributed")
     p, cfg, ref, _, _ = tiled_inline
     flaky = FailFirst(FailFirst(run_task, tmp_path, {"s0-r0-t0_1"}, how="exit"), tmp_path, {"s1-r2-t1_0"})
     recs = []
@@ -277,6 +278,7 @@ def test_local_dask_cluster_with_failures(tiled_inline, tmp_path):
 @pytest.mark.slow
 def test_external_scheduler_subprocesses(tiled_inline, tmp_path):
     """``dask scheduler`` and ``dask worker`` as separate processes on 127.0.0.1."""
+    pytest.importorskip("distributed")
     p, cfg, ref, _, _ = tiled_inline
     bindir = Path(sys.executable).parent
     env = {**os.environ, "PYTHONPATH": str(REPO), "DASK_TEMPORARY_DIRECTORY": str(tmp_path / "scratch")}
