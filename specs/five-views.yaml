@@ -13,5 +13,5 @@ views:
   - {name: five, azimuth: 288, elevation: 55, image: images/digit-5.png}
 optimize:
   seed: 0
-  effort: draft
+  effort: normal
 validate: {sweep: false}
