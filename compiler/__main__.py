@@ -48,6 +48,10 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=_seed, metavar="N", help="override optimize.seed")
     b.add_argument("--effort", choices=("draft", "normal", "best"),
                    help="override optimize.effort")
+    b.add_argument("--workers", type=int, metavar="N",
+                   help="override optimize.workers (tiled builds: local Dask worker processes)")
+    b.add_argument("--scheduler", type=_scheduler, metavar="ADDRESS",
+                   help="override optimize.scheduler: run tiles on the Dask cluster at tcp://HOST:PORT")
 
     c = sub.add_parser("check", parents=[common], help="validate specs and images, build nothing")
     c.add_argument("specs", nargs="+", metavar="SPEC")
@@ -55,6 +59,14 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", parents=[common], help="summary of a compiled design")
     i.add_argument("design_dir", metavar="DESIGN_DIR", help="an out/<name>/ folder")
     return p
+
+
+def _scheduler(text: str) -> str:
+    from .spec import SCHEDULER_RE
+
+    if not SCHEDULER_RE.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"not a Dask scheduler address: {text!r} (expected tcp://HOST:PORT)")
+    return text
 
 
 def _seed(text: str) -> int:
@@ -83,7 +95,8 @@ def cmd_build(args: argparse.Namespace) -> int:
         _err("build: --depfile and --stamp need exactly one SPEC")
         return EXIT_BAD_INPUT
     worst = EXIT_OK
-    overrides = {"seed": args.seed, "effort": args.effort}
+    overrides = {"seed": args.seed, "effort": args.effort, "workers": args.workers,
+                 "scheduler": args.scheduler}
     for spec in args.specs:
         try:
             res = compile_spec(spec, Path(args.out), quiet=args.quiet, overrides=overrides)

@@ -91,14 +91,16 @@ def prepare(spec_path: str | Path, overrides: dict[str, Any] | None = None,
 
     spec = load_spec(spec_path)
     ov = {k: v for k, v in (overrides or {}).items() if v is not None}
-    spec = spec.with_overrides(seed=ov.get("seed"), effort=ov.get("effort"))
+    spec = spec.with_overrides(seed=ov.get("seed"), effort=ov.get("effort"),
+                               workers=ov.get("workers"), scheduler=ov.get("scheduler"))
     return spec, load_targets(spec)
 
 
 def _stage_spec(b: _Build) -> None:
     """-> spec (SpecError on any user mistake; nothing written)."""
     ov = {k: v for k, v in b.overrides.items() if v is not None}
-    b.spec = load_spec(b.spec_path).with_overrides(seed=ov.get("seed"), effort=ov.get("effort"))
+    b.spec = load_spec(b.spec_path).with_overrides(seed=ov.get("seed"), effort=ov.get("effort"),
+                                                   workers=ov.get("workers"), scheduler=ov.get("scheduler"))
 
 
 def _stage_targets(b: _Build) -> None:
@@ -127,7 +129,16 @@ def _stage_optimise(b: _Build) -> None:
 
     assert b.spec is not None
     problem, cfg = to_problem(b.spec, b.targets)
-    b.outcome = optimize(problem, cfg, b.progress)
+    tile = cfg.options.get("tile")
+    if tile:
+        from .tiling import optimize_tiled
+
+        ckpt = b.out_root / f".ckpt-{b.spec.name}"
+        b.outcome = optimize_tiled(problem, cfg, tile=tuple(tile), workers=cfg.options.get("workers"),
+                                   scheduler=cfg.options.get("scheduler"), checkpoint_dir=ckpt,
+                                   progress=b.progress)
+    else:
+        b.outcome = optimize(problem, cfg, b.progress)
     if hasattr(b.progress, "close"):
         b.progress.close()
     g = b.spec.grid
@@ -382,6 +393,8 @@ def _stage_publish(b: _Build) -> None:
     assert final.parent == b.out_root, "the name cannot escape the output folder"
     publish(tmp, final)
     b.tmp = None
+    # tile checkpoints only serve to resume an interrupted build of this spec
+    shutil.rmtree(b.out_root / f".ckpt-{spec.name}", ignore_errors=True)
 
 
 STAGES = (

@@ -41,7 +41,10 @@ SURFACE_KEYS = ("size_mm", "bars", "height_mm", "base_mm")
 PRINTER_KEYS = ("dpi", "palette", "layer_mm")
 VIEW_KEYS = ("name", "azimuth", "elevation", "image", "color", "weight", "resolution", "min_psnr")
 REPEAT_KEYS = ("unit",)
-OPTIMIZE_KEYS = ("seed", "effort", "time_limit_s", "k_mm", *OPTION_CHOICES, *OPTION_BOOLS)
+TILE_KEYS = ("tile", "workers", "scheduler")
+OPTIMIZE_KEYS = ("seed", "effort", "time_limit_s", "k_mm", *OPTION_CHOICES, *OPTION_BOOLS, *TILE_KEYS)
+#: a Dask scheduler address: tcp:// or tls://, host name or address, port
+SCHEDULER_RE = re.compile(r"(tcp|tls)://[A-Za-z0-9.\-]+:[0-9]{1,5}")
 RENDER_KEYS = ("supersample", "metrics_supersample")
 QUALITY_KEYS = ("min_psnr",)
 VALIDATE_KEYS = ("photo", "sweep", "timeout_s", "pov_geometry")
@@ -157,13 +160,17 @@ class Spec:
             return (v.resolution[1], v.resolution[0])
         return (self.surface.bars[1], self.surface.bars[0])
 
-    def with_overrides(self, seed: int | None = None, effort: str | None = None) -> Spec:
-        """The spec with command-line overrides of optimize.seed / optimize.effort."""
+    def with_overrides(self, seed: int | None = None, effort: str | None = None,
+                       workers: int | None = None, scheduler: str | None = None) -> Spec:
+        """The spec with command-line overrides of optimize.seed / effort / workers / scheduler."""
         opt = self.optimize
         if seed is not None:
             opt = replace(opt, seed=int(seed))
         if effort is not None:
             opt = replace(opt, effort=effort)
+        extra = {k: v for k, v in (("workers", workers), ("scheduler", scheduler)) if v is not None}
+        if extra:
+            opt = replace(opt, options=dict(sorted({**opt.options, **extra}.items())))
         return replace(self, optimize=opt)
 
     def to_dict(self) -> dict[str, Any]:
@@ -436,6 +443,16 @@ def _read_optimize(rd: NodeReader, node: yaml.Node | None) -> OptimizeSpec:
             opts[key] = rd.boolean(vnode, p)
         elif key == "k_mm":
             opts[key] = rd.positive(vnode, p)
+        elif key == "tile":
+            opts[key] = list(rd.pair(vnode, p, lambda n, q: rd.integer(n, q, 4, MAX_BARS)))
+        elif key == "workers":
+            opts[key] = rd.integer(vnode, p, 0, 256)
+        elif key == "scheduler":
+            text = rd.string(vnode, p)
+            if not SCHEDULER_RE.fullmatch(text):
+                raise rd.fail(vnode, p, f"not a Dask scheduler address: {text!r}",
+                              "expected tcp://HOST:PORT or tls://HOST:PORT")
+            opts[key] = text
     return OptimizeSpec(
         seed=rd.integer(m["seed"], "optimize.seed", 0, 2**32 - 1) if "seed" in m else 0,
         effort=rd.choice(m["effort"], "optimize.effort", EFFORTS) if "effort" in m else "normal",

@@ -1,0 +1,56 @@
+"""Tiled optimisation wired through the spec and the command line: `optimize.tile` builds a
+design through compiler.tiling (in-process with `workers: 0`), checkpoints are removed after
+publishing, and tiling keys are validated like every other key.  No references."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from conftest import TINY, run_cli, write_images
+
+TILED = (TINY.replace("size_mm: [8, 8]", "size_mm: [16, 16]")
+         .replace("bars: [8, 8]", "bars: [16, 16]")
+         .replace("repeat:\n  unit: [4, 4]\n", "")
+         .replace("effort: draft", "effort: draft\n  tile: [8, 8]\n  workers: 0"))
+
+
+def _spec(tmp_path: Path, text: str) -> Path:
+    write_images(tmp_path)
+    f = tmp_path / "tiled.yaml"
+    f.write_text(text)
+    return f
+
+
+def test_tiled_spec_builds_and_cleans_its_checkpoints(tmp_path):
+    spec = _spec(tmp_path, TILED)
+    out = tmp_path / "out"
+    r = run_cli("build", str(spec), "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    design = json.loads((out / "tiny" / "design.json").read_text())
+    assert len(design["heights_mm"]) == 16 and len(design["heights_mm"][0]) == 16
+    assert design["spec"]["optimize"]["tile"] == [8, 8]
+    assert not (out / ".ckpt-tiny").exists()
+    metrics = json.loads((out / "tiny" / "metrics.json").read_text())
+    assert all(v["mse_exact"] < 0.25 for v in metrics["views"].values())
+
+
+@pytest.mark.parametrize(("patch", "key", "needle"), [
+    ("tile: [8, 8]", "optimize.tile", "tile: [2, 8]"),
+    ("workers: 0", "optimize.workers", "workers: -1"),
+    ("workers: 0", "optimize.scheduler", "scheduler: \"http://x\""),
+])
+def test_bad_tiling_keys_are_spec_errors(tmp_path, patch, key, needle):
+    spec = _spec(tmp_path, TILED.replace(patch, needle))
+    r = run_cli("build", str(spec), "--out", str(tmp_path / "out"))
+    assert r.returncode == 2
+    assert key in r.stderr and "tiled.yaml:" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_scheduler_flag_exits_2(tmp_path):
+    spec = _spec(tmp_path, TILED)
+    r = run_cli("build", str(spec), "--out", str(tmp_path / "out"), "--scheduler", "localhost")
+    assert r.returncode == 2 and "scheduler" in r.stderr
