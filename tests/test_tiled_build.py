@@ -8,7 +8,6 @@ import json
 from pathlib import Path
 
 import pytest
-
 from conftest import TINY, run_cli, write_images
 
 TILED = (TINY.replace("size_mm: [8, 8]", "size_mm: [16, 16]")
