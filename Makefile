@@ -13,7 +13,7 @@ SPECS := $(wildcard specs/*.yaml)
 BUILT := $(patsubst specs/%.yaml,out/.stamps/%,$(SPECS))
 PYTEST_ARGS ?=
 
-.PHONY: all setup test test-fast bench experiments lint clean help
+.PHONY: all setup test test-fast bench bench-render bench-scale experiments lint clean help
 
 all: $(BUILT) ## compile every specs/*.yaml into out/<name>/ (only what changed)
 
@@ -43,9 +43,14 @@ test: setup ## run the whole test suite (installs what it needs first)
 test-fast: setup ## fast tests only (no external programs, no slow builds)
 	$(PY) -m pytest -q -m "not slow and not povray and not openscad and not prusaslicer and not step and not chromium"
 
-bench: setup ## renderer benchmark -> bench/results.json and bench/results.md
+bench: bench-render bench-scale ## all benchmarks (about 20 minutes)
+
+bench-render: setup ## renderer vs JAX -> bench/results.json and bench/results.md
 	$(PY) -m pip install -q -e '.[bench]'
 	$(PY) bench/bench_render.py --out bench/results.json
+
+bench-scale: setup ## tiled optimisation vs grid size and workers -> bench/scale.json, docs/scale.md
+	$(PY) bench/bench_scale.py --out bench/scale.json --md docs/scale.md
 
 experiments: setup ## reproduce the paper's studies -> docs/results.md
 	$(PY) docs/experiments.py --out docs/results.md
