@@ -84,7 +84,10 @@ class Objective:
     free : "both", "heights" or "colors".
     fixed_h, fixed_c : the parameters that are not free.
     lam_barrier, lam_neighbour : regulariser weights.
-    rng : Generator for the stochastic Heavisides.
+    rng : Generator for the stochastic Heavisides (fresh draws at every call).
+    sample_seed : int or None; if given, every call draws the stochastic Heavisides' samples
+        from a Generator made anew from it (common random numbers), so that within one solve
+        the objective is a deterministic function of x and L-BFGS-B's line search holds.
     faces : colours are per face, shape (ny, nx, 5, 3) (render/faces.py), not per bar.
     """
 
@@ -103,6 +106,7 @@ class Objective:
     lam_neighbour: float = 0.0
     rng: np.random.Generator | None = None
     faces: bool = False
+    sample_seed: int | None = None
     nfev: int = 0
     last: dict = field(default_factory=dict)
 
@@ -139,6 +143,7 @@ class Objective:
         """(loss, gradient) at x."""
         self.nfev += 1
         h, c = self.unpack(x)
+        rng = np.random.default_rng(self.sample_seed) if self.sample_seed is not None else self.rng
         d_h = np.zeros(self.grid.shape)
         d_c = np.zeros(self.color_shape)
         mse = 0.0
@@ -146,7 +151,7 @@ class Objective:
             if self.faces:
                 img, fcache = render_faces(h, c, rays, self.k, self.kind)
             else:
-                img, cache = render_smooth(h, c, rays, self.k, self.kind, self.rng)
+                img, cache = render_smooth(h, c, rays, self.k, self.kind, rng)
             val, d_img = view_mse_fwd(img, target)
             mse += wv * val
             if self.faces:

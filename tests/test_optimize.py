@@ -119,15 +119,17 @@ def test_top_view_reaches_zero_error():
     assert exact_mse(out.heights, out.colors, rays, list(p.views), np.array([1.0]))[0] < 1e-12
 
 
-def test_optimiser_beats_a_flat_plate():
-    """Two opposite views with different targets: better than any flat design can be."""
+@pytest.mark.parametrize("kind", ["tanh", "log", "circle-distance"])
+def test_optimiser_beats_a_flat_plate(kind):
+    """Two opposite views with different targets: better than any flat design can be, with a
+    deterministic and with the stochastic Heavisides (common random numbers per solve)."""
     n = 8
     vts = (
         ViewTarget("a", 0, 45, np.zeros((n, n, 3)), np.ones((n, n))),
         ViewTarget("b", 180, 45, np.ones((n, n, 3)), np.ones((n, n))),
     )
     p = Problem(Grid(n, n, n, n, 1.0), 0.1, 4.0, vts)
-    out = optimize(p, OptimizeConfig(seed=0, effort="draft"))
+    out = optimize(p, OptimizeConfig(seed=0, effort="draft", options={"heaviside": kind, "segments": False}))
     rays = trace_all(p, p.grid, 4, False)
     mse = exact_mse(out.heights, out.colors, rays, list(vts), np.array([0.5, 0.5]))[0]
     assert mse < 0.25 * 0.6  # a flat plate of any one colour cannot do better than 0.25

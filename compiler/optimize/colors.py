@@ -122,7 +122,7 @@ def pixel_system(
     return a, np.vstack(rhs)
 
 
-def box_lsq(a, b: np.ndarray, x0: np.ndarray, iters: int = 200) -> np.ndarray:
+def box_lsq(a, b: np.ndarray, x0: np.ndarray, iters: int = 60) -> np.ndarray:
     """min |A X - B|^2 over X in [0, 1]^(n, 3): FISTA (accelerated projected gradient) from x0.
 
     The Lipschitz constant is bounded by the largest row-sum times column-sum of |A|
@@ -152,7 +152,7 @@ def ls_colors(
     rays_list: list[ViewRays],
     targets: list[ViewTarget],
     weights: np.ndarray,
-    iters: int = 200,
+    iters: int = 60,
 ) -> np.ndarray:
     """Exact colour step under the pixel-level loss (full colour): best_colors' per-ray mean,
     refined by box-constrained least squares over the pixels' ray mixtures."""

@@ -31,7 +31,7 @@ from .solvers import solve
 #: deterministic work budgets: solver iterations per sharpness phase, phases, annealing sweeps
 EFFORT = {
     "draft": {"iters": 15, "phases": 3, "anneal": False, "anneal_sweeps": 0},
-    "normal": {"iters": 25, "phases": 3, "anneal": False, "anneal_sweeps": 0},
+    "normal": {"iters": 20, "phases": 3, "anneal": False, "anneal_sweeps": 0},
     "best": {"iters": 80, "phases": 5, "anneal": True, "anneal_sweeps": 4},
 }
 
@@ -43,9 +43,9 @@ DEFAULTS = {
     "block_coordinate": False,
     "init": "flat",
     "supersample": 2,
-    "coarse_supersample": 1,
+    "coarse_supersample": 2,
     "k_start": 0.5,  # bar widths * tan(el_max): the smooth step's width, first phase
-    "k_end": 0.02,  # ... and last phase
+    "k_end": 0.1,  # ... and last phase
     "k_mm": None,  # absolute width of the last phase, mm (overrides k_end)
     "lam_barrier": 0.0,
     "lam_neighbour": 0.0,
@@ -200,7 +200,8 @@ def _descend(run: _Run, shapes: list[tuple[int, int]], h: np.ndarray, c: np.ndar
         for k in k_schedule(opts, problem, grid.w):
             obj = Objective(grid, rays, targets, run.weights, problem.h_min, problem.h_max, k,
                             opts["heaviside"], lam_barrier=opts["lam_barrier"],
-                            lam_neighbour=opts["lam_neighbour"], rng=run.rng)
+                            lam_neighbour=opts["lam_neighbour"],
+                            sample_seed=int(run.rng.integers(2**62)))
             blocks = ["heights", "colors"] if opts["block_coordinate"] else ["both"]
             iters = max(1, int(opts["iters"]) // len(blocks))
             for block in blocks:
@@ -269,11 +270,11 @@ def quantize(h: np.ndarray, layer: float, h_min: float, h_max: float) -> np.ndar
     return np.clip(np.round(h / layer) * layer, lo, hi)
 
 
-def _palette_phases(run: _Run, h: np.ndarray, c: np.ndarray, fine: list[ViewRays]):
-    """Heights optimised with the palette in the loop: each phase fixes every bar to its best
+def _palette_phases(run: _Run, h: np.ndarray, c: np.ndarray, fine: list[ViewRays], pal: np.ndarray):
+    """Heights optimised with a palette in the loop: each phase fixes every bar to its best
     palette colour (exact) and moves heights only; kept only if the exact loss improves."""
     opts, problem = run.opts, run.problem
-    targets, grid, pal = list(problem.views), problem.grid, problem.palette
+    targets, grid = list(problem.views), problem.grid
     rays = trace_all(problem, grid, int(opts["supersample"]), run.periodic)
 
     def pal_mse(hh):
@@ -365,7 +366,7 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
     if problem.layer_mm:
         h = quantize(h, problem.layer_mm, problem.h_min, problem.h_max)
     if problem.palette is not None and not run.stopped:
-        h, c = _palette_phases(run, h, c, fine)
+        h, c = _palette_phases(run, h, c, fine, problem.palette)
     if opts["segments"] and opts["segment_aware"] and problem.palette is None and not run.stopped:
         h, c = _segment_aware(run, h, c, fine)
     c, pal_idx = color_step(h, c, fine, targets, weights, problem.palette)
