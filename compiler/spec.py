@@ -31,7 +31,7 @@ OPTION_CHOICES: dict[str, tuple[str, ...]] = {
     "heaviside": ("tanh", "erfc", "circle", "circle-distance", "log"),
     "init": ("flat", "wall-x", "wall-y", "criss-cross", "random"),
 }
-OPTION_BOOLS = ("coarse_to_fine", "block_coordinate", "anneal", "segments")
+OPTION_BOOLS = ("coarse_to_fine", "block_coordinate", "anneal", "segments", "dither")
 MAX_BARS = 1024
 MAX_RESOLUTION = 2048
 

@@ -247,3 +247,23 @@ def test_transparent_target_pixels_with_segments():
     p = Problem(p.grid, p.h_min, p.h_max, views)
     out = optimize(p, OptimizeConfig(seed=0, effort="draft", options={"segments": True}))
     assert np.all(np.isfinite(out.heights)) and out.segments
+
+
+def test_dithering_only_kept_when_it_lowers_the_blurred_error():
+    from compiler.optimize.colors import blur_mse, dither_palette
+
+    pal = np.array([[0.0, 0, 0], [1.0, 1, 1]])
+    n = 8
+    grey = np.full((n, n, 3), 0.5)
+    vts = (ViewTarget("top", 0, 90, grey, np.ones((n, n))),)
+    p = Problem(Grid(n, n, n, n, 1.0), 0.1, 4.0, vts, palette=pal)
+    h = np.full((n, n), 1.0)
+    rays = trace_all(p, p.grid, 2, False)
+    c, idx = dither_palette(h, grey, pal)
+    assert set(np.unique(idx)) == {0, 1}  # a 50% grey dithers to both inks
+    w = np.array([1.0])
+    flat = np.broadcast_to(pal[0], (n, n, 3)).copy()
+    assert blur_mse(h, c, rays, list(vts), w) < blur_mse(h, flat, rays, list(vts), w)
+    out = optimize(p, OptimizeConfig(seed=0, effort="draft", options={"dither": True}))
+    np.testing.assert_allclose(out.colors, pal[out.palette_index])
+    assert len(np.unique(out.palette_index)) == 2

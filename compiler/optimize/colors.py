@@ -160,3 +160,49 @@ def ls_colors(
     keys = [trace_hits(heights, r).cell for r in rays_list]
     a, b = pixel_system(keys, heights.size, rays_list, targets, weights)
     return box_lsq(a, b, c0.reshape(-1, 3), iters).reshape(colors.shape)
+
+
+def blur_mse(
+    heights: np.ndarray, colors: np.ndarray, rays_list: list[ViewRays], targets: list[ViewTarget],
+    weights: np.ndarray, sigma: float = 1.0, segments: tuple = (),
+) -> float:
+    """Perceived error: weighted MSE of the exact render and the target, both Gaussian-blurred
+    (sigma in pixels, per channel) as the eye blurs neighbouring pixels at viewing distance."""
+    from scipy.ndimage import gaussian_filter
+
+    tot = 0.0
+    for rays, target, wv in zip(rays_list, targets, weights, strict=True):
+        img = render_exact(heights, colors, rays, segments)
+        a = target.alpha[..., None]
+        blur = [gaussian_filter(x * a, (sigma, sigma, 0)) for x in (img, target.rgb)]
+        wsum = float(target.alpha.sum())
+        if wsum > 0:
+            tot += wv * float((a * (blur[0] - blur[1]) ** 2).sum() / (3.0 * wsum))
+    return tot
+
+
+def dither_palette(
+    heights: np.ndarray, ideal: np.ndarray, palette: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Floyd-Steinberg error diffusion of per-bar ideal colours (ny, nx, 3) onto a palette,
+    in serpentine row order.  Returns (colours, indices)."""
+    ny, nx = heights.shape
+    work = ideal.astype(np.float64).copy()
+    idx = np.zeros((ny, nx), np.int64)
+    pal = np.asarray(palette, np.float64)
+    for r in range(ny):
+        cols = range(nx) if r % 2 == 0 else range(nx - 1, -1, -1)
+        step = 1 if r % 2 == 0 else -1
+        for c in cols:
+            k = int(np.argmin(((pal - work[r, c]) ** 2).sum(axis=1)))
+            idx[r, c] = k
+            err = work[r, c] - pal[k]
+            if 0 <= c + step < nx:
+                work[r, c + step] += err * 7 / 16
+            if r + 1 < ny:
+                if 0 <= c - step < nx:
+                    work[r + 1, c - step] += err * 3 / 16
+                work[r + 1, c] += err * 5 / 16
+                if 0 <= c + step < nx:
+                    work[r + 1, c + step] += err * 1 / 16
+    return pal[idx], idx

@@ -23,7 +23,7 @@ from ..objective import Objective
 from ..problem import OptimizeConfig, Problem, ViewTarget
 from ..render.rays import ViewRays, trace_view
 from .anneal import anneal_heights
-from .colors import best_colors, exact_mse, ls_colors
+from .colors import best_colors, blur_mse, dither_palette, exact_mse, ls_colors
 from .init import initial_heights, level_shapes, upsample
 from .segments import fit_faces, fit_segments
 from .solvers import solve
@@ -58,6 +58,7 @@ DEFAULTS = {
     "segment_aware": True,
     "segment_phases": 2,
     "palette_phases": 2,
+    "dither": False,
     "coarse_images": False,
 }
 
@@ -304,6 +305,15 @@ def _palette_phases(run: _Run, h: np.ndarray, c: np.ndarray, fine: list[ViewRays
     return best[1], best[2]
 
 
+def _dither(h, c, idx, ideal, rays, targets, weights, palette, segments=()):
+    """Error-diffused palette choice of the tops, kept only if it lowers the perceived (blurred) error."""
+    cd, idd = dither_palette(h, ideal, palette)
+    if blur_mse(h, cd, rays, targets, weights, segments=segments) < blur_mse(h, c, rays, targets, weights,
+                                                                            segments=segments):
+        return cd, idd
+    return c, idx
+
+
 def _to_shape(h: np.ndarray, c: np.ndarray, shape: tuple[int, int]):
     fy, fx = shape[0] // h.shape[0], shape[1] // h.shape[1]
     return upsample(h, fy, fx), upsample(c, fy, fx)
@@ -369,12 +379,18 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
         h, c = _palette_phases(run, h, c, fine, problem.palette)
     if opts["segments"] and opts["segment_aware"] and problem.palette is None and not run.stopped:
         h, c = _segment_aware(run, h, c, fine)
+    c_full = c
     c, pal_idx = color_step(h, c, fine, targets, weights, problem.palette)
     segments: tuple[Segment, ...] = ()
     if opts["segments"]:
         seg_mm = segment_length(problem)
         dense = trace_all(problem, g_final, int(opts["segment_supersample"]), periodic)
         c, segments, pal_idx = fit_segments(h, c, dense, targets, weights, seg_mm, problem.palette)
+    if problem.palette is not None and opts["dither"]:
+        # the ideal full-colour tops for these heights (and these segments)
+        ideal = (fit_segments(h, c_full, fine, targets, weights, segment_length(problem))[0] if opts["segments"]
+                 else color_step(h, c_full, fine, targets, weights, None)[0])
+        c, pal_idx = _dither(h, c, pal_idx, ideal, fine, targets, weights, problem.palette, segments)
     if periodic:
         uy, ux = h.shape
         tx, ty = full.grid.nx // ux, full.grid.ny // uy
