@@ -65,6 +65,7 @@ def make_problem(n: int):
 
 def one(n: int, workers: int, tile: int, effort: str, options: dict) -> dict:
     """One measurement (run in its own process)."""
+    import dask
     from dask.distributed import Client, LocalCluster
 
     from compiler.cluster import SINGLE_THREAD_ENV
@@ -73,7 +74,7 @@ def one(n: int, workers: int, tile: int, effort: str, options: dict) -> dict:
 
     problem = make_problem(n)
     cfg = OptimizeConfig(0, effort, 3600.0, dict(options))
-    with tempfile.TemporaryDirectory(prefix="bench-scale-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="bench-scale-") as tmp, dask.config.set({"temporary-directory": tmp}):
         t0 = time.monotonic()
         with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                           dashboard_address=None, env=dict(SINGLE_THREAD_ENV), local_directory=tmp) as cluster, \
