@@ -1,0 +1,345 @@
+"""Tile solves of a tiled optimisation (worker side): the free, refine, segments and measure
+passes of ``compiler.tiling.optimize_tiled``, each a module-level function of a task dict.
+
+A refine step optimises a core with its halo pinned (:class:`PinnedObjective`, equal lower
+and upper bounds), refits the colours with the halo's pinned (:func:`pinned_ls_colors`),
+anneals the core's heights (:func:`anneal_core`) and keeps the result only if the tile's
+exact loss went down.  Workers import :func:`run_task` by module path (Dask pickles
+functions by reference), so it and :data:`SOLVERS` stay at module level here.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .objective import Objective
+from .problem import OptimizeConfig, ViewTarget
+from .render.exact import render_exact, trace_hits
+from .render.rays import ViewRays
+from .tileplan import _weights, anchor_mask, core_mask, masked, trace_tile
+
+#: tiling options read from ``OptimizeConfig.options`` (defaults)
+TILE_DEFAULTS = {
+    "tile_sweeps": 1,  # refine sweeps over the colouring after the free pass
+    "tile_refine_phases": 2,  # last sharpness phases re-run in a refine step
+    "tile_anneal_sweeps": 2,  # pinned annealing sweeps of a refine step (seams are discrete)
+}
+
+
+# ----------------------------------------------------------------------------- pinned solves
+
+
+@dataclass
+class PinnedObjective(Objective):
+    """An Objective whose pinned bars (halo) have equal lower and upper bounds.
+
+    Attributes
+    ----------
+    pinned : ndarray (ny, nx) bool, or None; True for bars held at ``pin_h`` / ``pin_c``.
+    pin_h : ndarray (ny, nx), mm; pin_c : ndarray (ny, nx, 3), sRGB.
+    """
+
+    pinned: np.ndarray | None = None
+    pin_h: np.ndarray | None = None
+    pin_c: np.ndarray | None = None
+
+    def bounds(self) -> list[tuple[float, float]]:
+        """Objective.bounds() with every pinned entry fixed to its pinned value."""
+        b = super().bounds()
+        if self.pinned is None:
+            return b
+        assert self.pin_h is not None and self.pin_c is not None
+        n = self.grid.nx * self.grid.ny
+        idx = np.flatnonzero(self.pinned.ravel())
+        hflat, cflat = self.pin_h.ravel(), self.pin_c.reshape(-1, 3)
+        if self.free in ("both", "heights"):
+            for i in idx:
+                b[i] = (float(hflat[i]), float(hflat[i]))
+        if self.free in ("both", "colors"):
+            off = n if self.free == "both" else 0
+            for i in idx:
+                for ch in range(3):
+                    b[off + 3 * i + ch] = (float(cflat[i, ch]),) * 2
+        return b
+
+
+def pinned_ls_colors(
+    heights: np.ndarray, colors: np.ndarray, rays_list: list[ViewRays], targets: list[ViewTarget],
+    weights: np.ndarray, pinned: np.ndarray, iters: int = 200,
+) -> np.ndarray:
+    """``optimize.colors.ls_colors`` with the pinned bars' colours held fixed.
+
+    Returns colours (ny, nx, 3): pinned bars unchanged, the others the box-constrained least
+    squares optimum of the pixel-level loss given the pinned ones.
+    """
+    from .optimize.colors import best_colors, box_lsq, pixel_system
+
+    c0, _ = best_colors(heights, colors, rays_list, targets, weights)
+    pin = pinned.ravel()
+    cur = colors.reshape(-1, 3)
+    c0 = c0.reshape(-1, 3).copy()
+    c0[pin] = cur[pin]
+    keys = [trace_hits(heights, r).cell for r in rays_list]
+    a, b = pixel_system(keys, heights.size, rays_list, targets, weights)
+    a = a.tocsc()
+    free, fixed = np.flatnonzero(~pin), np.flatnonzero(pin)
+    rhs = b - a[:, fixed] @ cur[fixed] if fixed.size else b
+    out = c0
+    out[free] = box_lsq(a[:, free].tocsr(), rhs, c0[free], iters)
+    return out.reshape(colors.shape)
+
+
+def anneal_core(
+    heights: np.ndarray, colors: np.ndarray, rays_list: list[ViewRays], targets: list[ViewTarget],
+    weights: np.ndarray, h_min: float, h_max: float, rng: np.random.Generator, free: np.ndarray,
+    refit: Callable[[np.ndarray, np.ndarray], np.ndarray], sweeps: int, deadline: float = math.inf,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """``optimize.anneal.anneal_heights`` (the paper's Algorithm 1, same moves, energy scale
+    and cooling) with proposals drawn only from the ``free`` bars (flat indices).
+
+    ``refit(h, c) -> c`` is the colour step run after every sweep (with the halo's colours
+    pinned).  Returns (heights, colours, stats) of the best state seen under the exact loss.
+    """
+    from .optimize.anneal import COOLING, T_MAX, T_MIN, _ViewState
+
+    h, c = heights.copy(), refit(heights, colors)
+    mse0 = _exact(h, c, rays_list, targets, weights)
+    best = (mse0, h.copy(), c.copy())
+    n = int(free.size)
+    if sweeps <= 0 or mse0 <= 0 or n == 0:
+        return h, c, {"proposals": 0, "accepted": 0, "mse": mse0}
+    scale = 10.0 * n / mse0
+    n_temps = math.ceil(math.log(T_MIN / T_MAX) / math.log(COOLING))
+    per_temp = max(1, (sweeps * n) // n_temps)
+    span = h_max - h_min
+    proposals = accepted = 0
+    temp = T_MAX
+    while temp >= T_MIN:
+        h_ext = np.append(h.ravel(), -np.inf)
+        c_flat = c.reshape(-1, 3)
+        states = [_ViewState(h_ext, c_flat, r, t, w) for r, t, w in zip(rays_list, targets, weights, strict=True)]
+        for _ in range(n // per_temp + 1):
+            bars = free[rng.integers(0, n, per_temp)]
+            kinds = rng.integers(0, 3, per_temp)
+            u = rng.random(per_temp)
+            g = rng.normal(0.0, 0.15 * span, per_temp)
+            acc = rng.random(per_temp)
+            for i in range(per_temp):
+                b = int(bars[i])
+                old = h_ext[b]
+                if kinds[i] == 0:
+                    h_ext[b] = h_min + u[i] * span
+                elif kinds[i] == 1:
+                    h_ext[b] = h_min if u[i] < 0.5 else h_max
+                else:
+                    h_ext[b] = min(max(old + g[i], h_min), h_max)
+                changes = [st.delta(h_ext, c_flat, b) for st in states]
+                de = sum(ch[0] for ch in changes) * scale
+                proposals += 1
+                if de <= 0 or acc[i] < math.exp(-de / temp):
+                    accepted += 1
+                    for st, ch in zip(states, changes, strict=True):
+                        st.accept(c_flat, ch[1])
+                else:
+                    h_ext[b] = old
+            temp *= COOLING
+            if temp < T_MIN or time.monotonic() > deadline:
+                break
+        h = h_ext[:-1].reshape(h.shape).copy()
+        c = refit(h, c)
+        mse = _exact(h, c, rays_list, targets, weights)
+        if mse < best[0]:
+            best = (mse, h.copy(), c.copy())
+        if time.monotonic() > deadline:
+            break
+    return best[1], best[2], {"proposals": proposals, "accepted": accepted, "mse": best[0]}
+
+
+def _exact(h, c, rays, targets, weights) -> float:
+    from .optimize.colors import exact_mse
+
+    return exact_mse(h, c, rays, targets, weights)[0]
+
+
+def _tile_opts(cfg: OptimizeConfig) -> dict:
+    from .optimize.run import resolve_options
+
+    base = OptimizeConfig(cfg.seed, cfg.effort, cfg.time_limit_s,
+                          {k: v for k, v in cfg.options.items() if k not in TILE_DEFAULTS})
+    opts = resolve_options(base)
+    opts.update({k: cfg.options.get(k, d) for k, d in TILE_DEFAULTS.items()})
+    return opts
+
+
+def solve_free(task: dict) -> dict:
+    """Optimise a tile's box from scratch (``compiler.optimize.optimize``); keep the core."""
+    from .optimize import optimize
+    from .optimize.colors import best_colors
+
+    t0 = time.monotonic()
+    sub, core, cfg = task["problem"], task["core"], task["cfg"]
+    opts = _tile_opts(cfg)
+    fine = trace_tile(sub, int(opts["final_supersample"]))
+    prob = masked(sub, core_mask(sub, core, fine), task["alpha_totals"])
+    r0, r1, c0, c1 = core
+    wts = _weights(prob)
+    if wts is None:  # nothing of this tile is seen
+        h, c = task["h"], task["c"]
+        pidx = None
+        mse = 0.0
+        nfev = 0
+    else:
+        tcfg = OptimizeConfig(task["seed"], cfg.effort, cfg.time_limit_s,
+                              {**{k: v for k, v in cfg.options.items() if k not in TILE_DEFAULTS},
+                               "segments": False})
+        out = optimize(prob, tcfg)
+        h, c, pidx = out.heights, out.colors, out.palette_index
+        if prob.palette is not None and pidx is None:
+            c, pidx = best_colors(h, c, fine, list(prob.views), wts, prob.palette)
+        mse = _exact(h, c, fine, list(prob.views), wts)
+        nfev = int(out.stats.get("nfev", 0))
+    return {"key": task["key"], "h": h[r0:r1, c0:c1].copy(), "c": c[r0:r1, c0:c1].copy(),
+            "pidx": None if pidx is None else pidx[r0:r1, c0:c1].copy(),
+            "stats": {"mse": float(mse), "mse_before": float("nan"), "accepted": True, "nfev": nfev,
+                      "seconds": time.monotonic() - t0}}
+
+
+def solve_refine(task: dict) -> dict:
+    """Re-optimise a tile's core with its halo pinned; keep the result only if it is better."""
+    from .optimize.colors import best_colors
+    from .optimize.run import k_schedule, quantize
+    from .optimize.solvers import solve
+
+    t0 = time.monotonic()
+    sub, core, cfg = task["problem"], task["core"], task["cfg"]
+    opts = _tile_opts(cfg)
+    fine = trace_tile(sub, int(opts["final_supersample"]))
+    prob = masked(sub, core_mask(sub, core, fine), task["alpha_totals"])
+    targets = list(prob.views)
+    wts = _weights(prob)
+    r0, r1, c0, c1 = core
+    h0, col0, p0 = task["h"], task["c"], task.get("pidx")
+    keep = {"key": task["key"], "h": h0[r0:r1, c0:c1].copy(), "c": col0[r0:r1, c0:c1].copy(),
+            "pidx": None if p0 is None else p0[r0:r1, c0:c1].copy()}
+    if wts is None:
+        keep["stats"] = {"mse": 0.0, "mse_before": 0.0, "accepted": False, "nfev": 0,
+                         "seconds": time.monotonic() - t0}
+        return keep
+    before = _exact(h0, col0, fine, targets, wts)
+    pinned = np.ones(h0.shape, bool)
+    pinned[r0:r1, c0:c1] = False
+    rays = trace_tile(prob, int(opts["supersample"]))
+    rng = np.random.default_rng(task["seed"])
+    deadline = time.monotonic() + float(cfg.time_limit_s)
+    h, c = h0.copy(), col0.copy()
+    palette = prob.palette
+    nfev = 0
+    ks = k_schedule(opts, prob, prob.grid.w)[-max(1, int(opts["tile_refine_phases"])):]
+    for k in ks:
+        obj = PinnedObjective(prob.grid, rays, targets, wts, prob.h_min, prob.h_max, k, opts["heaviside"],
+                              lam_barrier=opts["lam_barrier"], lam_neighbour=opts["lam_neighbour"], rng=rng,
+                              pinned=pinned, pin_h=h0, pin_c=col0)
+        obj.free = "heights" if palette is not None else "both"
+        obj.fixed_h, obj.fixed_c = h, c
+        res = solve(obj, obj.pack(h, c), obj.bounds(), int(opts["iters"]), opts["solver"], deadline, lr=opts["lr"])
+        h, c = (a.copy() for a in obj.unpack(res.x))
+        h[pinned], c[pinned] = h0[pinned], col0[pinned]
+        nfev += obj.nfev
+        if palette is None and opts["color_step"]:
+            c = pinned_ls_colors(h, c, rays, targets, wts, pinned)
+    def refit(hh: np.ndarray, cc: np.ndarray) -> np.ndarray:
+        if palette is None:
+            return pinned_ls_colors(hh, cc, fine, targets, wts, pinned)
+        c_new, _ = best_colors(hh, cc, fine, targets, wts, palette)
+        return np.where(pinned[..., None], cc, c_new)
+
+    if int(opts["tile_anneal_sweeps"]) > 0:
+        h, c, ann = anneal_core(h, c, fine, targets, wts, prob.h_min, prob.h_max, rng,
+                                np.flatnonzero(~pinned.ravel()), refit, int(opts["tile_anneal_sweeps"]), deadline)
+        nfev += ann["proposals"]
+    if prob.layer_mm:
+        h = np.where(pinned, h, quantize(h, prob.layer_mm, prob.h_min, prob.h_max))
+    c = refit(h, c)
+    pidx = None
+    if palette is not None:
+        _, pidx = best_colors(h, c, fine, targets, wts, palette)
+    after = _exact(h, c, fine, targets, wts)
+    stats = {"mse_before": float(before), "nfev": nfev}
+    if after < before:
+        keep.update(h=h[r0:r1, c0:c1].copy(), c=c[r0:r1, c0:c1].copy(),
+                    pidx=None if pidx is None else pidx[r0:r1, c0:c1].copy())
+        stats.update(mse=float(after), accepted=True)
+    else:
+        stats.update(mse=float(before), accepted=False)
+    stats["seconds"] = time.monotonic() - t0
+    keep["stats"] = stats
+    return keep
+
+
+#: weight of the pixels outside a tile's mask in the segment fit (see solve_segments)
+_EPS_ALPHA = 1e-9
+
+
+def solve_segments(task: dict) -> dict:
+    """Side segments and top colours of the core's bars (``optimize.segments.fit_segments``).
+
+    Every colour key of a core bar is fitted from the rays that hit it, and all of those
+    rays are kept by the core mask, so the core's segments equal the whole plate's.
+    """
+    from .optimize.run import segment_length
+    from .optimize.segments import fit_segments
+
+    t0 = time.monotonic()
+    sub, core, cfg = task["problem"], task["core"], task["cfg"]
+    opts = _tile_opts(cfg)
+    dense = trace_tile(sub, int(opts["segment_supersample"]))
+    prob = masked(sub, core_mask(sub, task.get("fit_core", core), dense), task["alpha_totals"])
+    r0, r1, c0, c1 = core
+    h, c = task["h"], task["c"]
+    wts = _weights(prob)
+    res = {"key": task["key"], "h": h[r0:r1, c0:c1].copy(), "c": c[r0:r1, c0:c1].copy(),
+           "pidx": None if task.get("pidx") is None else task["pidx"][r0:r1, c0:c1].copy(), "segments": []}
+    if wts is not None:
+        # fit_segments' pixel least squares fails on a face that only zero-weight rays see
+        # (a key with no equation): give those pixels a negligible weight instead
+        views = [replace(v, alpha=np.where(v.alpha > 0, v.alpha, _EPS_ALPHA)) for v in prob.views]
+        c_new, segs, pidx = fit_segments(h, c, dense, views, wts, segment_length(prob), prob.palette)
+        R0, C0 = task["origin"]
+        res["c"] = c_new[r0:r1, c0:c1].copy()
+        res["pidx"] = None if pidx is None else pidx[r0:r1, c0:c1].copy()
+        res["segments"] = [replace(sg, r=sg.r + R0, c=sg.c + C0) for sg in segs
+                           if r0 <= sg.r < r1 and c0 <= sg.c < c1]
+    res["stats"] = {"seconds": time.monotonic() - t0, "segments": len(res["segments"])}
+    return res
+
+
+def solve_measure(task: dict) -> dict:
+    """Exact per-view squared-error sums over the pixels anchored in the core."""
+    sub, core = task["problem"], task["core"]
+    s = int(task["s"])
+    rays = trace_tile(sub, s)
+    R0, C0 = task["origin"]
+    segs = tuple(replace(sg, r=sg.r - R0, c=sg.c - C0) for sg in task.get("segments", ()))
+    sq, wsum = [], []
+    for v, ry, m in zip(sub.views, rays, anchor_mask(sub, core), strict=True):
+        img = render_exact(task["h"], task["c"], ry, segs)
+        a = np.where(m, v.alpha, 0.0)
+        sq.append(float((a[..., None] * (img - v.rgb) ** 2).sum()))
+        wsum.append(float(a.sum()))
+    return {"key": task["key"], "sq": sq, "wsum": wsum, "stats": {}}
+
+
+#: worker entry points by pass name (module-level functions: picklable by reference)
+SOLVERS: dict[str, Callable[[dict], dict]] = {"free": solve_free, "refine": solve_refine,
+                                               "segments": solve_segments, "measure": solve_measure}
+
+
+def run_task(task: dict) -> dict:
+    """Worker entry point: dispatch on ``task["mode"]``."""
+    return SOLVERS[task["mode"]](task)
+
