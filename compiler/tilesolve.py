@@ -105,59 +105,11 @@ def anneal_core(
     ``refit(h, c) -> c`` is the colour step run after every sweep (with the halo's colours
     pinned).  Returns (heights, colours, stats) of the best state seen under the exact loss.
     """
-    from .optimize.anneal import COOLING, T_MAX, T_MIN, _ViewState
+    from .optimize.anneal import anneal_heights
 
-    h, c = heights.copy(), refit(heights, colors)
-    mse0 = _exact(h, c, rays_list, targets, weights)
-    best = (mse0, h.copy(), c.copy())
-    n = int(free.size)
-    if sweeps <= 0 or mse0 <= 0 or n == 0:
-        return h, c, {"proposals": 0, "accepted": 0, "mse": mse0}
-    scale = 10.0 * n / mse0
-    n_temps = math.ceil(math.log(T_MIN / T_MAX) / math.log(COOLING))
-    per_temp = max(1, (sweeps * n) // n_temps)
-    span = h_max - h_min
-    proposals = accepted = 0
-    temp = T_MAX
-    while temp >= T_MIN:
-        h_ext = np.append(h.ravel(), -np.inf)
-        c_flat = c.reshape(-1, 3)
-        states = [_ViewState(h_ext, c_flat, r, t, w) for r, t, w in zip(rays_list, targets, weights, strict=True)]
-        for _ in range(n // per_temp + 1):
-            bars = free[rng.integers(0, n, per_temp)]
-            kinds = rng.integers(0, 3, per_temp)
-            u = rng.random(per_temp)
-            g = rng.normal(0.0, 0.15 * span, per_temp)
-            acc = rng.random(per_temp)
-            for i in range(per_temp):
-                b = int(bars[i])
-                old = h_ext[b]
-                if kinds[i] == 0:
-                    h_ext[b] = h_min + u[i] * span
-                elif kinds[i] == 1:
-                    h_ext[b] = h_min if u[i] < 0.5 else h_max
-                else:
-                    h_ext[b] = min(max(old + g[i], h_min), h_max)
-                changes = [st.delta(h_ext, c_flat, b) for st in states]
-                de = sum(ch[0] for ch in changes) * scale
-                proposals += 1
-                if de <= 0 or acc[i] < math.exp(-de / temp):
-                    accepted += 1
-                    for st, ch in zip(states, changes, strict=True):
-                        st.accept(c_flat, ch[1])
-                else:
-                    h_ext[b] = old
-            temp *= COOLING
-            if temp < T_MIN or time.monotonic() > deadline:
-                break
-        h = h_ext[:-1].reshape(h.shape).copy()
-        c = refit(h, c)
-        mse = _exact(h, c, rays_list, targets, weights)
-        if mse < best[0]:
-            best = (mse, h.copy(), c.copy())
-        if time.monotonic() > deadline:
-            break
-    return best[1], best[2], {"proposals": proposals, "accepted": accepted, "mse": best[0]}
+    h, c, st = anneal_heights(heights, colors, rays_list, targets, weights, h_min, h_max, rng, sweeps=sweeps,
+                              deadline=deadline, free=free, recolor=refit)
+    return h, c, {"proposals": st["proposals"], "accepted": st["accepted"], "mse": st["mse"]}
 
 
 def _exact(h, c, rays, targets, weights) -> float:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -100,14 +101,27 @@ def anneal_heights(
     sweeps: int = 4,
     deadline: float = math.inf,
     palette: np.ndarray | None = None,
+    free: np.ndarray | None = None,
+    recolor: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Anneal heights; returns (heights, colours, stats) of the best state seen."""
+    """Anneal heights; returns (heights, colours, stats) of the best state seen.
+
+    ``free`` (flat bar indices) restricts the proposals to those bars (tiles anneal their core
+    with the halo pinned); ``recolor(h, c) -> c`` replaces the exact colour step run after every
+    sweep (tiles keep their halo's colours).
+    """
+    def recolor_step(hh: np.ndarray, cc: np.ndarray) -> np.ndarray:
+        if recolor is not None:
+            return recolor(hh, cc)
+        return refit(hh, cc, rays_list, targets, weights, palette)[0]
+
     h = heights.copy()
-    c, _ = refit(h, colors, rays_list, targets, weights, palette)
-    n = h.size
+    c = recolor_step(h, colors)
+    free = np.arange(h.size) if free is None else np.asarray(free, np.int64)
+    n = int(free.size)
     mse0 = exact_mse(h, c, rays_list, targets, weights)[0]
     best = (mse0, h.copy(), c.copy())
-    if sweeps <= 0 or mse0 <= 0:
+    if sweeps <= 0 or mse0 <= 0 or n == 0:
         return h, c, {"proposals": 0, "accepted": 0, "mse": mse0, "stopped": False}
     scale = 10.0 * n / mse0
     n_temps = math.ceil(math.log(T_MIN / T_MAX) / math.log(COOLING))
@@ -122,7 +136,7 @@ def anneal_heights(
         c_flat = c.reshape(-1, 3)
         states = [_ViewState(h_ext, c_flat, r, t, w) for r, t, w in zip(rays_list, targets, weights, strict=True)]
         for _ in range(sweep_len // per_temp + 1):
-            bars = rng.integers(0, n, per_temp)
+            bars = free[rng.integers(0, n, per_temp)]
             kinds = rng.integers(0, 3, per_temp)
             u = rng.random(per_temp)
             g = rng.normal(0.0, 0.15 * span, per_temp)
@@ -151,7 +165,7 @@ def anneal_heights(
                 stopped = time.monotonic() > deadline
                 break
         h = h_ext[:-1].reshape(h.shape).copy()
-        c, _ = refit(h, c, rays_list, targets, weights, palette)
+        c = recolor_step(h, c)
         mse = exact_mse(h, c, rays_list, targets, weights)[0]
         if mse < best[0]:
             best = (mse, h.copy(), c.copy())
