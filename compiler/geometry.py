@@ -100,12 +100,16 @@ def pixel_anchors(
     return np.ascontiguousarray(x), np.ascontiguousarray(y)
 
 
+def bar_rect(grid: Grid, r: int, c: int) -> tuple[float, float, float, float]:
+    """Footprint of bar (r, c) as (x0, y0, x1, y1), mm."""
+    w = grid.w
+    return c * w, grid.size_y - (r + 1) * w, (c + 1) * w, grid.size_y - r * w
+
+
 def bar_box(grid: Grid, r: int, c: int, h: float) -> tuple[np.ndarray, np.ndarray]:
     """Box of bar (r, c) with height h as (lo, hi) corners, each shape (3,), mm."""
-    w = grid.w
-    lo = np.array([c * w, grid.size_y - (r + 1) * w, grid.base])
-    hi = np.array([(c + 1) * w, grid.size_y - r * w, grid.base + h])
-    return lo, hi
+    x0, y0, x1, y1 = bar_rect(grid, r, c)
+    return np.array([x0, y0, grid.base]), np.array([x1, y1, grid.base + h])
 
 
 def cell_of(grid: Grid, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

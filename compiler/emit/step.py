@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from ..design import Design, Segment
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
+from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, bar_rect
 
 #: default for ``options["step_max_solids"]``: about 110 KB of memory and 7 KB of file per
 #: solid were measured (OCCT writer), so 20000 solids is 2.2 GB and 140 MB; 128 x 128 fits.
@@ -192,7 +192,7 @@ def build_document(design: Design) -> Any:
     from OCP.TopoDS import TopoDS_Compound
 
     g = design.grid
-    w, base = g.w, g.base
+    base = g.base
     heights = np.asarray(design.heights, dtype=np.float64)
     colors = np.asarray(design.colors, dtype=np.float64)
     segs_of: dict[tuple[int, int], list[Segment]] = {}
@@ -207,8 +207,7 @@ def build_document(design: Design) -> Any:
     solids = []
     for r in range(g.ny):
         for c in range(g.nx):
-            x0, x1 = c * w, (c + 1) * w
-            y0, y1 = g.size_y - (r + 1) * w, g.size_y - r * w
+            x0, y0, x1, y1 = bar_rect(g, r, c)
             h = float(heights[r, c])
             segs = segs_of.get((r, c), [])
             if segs:

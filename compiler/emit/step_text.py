@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..design import Design, Segment
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
+from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, bar_rect
 from .step import _NAME_RE, TIMESTAMP, _segment_color
 
 _SIDE_NORMALS = ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (-1.0, 0.0, 0.0))
@@ -176,7 +176,7 @@ def write_step_text(design: Design, path: Path, stats: dict[str, float] | None =
         raise ValueError(f"design name {design.name!r} must match [a-z0-9_-]+")
     t0 = time.perf_counter()
     g = design.grid
-    w, base = g.w, g.base
+    base = g.base
     heights = np.asarray(design.heights, dtype=np.float64)
     colors = np.asarray(design.colors, dtype=np.float64)
     if not (np.all(np.isfinite(heights)) and np.all(np.isfinite(colors))):
@@ -192,8 +192,7 @@ def write_step_text(design: Design, path: Path, stats: dict[str, float] | None =
     solids.append((solid_id, design.base_color))
     for r in range(g.ny):
         for c in range(g.nx):
-            x0, x1 = c * w, (c + 1) * w
-            y0, y1 = g.size_y - (r + 1) * w, g.size_y - r * w
+            x0, y0, x1, y1 = bar_rect(g, r, c)
             h = float(heights[r, c])
             segs = segs_of.get((r, c), [])
             if not segs:
