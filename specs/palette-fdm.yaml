@@ -21,6 +21,6 @@ views:
     image: images/star-blue.png
 optimize:
   seed: 0
-  effort: draft
+  effort: normal
 outputs: [scad, 3mf, obj, pov]
 validate: {sweep: false}

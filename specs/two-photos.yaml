@@ -18,6 +18,6 @@ views:
     image: images/fruit.jpg
 optimize:
   seed: 1
-  effort: draft
+  effort: normal
 validate: {sweep: false}
 outputs: [scad, 3mf, stl, obj, pov]   # STEP of many side segments is slow; see paper-bw
