@@ -13,7 +13,7 @@ SPECS := $(wildcard specs/*.yaml)
 BUILT := $(patsubst specs/%.yaml,out/.stamps/%,$(SPECS))
 PYTEST_ARGS ?=
 
-.PHONY: all setup test test-fast bench bench-render bench-scale experiments lint clean help
+.PHONY: all setup test test-fast bench bench-render bench-scale experiments lint sz clean help
 
 all: $(BUILT) ## compile every specs/*.yaml into out/<name>/ (only what changed)
 
@@ -57,6 +57,9 @@ experiments: setup ## reproduce the paper's studies -> docs/results.md
 
 lint: setup ## ruff
 	$(PY) -m ruff check compiler tests bench
+
+sz: ## lines per module (split above ~600)
+	@find compiler -name '*.py' | xargs wc -l | sort -n | tail -n 15
 
 clean: ## remove build outputs
 	rm -rf out
