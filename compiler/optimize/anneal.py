@@ -22,7 +22,7 @@ import numpy as np
 
 from ..problem import ViewTarget
 from ..render.rays import ViewRays
-from .colors import best_colors, exact_mse, ls_colors
+from .colors import color_step, exact_mse
 
 T_MAX, T_MIN, COOLING = 3.0, 0.5, 0.99
 
@@ -82,13 +82,6 @@ class _ViewState:
         self.pix[upx] = new
 
 
-def refit(h, c, rays_list, targets, weights, palette):
-    """Exact colour step (pixel-level least squares, or palette argmin)."""
-    if palette is None:
-        return ls_colors(h, c, rays_list, targets, weights), None
-    return best_colors(h, c, rays_list, targets, weights, palette)
-
-
 def anneal_heights(
     heights: np.ndarray,
     colors: np.ndarray,
@@ -113,7 +106,7 @@ def anneal_heights(
     def recolor_step(hh: np.ndarray, cc: np.ndarray) -> np.ndarray:
         if recolor is not None:
             return recolor(hh, cc)
-        return refit(hh, cc, rays_list, targets, weights, palette)[0]
+        return color_step(hh, cc, rays_list, targets, weights, palette)[0]
 
     h = heights.copy()
     c = recolor_step(h, colors)

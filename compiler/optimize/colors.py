@@ -206,3 +206,14 @@ def dither_palette(
                 if 0 <= c + step < nx:
                     work[r + 1, c + step] += err * 1 / 16
     return pal[idx], idx
+
+
+def color_step(
+    heights: np.ndarray, colors: np.ndarray, rays_list: list[ViewRays], targets: list[ViewTarget],
+    weights: np.ndarray, palette: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The exact colour step: pixel-level least squares in full colour (ls_colors), the per-ray
+    palette argmin with a palette (best_colors).  Returns (colours, palette indices or None)."""
+    if palette is None:
+        return ls_colors(heights, colors, rays_list, targets, weights), None
+    return best_colors(heights, colors, rays_list, targets, weights, palette)

@@ -23,7 +23,7 @@ from ..objective import Objective
 from ..problem import OptimizeConfig, Problem, ViewTarget
 from ..render.rays import ViewRays, trace_view
 from .anneal import anneal_heights
-from .colors import best_colors, blur_mse, dither_palette, exact_mse, ls_colors
+from .colors import best_colors, blur_mse, color_step, dither_palette, exact_mse
 from .init import initial_heights, level_shapes, upsample
 from .segments import fit_faces, fit_segments
 from .solvers import solve
@@ -131,13 +131,6 @@ def k_schedule(opts: dict, problem: Problem, w: float) -> list[float]:
         return [k1]
     r = (k1 / k0) ** (1.0 / (n - 1))
     return [k0 * r**i for i in range(n)]
-
-
-def color_step(h, c, rays, targets, weights, palette) -> tuple[np.ndarray, np.ndarray | None]:
-    """Exact colour step: pixel-level least squares in full colour, per-ray argmin with a palette."""
-    if palette is None:
-        return ls_colors(h, c, rays, targets, weights), None
-    return best_colors(h, c, rays, targets, weights, palette)
 
 
 def coarse_targets(targets: list[ViewTarget], f: int) -> list[ViewTarget]:

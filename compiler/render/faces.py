@@ -21,6 +21,7 @@ import numpy as np
 from ..geometry import FACE_TOP
 from .rays import ViewRays
 from .smooth import (
+    _NEVER,
     DETERMINISTIC,
     backtrace_fwd,
     backtrace_vjp,
@@ -30,8 +31,6 @@ from .smooth import (
     weights_fwd,
     weights_vjp,
 )
-
-_NEVER = -1e30
 
 
 def side_fwd(h_flat: np.ndarray, rays: ViewRays, k: float, kind: str) -> tuple[np.ndarray, Any]:
