@@ -136,6 +136,9 @@ class TileRunner:
         self.retries = int(retries)
         self.scratch_dir = None if scratch_dir is None else Path(scratch_dir)
         self.client = None
+        #: set once a result stopped by a time limit: it and every later result (which may
+        #: depend on it) are not checkpointed, so a rerun recomputes them
+        self.tainted = False
         self._stack = ExitStack()
 
     @property
@@ -210,10 +213,14 @@ class TileRunner:
         tasks : iterable of dicts with a unique ``key``.
         store : Checkpoints or None; saved results are reused and new ones saved.
         report : callable(result, cached) or None, called once per result.
+
+        A result whose ``stats["stopped_by_time"]`` is true is not saved, nor is any later
+        result of this runner (:attr:`tainted`).
         """
 
         def done(res: dict, cached: bool) -> dict:
-            if store is not None and not cached:
+            self.tainted = self.tainted or bool(res.get("stats", {}).get("stopped_by_time", False))
+            if store is not None and not cached and not self.tainted:
                 store.save(res)
             if report is not None:
                 report(res, cached)

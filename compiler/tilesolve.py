@@ -109,13 +109,20 @@ def anneal_core(
 
     h, c, st = anneal_heights(heights, colors, rays_list, targets, weights, h_min, h_max, rng, sweeps=sweeps,
                               deadline=deadline, free=free, recolor=refit)
-    return h, c, {"proposals": st["proposals"], "accepted": st["accepted"], "mse": st["mse"]}
+    return h, c, {"proposals": st["proposals"], "accepted": st["accepted"], "mse": st["mse"],
+                  "stopped": st["stopped"]}
 
 
 def _exact(h, c, rays, targets, weights) -> float:
     from .optimize.colors import exact_mse
 
     return exact_mse(h, c, rays, targets, weights)[0]
+
+
+def _budget(task: dict) -> float:
+    """Seconds this tile may take: the driver's share of the run's time limit (or the whole
+    limit for a task made without one).  Relative, since workers may run on other hosts."""
+    return float(task.get("time_limit_s", task["cfg"].time_limit_s))
 
 
 def _tile_opts(cfg: OptimizeConfig) -> dict:
@@ -145,8 +152,9 @@ def solve_free(task: dict) -> dict:
         pidx = None
         mse = 0.0
         nfev = 0
+        stopped = False
     else:
-        tcfg = OptimizeConfig(task["seed"], cfg.effort, cfg.time_limit_s,
+        tcfg = OptimizeConfig(task["seed"], cfg.effort, _budget(task),
                               {**{k: v for k, v in cfg.options.items() if k not in TILE_DEFAULTS},
                                "segments": False})
         out = optimize(prob, tcfg)
@@ -155,10 +163,11 @@ def solve_free(task: dict) -> dict:
             c, pidx = best_colors(h, c, fine, list(prob.views), wts, prob.palette)
         mse = _exact(h, c, fine, list(prob.views), wts)
         nfev = int(out.stats.get("nfev", 0))
+        stopped = bool(out.stopped_by_time)
     return {"key": task["key"], "h": h[r0:r1, c0:c1].copy(), "c": c[r0:r1, c0:c1].copy(),
             "pidx": None if pidx is None else pidx[r0:r1, c0:c1].copy(),
             "stats": {"mse": float(mse), "mse_before": float("nan"), "accepted": True, "nfev": nfev,
-                      "seconds": time.monotonic() - t0}}
+                      "stopped_by_time": stopped, "seconds": time.monotonic() - t0}}
 
 
 def solve_refine(task: dict) -> dict:
@@ -180,17 +189,18 @@ def solve_refine(task: dict) -> dict:
             "pidx": None if p0 is None else p0[r0:r1, c0:c1].copy()}
     if wts is None:
         keep["stats"] = {"mse": 0.0, "mse_before": 0.0, "accepted": False, "nfev": 0,
-                         "seconds": time.monotonic() - t0}
+                         "stopped_by_time": False, "seconds": time.monotonic() - t0}
         return keep
     before = _exact(h0, col0, fine, targets, wts)
     pinned = np.ones(h0.shape, bool)
     pinned[r0:r1, c0:c1] = False
     rays = trace_tile(prob, int(opts["supersample"]))
     rng = np.random.default_rng(task["seed"])
-    deadline = time.monotonic() + float(cfg.time_limit_s)
+    deadline = t0 + _budget(task)
     h, c = h0.copy(), col0.copy()
     palette = prob.palette
     nfev = 0
+    stopped = False
     ks = k_schedule(opts, prob, prob.grid.w)[-max(1, int(opts["tile_refine_phases"])):]
     for k in ks:
         obj = PinnedObjective(prob.grid, rays, targets, wts, prob.h_min, prob.h_max, k, opts["heaviside"],
@@ -204,16 +214,21 @@ def solve_refine(task: dict) -> dict:
         nfev += obj.nfev
         if palette is None and opts["color_step"]:
             c = pinned_ls_colors(h, c, rays, targets, wts, pinned)
+        if res.status == 2:  # out of time: skip the remaining phases and the annealing
+            stopped = True
+            break
+
     def refit(hh: np.ndarray, cc: np.ndarray) -> np.ndarray:
         if palette is None:
             return pinned_ls_colors(hh, cc, fine, targets, wts, pinned)
         c_new, _ = best_colors(hh, cc, fine, targets, wts, palette)
         return np.where(pinned[..., None], cc, c_new)
 
-    if int(opts["tile_anneal_sweeps"]) > 0:
+    if int(opts["tile_anneal_sweeps"]) > 0 and not stopped:
         h, c, ann = anneal_core(h, c, fine, targets, wts, prob.h_min, prob.h_max, rng,
                                 np.flatnonzero(~pinned.ravel()), refit, int(opts["tile_anneal_sweeps"]), deadline)
         nfev += ann["proposals"]
+        stopped = bool(ann["stopped"])
     if prob.layer_mm:
         h = np.where(pinned, h, quantize(h, prob.layer_mm, prob.h_min, prob.h_max))
     c = refit(h, c)
@@ -221,7 +236,7 @@ def solve_refine(task: dict) -> dict:
     if palette is not None:
         _, pidx = best_colors(h, c, fine, targets, wts, palette)
     after = _exact(h, c, fine, targets, wts)
-    stats = {"mse_before": float(before), "nfev": nfev}
+    stats = {"mse_before": float(before), "nfev": nfev, "stopped_by_time": stopped}
     if after < before:
         keep.update(h=h[r0:r1, c0:c1].copy(), c=c[r0:r1, c0:c1].copy(),
                     pidx=None if pidx is None else pidx[r0:r1, c0:c1].copy())

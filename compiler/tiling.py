@@ -30,6 +30,10 @@ Schedule (:func:`optimize_tiled`):
 4. ``measure`` pass: exact per-view MSE with ``final_supersample`` rays, each pixel counted
    in the one tile whose core holds its anchor, so no full-grid ray array is ever built.
 
+``cfg.time_limit_s`` bounds the whole run (:class:`_Clock`): every free tile runs, on its
+share of the time left; refine rounds and the segments pass start only before the deadline
+(a started round finishes), and the measure pass always runs.
+
 Tiles run through ``compiler.cluster.TileRunner`` (Dask or in-process), which checkpoints
 finished tiles and resumes from them.  The plan and sub-problems are in ``compiler.tileplan``,
 the tile solves (worker entry point :func:`run_task`) in ``compiler.tilesolve``; this module
@@ -103,14 +107,56 @@ class _State:
             self.pidx[r0:r1, c0:c1] = res["pidx"]
 
 
-def _task(problem, plan_tile: Tile, state: _State, mode: str, key: str, cfg, seed, totals) -> dict:
+def _task(problem, plan_tile: Tile, state: _State, mode: str, key: str, cfg, seed, totals,
+          budget: float | None = None) -> dict:
     R0, R1, C0, C1 = plan_tile.box
-    return {
+    task = {
         "key": key, "mode": mode, "problem": tile_problem(problem, plan_tile), "core": plan_tile.local_core(),
         "h": state.h[R0:R1, C0:C1].copy(), "c": state.c[R0:R1, C0:C1].copy(),
         "pidx": None if state.pidx is None else state.pidx[R0:R1, C0:C1].copy(),
         "cfg": cfg, "seed": seed, "alpha_totals": totals, "origin": (R0, C0),
     }
+    if budget is not None:
+        task["time_limit_s"] = budget
+    return task
+
+
+class _Clock:
+    """The run's one deadline (``cfg.time_limit_s`` from the start of the run) and what it cut.
+
+    A tile gets a relative budget, not the deadline itself, since workers may run on other
+    hosts: its share of the time left, ``left * min(slots, n) / n`` for ``n`` tiles of its
+    pass (or round) not yet finished on ``slots`` parallel workers.
+    """
+
+    def __init__(self, t_start: float, limit: float):
+        self.deadline = t_start + float(limit)
+        self.tiles_stopped: dict[str, int] = {}
+        self.rounds_skipped = 0
+        self.segments_skipped = False
+
+    def passed(self) -> bool:
+        return time.monotonic() >= self.deadline
+
+    def share(self, unfinished: int, slots: int) -> float:
+        left = max(0.0, self.deadline - time.monotonic())
+        n = max(1, unfinished)
+        return left * min(slots, n) / n
+
+    def note(self, pass_name: str, res: dict) -> None:
+        if res.get("stats", {}).get("stopped_by_time", False):
+            self.tiles_stopped[pass_name] = self.tiles_stopped.get(pass_name, 0) + 1
+
+    @property
+    def stopped(self) -> bool:
+        return bool(self.tiles_stopped) or self.rounds_skipped > 0 or self.segments_skipped
+
+    def stats(self) -> dict:
+        cut = set(self.tiles_stopped) | ({"refine"} if self.rounds_skipped else set()) | (
+            {"segments"} if self.segments_skipped else set())
+        return {"stopped_by_time": self.stopped, "cut_passes": [p for p in ("free", "refine", "segments") if p in cut],
+                "tiles_stopped_by_time": dict(sorted(self.tiles_stopped.items())),
+                "rounds_skipped": self.rounds_skipped, "segments_skipped": self.segments_skipped}
 
 
 def _segment_task(problem: Problem, plan: TilePlan, tile: Tile, state: _State, cfg, totals) -> dict:
@@ -156,8 +202,9 @@ def optimize_tiled(
     ----------
     problem : Problem; with ``repeat`` set, tiling is pointless and this is
         ``compiler.optimize.optimize``.
-    cfg : OptimizeConfig; ``options`` may hold ``tile_sweeps`` (refine sweeps, default 1)
-        and ``tile_refine_phases`` (default 2) besides the optimiser's own options.
+    cfg : OptimizeConfig; ``options`` may hold ``tile_sweeps`` (refine sweeps, default 1),
+        ``tile_refine_phases`` (default 2) and ``tile_anneal_sweeps`` (default 2) besides the
+        optimiser's own options.  ``time_limit_s`` bounds the whole run, not each tile.
     tile : (ty, tx) or int, core size in bars.
     workers : int or None, local Dask worker processes (None: one per core; 0: run every
         tile in this process without Dask).
@@ -167,7 +214,8 @@ def optimize_tiled(
         same problem, configuration and plan resumes from them.
     progress : callable(dict) or None, called once per finished tile with ``{"stage": "tile",
         "pass", "sweep", "round", "tile", "done", "total", "cached", "seconds", "exact_mse",
-        "level", "step", "loss"}``.
+        "accepted", "nfev", "stopped_by_time", "level", "step", "loss"}`` (``done`` stops
+        short of ``total`` when the time limit skips refine rounds).
     retries : int, times a failed tile (or one whose worker died) is resubmitted.
     scratch_dir : path or None, Dask's temporary directory (default: beside the checkpoints).
     halo : int or None, halo width in bars (default :func:`halo_bars`).
@@ -177,8 +225,10 @@ def optimize_tiled(
     Returns
     -------
     compiler.optimize.Outcome with full-grid heights (ny, nx) mm and colours (ny, nx, 3);
-    ``stats`` holds the plan, per-pass times and the tiled exact MSE (``exact_mse``,
-    ``exact_mse_views``), ``history`` one record per tile solve.
+    ``stats`` holds the plan, per-pass times, the tiled exact MSE (``exact_mse``,
+    ``exact_mse_views``) and what the time limit cut (``stopped_by_time``, ``cut_passes``,
+    ``tiles_stopped_by_time`` per pass, ``rounds_skipped``, ``segments_skipped``);
+    ``history`` one record per tile solve.
     """
     from .cluster import Checkpoints, TileRunner, fingerprint
     from .optimize import Outcome, optimize
@@ -187,6 +237,7 @@ def optimize_tiled(
     if problem.repeat is not None:
         return optimize(problem, cfg, progress)
     t_start = time.monotonic()
+    clock = _Clock(t_start, cfg.time_limit_s)
     plan = plan_tiles(problem, tile, halo)
     opts = _tile_opts(cfg)
     ny, nx = problem.grid.shape
@@ -210,7 +261,9 @@ def optimize_tiled(
                    "tile": res["key"].split("-")[-1], "done": done[0], "total": total, "cached": cached,
                    "seconds": float(st.get("seconds", 0.0)), "exact_mse": float(st.get("mse", float("nan"))),
                    "accepted": bool(st.get("accepted", True)), "nfev": int(st.get("nfev", 0)),
+                   "stopped_by_time": bool(st.get("stopped_by_time", False)),
                    "level": 0, "step": done[0], "loss": float(st.get("mse", float("nan")))}
+            clock.note(pass_name, res)
             state.history.append(rec)
             if progress is not None:
                 progress(rec)
@@ -219,23 +272,36 @@ def optimize_tiled(
     with TileRunner(workers=workers, scheduler=scheduler, retries=retries,
                     scratch_dir=scratch_dir if scratch_dir is not None else
                     (None if checkpoint_dir is None else checkpoint_dir)) as runner:
+        slots = runner.slots()
         t0 = time.monotonic()
-        tasks = (_task(problem, t, state, "free", f"s0-r0-{t.key}", cfg, _seed(cfg, 0, *t.index), totals)
-                 for t in plan.tiles)
+        # every tile of the free pass runs (they make the design), each on its share of the time
+        unfinished = [len(plan.tiles)]
+        tasks = (_task(problem, t, state, "free", f"s0-r0-{t.key}", cfg, _seed(cfg, 0, *t.index), totals,
+                       clock.share(unfinished[0], slots)) for t in plan.tiles)
         for res in runner.run(fn, tasks, store, report("free", 0, 0)):
             state.put(by_key[res["key"].split("-")[-1]], res)
+            unfinished[0] -= 1
         times["free_s"] = time.monotonic() - t0
         t0 = time.monotonic()
+        # refine rounds start only before the deadline, and a started round finishes (its
+        # tiles keep their result only if better), so the design stays consistent
         for sw in range(1, sweeps + 1):
             for ri, group in enumerate(rounds):
+                if clock.passed():
+                    clock.rounds_skipped += 1
+                    continue
+                unfinished[0] = len(group)
                 tasks = (_task(problem, t, state, "refine", f"s{sw}-r{ri}-{t.key}", cfg,
-                               _seed(cfg, sw, *t.index), totals) for t in group)
+                               _seed(cfg, sw, *t.index), totals, clock.share(unfinished[0], slots)) for t in group)
                 for res in runner.run(fn, tasks, store, report("refine", sw, ri)):
                     state.put(by_key[res["key"].split("-")[-1]], res)
+                    unfinished[0] -= 1
         times["refine_s"] = time.monotonic() - t0
         t0 = time.monotonic()
         seg_of: dict[str, list] = {}
-        if opts["segments"]:
+        if opts["segments"] and clock.passed():
+            clock.segments_skipped = True
+        elif opts["segments"]:
             tasks = (_segment_task(problem, plan, t, state, cfg, totals) for t in plan.tiles)
             for res in runner.run(run_task, tasks, None, None):
                 key = res["key"].split("-")[-1]
@@ -271,10 +337,10 @@ def optimize_tiled(
         "accepted": int(sum(1 for r in state.history if r["pass"] == "refine" and r["accepted"])),
         "cached": int(sum(1 for r in state.history if r["cached"])),
         "tile_seconds": float(sum(r["seconds"] for r in state.history)),
-        "wall_s": time.monotonic() - t_start, **times,
+        "wall_s": time.monotonic() - t_start, **times, "time_limit_s": float(cfg.time_limit_s), **clock.stats(),
     }
     c = state.c
     if problem.palette is not None and state.pidx is not None:
         c = np.asarray(problem.palette, np.float64)[state.pidx]
     stats["segments"] = len(segments)
-    return Outcome(state.h, c, tuple(segments), state.pidx, state.history, stats, False)
+    return Outcome(state.h, c, tuple(segments), state.pidx, state.history, stats, clock.stopped)

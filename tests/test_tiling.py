@@ -412,3 +412,82 @@ def test_tiled_palette():
     assert out.palette_index is not None and out.palette_index.shape == (24, 24)
     assert out.palette_index.min() >= 0 and out.palette_index.max() < 4
     np.testing.assert_array_equal(out.colors, pal[out.palette_index])
+
+
+# ----------------------------------------------------------------------------- time limit
+
+
+def _complete(p: Problem, out) -> None:
+    """Every bar has finite heights within bounds and finite colours in [0, 1]; the tiled
+    measure agrees with the whole plate's exact MSE (the design is consistent)."""
+    assert out.heights.shape == p.grid.shape and out.colors.shape == (*p.grid.shape, 3)
+    assert np.all(np.isfinite(out.heights)) and np.all(np.isfinite(out.colors))
+    assert np.all((out.heights >= p.h_min) & (out.heights <= p.h_max))
+    assert np.all((out.colors >= 0.0) & (out.colors <= 1.0))
+    fine = trace_all(p, p.grid, 4, False)
+    w = np.array([v.weight for v in p.views]) / sum(v.weight for v in p.views)
+    total, _ = exact_mse(out.heights, out.colors, fine, list(p.views), w, out.segments)
+    assert out.stats["exact_mse"] == pytest.approx(total, rel=1e-9)
+
+
+def test_time_limit_bounds_the_whole_run(tmp_path):
+    """16 tiles at effort draft take about 7 s here; with a 1 s limit for the run the free
+    pass shares that second, the refine rounds and the segments are skipped, and the
+    cut tiles are not checkpointed (a rerun recomputes them)."""
+    p = make_problem(48)
+    limit = 1.0
+    t0 = time.monotonic()
+    out = optimize_tiled(p, OptimizeConfig(3, "draft", limit, {}), tile=12, workers=0, checkpoint_dir=tmp_path)
+    wall = time.monotonic() - t0
+    st = out.stats
+    assert out.stopped_by_time and st["stopped_by_time"] and st["time_limit_s"] == limit
+    assert st["rounds_skipped"] >= 1 and "refine" in st["cut_passes"]
+    free = [r for r in out.history if r["pass"] == "free"]
+    refine = [r for r in out.history if r["pass"] == "refine"]
+    assert len(free) == 16 and len(refine) < 16
+    assert st["tiles_stopped_by_time"].get("free", 0) == sum(r["stopped_by_time"] for r in free) > 0
+    assert st["segments_skipped"] and st["segments"] == 0 and out.segments == ()
+    _complete(p, out)
+    # over the limit by about one tile's solve (the one running when time ran out) and the
+    # measure pass, which always runs; a per-tile limit took the whole 7 s here
+    slowest = max(r["seconds"] for r in out.history)
+    assert wall < limit + 2 * slowest + st["measure_s"] + 1.0, (wall, slowest, st["measure_s"])
+    # results are saved until the first tile stopped by time, none after it
+    first_cut = next(i for i, r in enumerate(out.history) if r["stopped_by_time"])
+    (saved,) = [d for d in tmp_path.iterdir() if d.is_dir()]
+    keys = {f"s0-r0-{r['tile']}" for r in out.history[:first_cut]}
+    assert {f.stem for f in saved.glob("*.npz")} == keys
+
+
+class _SlowRefine:
+    """run_task, then a pause after every refine tile (so the deadline falls inside the refine pass)."""
+
+    def __init__(self, seconds: float):
+        self.seconds = seconds
+
+    def __call__(self, task: dict) -> dict:
+        res = run_task(task)
+        if task["mode"] == "refine":
+            time.sleep(self.seconds)
+        return res
+
+
+def test_time_limit_skips_whole_refine_rounds():
+    """The deadline passes during a refine round of 4 tiles: that round still runs all its
+    tiles, the later rounds none, and the design stays complete."""
+    p = make_problem(48)
+    cfg = OptimizeConfig(3, "draft", 2.5, {**FAST, "tile_sweeps": 2})
+    out = optimize_tiled(p, cfg, tile=12, workers=0, task_fn=_SlowRefine(0.25))
+    st = out.stats
+    assert st["rounds"] == 4 and st["sweeps"] == 2
+    ran = {}
+    for r in out.history:
+        if r["pass"] == "refine":
+            ran.setdefault((r["sweep"], r["round"]), []).append(r["tile"])
+    assert ran, "the free pass should finish well within 2.5 s"
+    assert all(len(tiles) == 4 for tiles in ran.values()), ran
+    assert len(ran) + st["rounds_skipped"] == 8 and st["rounds_skipped"] >= 1
+    # the rounds that ran are the first ones, in order
+    assert sorted(ran) == sorted(itertools.islice(itertools.product((1, 2), range(4)), len(ran)))
+    assert out.stopped_by_time and st["cut_passes"][-2:] == ["refine", "segments"]
+    _complete(p, out)
