@@ -41,7 +41,10 @@ SURFACE_KEYS = ("size_mm", "bars", "height_mm", "base_mm")
 PRINTER_KEYS = ("dpi", "palette", "layer_mm")
 VIEW_KEYS = ("name", "azimuth", "elevation", "image", "color", "weight", "resolution", "min_psnr")
 REPEAT_KEYS = ("unit",)
-TILE_KEYS = ("tile", "workers", "scheduler")
+#: tiling tuning keys (integers, passed through to compiler.tilesolve.TILE_DEFAULTS)
+TILE_TUNING = ("tile_sweeps", "tile_refine_phases", "tile_anneal_sweeps")
+MAX_TILE_TUNING = 100
+TILE_KEYS = ("tile", "workers", "scheduler", *TILE_TUNING)
 OPTIMIZE_KEYS = ("seed", "effort", "time_limit_s", "k_mm", *OPTION_CHOICES, *OPTION_BOOLS, *TILE_KEYS)
 #: a Dask scheduler address: tcp:// or tls://, host name or address, port
 SCHEDULER_RE = re.compile(r"(tcp|tls)://[A-Za-z0-9.\-]+:[0-9]{1,5}")
@@ -447,6 +450,8 @@ def _read_optimize(rd: NodeReader, node: yaml.Node | None) -> OptimizeSpec:
             opts[key] = list(rd.pair(vnode, p, lambda n, q: rd.integer(n, q, 4, MAX_BARS)))
         elif key == "workers":
             opts[key] = rd.integer(vnode, p, 0, 256)
+        elif key in TILE_TUNING:
+            opts[key] = rd.integer(vnode, p, 0, MAX_TILE_TUNING)
         elif key == "scheduler":
             text = rd.string(vnode, p)
             if not SCHEDULER_RE.fullmatch(text):

@@ -26,7 +26,7 @@ from .tileplan import _weights, anchor_mask, core_mask, masked, trace_tile
 #: tiling options read from ``OptimizeConfig.options`` (defaults)
 TILE_DEFAULTS = {
     "tile_sweeps": 1,  # refine sweeps over the colouring after the free pass
-    "tile_refine_phases": 2,  # last sharpness phases re-run in a refine step
+    "tile_refine_phases": 2,  # last sharpness phases re-run in a refine step (0: colours and annealing only)
     "tile_anneal_sweeps": 2,  # pinned annealing sweeps of a refine step (seams are discrete)
 }
 
@@ -201,7 +201,8 @@ def solve_refine(task: dict) -> dict:
     palette = prob.palette
     nfev = 0
     stopped = False
-    ks = k_schedule(opts, prob, prob.grid.w)[-max(1, int(opts["tile_refine_phases"])):]
+    ks = k_schedule(opts, prob, prob.grid.w)
+    ks = ks[max(0, len(ks) - int(opts["tile_refine_phases"])):]  # the last ones (none for 0)
     for k in ks:
         obj = PinnedObjective(prob.grid, rays, targets, wts, prob.h_min, prob.h_max, k, opts["heaviside"],
                               lam_barrier=opts["lam_barrier"], lam_neighbour=opts["lam_neighbour"], rng=rng,

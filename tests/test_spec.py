@@ -91,6 +91,14 @@ BAD = [
      "quality.min_psnr", 24, "number"),
     ("base-color-bad", "outputs: []\n", "outputs: []\nbase_color: white\n", "base_color", 24,
      "hex colour"),
+    ("tile-sweeps-negative", "effort: draft", "effort: draft\n  tile_sweeps: -1", "optimize.tile_sweeps", 23,
+     "must be in [0, 100], got -1"),
+    ("tile-refine-phases-text", "effort: draft", "effort: draft\n  tile_refine_phases: x",
+     "optimize.tile_refine_phases", 23, "must be an integer"),
+    ("tile-anneal-sweeps-float", "effort: draft", "effort: draft\n  tile_anneal_sweeps: 1.5",
+     "optimize.tile_anneal_sweeps", 23, "must be an integer"),
+    ("tile-sweeps-bool", "effort: draft", "effort: draft\n  tile_sweeps: true", "optimize.tile_sweeps", 23,
+     "must be an integer"),
 ]
 
 
@@ -210,6 +218,28 @@ def test_options_pass_through(spec_dir: Path) -> None:
     assert problem.views[0].rgb.shape == (8, 8, 3)
 
 
+def test_tiling_tuning_keys_reach_the_tiles(spec_dir: Path) -> None:
+    from compiler.tilesolve import TILE_DEFAULTS, _tile_opts
+
+    assert set(spec_mod.TILE_TUNING) == set(TILE_DEFAULTS)
+    text = TINY.replace("repeat:\n  unit: [4, 4]\n", "").replace(
+        "effort: draft", "effort: draft\n  tile: [4, 4]\n  tile_sweeps: 3\n  tile_refine_phases: 0\n"
+        "  tile_anneal_sweeps: 5")
+    (spec_dir / "t.yaml").write_text(text)
+    s, targets = prepare(spec_dir / "t.yaml", {"seed": None, "effort": None})
+    _, cfg = to_problem(s, targets)
+    want = {"tile_sweeps": 3, "tile_refine_phases": 0, "tile_anneal_sweeps": 5}
+    assert {k: cfg.options[k] for k in want} == want
+    opts = _tile_opts(cfg)  # what every tile solve and the driver read
+    assert {k: opts[k] for k in want} == want
+    assert s.to_dict()["optimize"]["tile_sweeps"] == 3
+    # omitted keys take the tiling defaults
+    (spec_dir / "d.yaml").write_text(TINY)
+    _, cfg = to_problem(*prepare(spec_dir / "d.yaml", {"seed": None, "effort": None}))
+    assert not set(TILE_DEFAULTS) & set(cfg.options)
+    assert {k: _tile_opts(cfg)[k] for k in TILE_DEFAULTS} == TILE_DEFAULTS
+
+
 def test_schema_matches_the_loader() -> None:
     schema = json.loads((Path(spec_mod.__file__).parent / "schema.json").read_text())
     props = schema["properties"]
@@ -223,6 +253,8 @@ def test_schema_matches_the_loader() -> None:
         assert node["additionalProperties"] is False, section
     assert set(props["outputs"]["items"]["enum"]) == set(spec_mod.OUTPUTS)
     assert set(props["optimize"]["properties"]["effort"]["enum"]) == set(spec_mod.EFFORTS)
+    for k in spec_mod.TILE_TUNING:
+        assert props["optimize"]["properties"][k]["maximum"] == spec_mod.MAX_TILE_TUNING, k
 
 
 def test_reference_documents_every_key() -> None:

@@ -194,6 +194,19 @@ def test_refine_never_worsens_the_plate():
     assert b.stats["sweeps"] == 2 and a.stats["sweeps"] == 0
 
 
+def test_zero_refine_phases_and_anneal_sweeps_mean_none():
+    """tile_refine_phases: 0 runs no L-BFGS-B phase and tile_anneal_sweeps: 0 no annealing, so a
+    refine step only refits the core's colours (no objective evaluations, no proposals)."""
+    p = make_problem(24)
+    out = optimize_tiled(p, OptimizeConfig(3, "draft", 600.0, {**FAST, "segments": False, "tile_refine_phases": 0,
+                                                               "tile_anneal_sweeps": 0}), tile=12, workers=0)
+    refine = [r for r in out.history if r["pass"] == "refine"]
+    assert len(refine) == 4 and all(r["nfev"] == 0 for r in refine)
+    one = optimize_tiled(p, OptimizeConfig(3, "draft", 600.0, {**FAST, "segments": False, "tile_refine_phases": 1,
+                                                               "tile_anneal_sweeps": 0}), tile=12, workers=0)
+    assert all(r["nfev"] > 0 for r in one.history if r["pass"] == "refine")
+
+
 def test_resume_reuses_checkpoints(tiled_inline, tmp_path):
     p, cfg, ref, _, _ = tiled_inline
     seen = []
