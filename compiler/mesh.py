@@ -14,13 +14,14 @@ independently (edge manifoldness, orientation, volume, manifold3d).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .design import Design
 from .meshbuild import Z_EPS as Z_EPS  # re-exported
-from .meshbuild import Field, mesh_field
+from .meshbuild import Field, MeshChunk, band_rows_for, iter_mesh_field
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,22 +88,8 @@ def _colour_table(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return table[:, :3].copy(), table[:, 3].astype(np.int64), inv.reshape(-1).astype(np.int64)
 
 
-def build_mesh(design: Design) -> Mesh:
-    """Mesh base plate and bars as one closed, outward-oriented 2-manifold.
-
-    Parameters
-    ----------
-    design : Design, heights (ny, nx) mm above the base, colours (ny, nx, 3) sRGB,
-        optional side segments and palette indices.
-
-    Returns
-    -------
-    Mesh
-        vertices (V, 3) float64 mm in the geometry.md frame (base bottom z = 0), faces
-        (F, 3) int64 outward, face_colors (F, 3) sRGB, face_palette (F,) int64 (-1 for
-        full colour).  Bar tops carry the bar's colour and palette index, walls the taller
-        bar's side colour or its covering Segment, the base ``base_color``.
-    """
+def design_field(design: Design) -> Field:
+    """The mesher's Field of a whole design (bars on the base plate, colours, segments)."""
     g = design.grid
     ny, nx = g.shape
     heights = np.asarray(design.heights, dtype=np.float64)
@@ -121,14 +108,105 @@ def build_mesh(design: Design) -> Mesh:
     segs: dict[tuple[int, int, int], list[tuple[float, float, int]]] = {}
     for s, k in zip(design.segments, ids[ny * nx + 1:], strict=True):
         segs.setdefault((s.r, s.c, s.face), []).append((g.base + s.z0, g.base + s.z1, int(k)))
-    f = Field(w=g.w, size_y=g.size_y, base=g.base, tops=g.base + heights, top_key=top_key,
-               bottom_key=np.full((ny, nx), base_key, np.int64), base_key=base_key,
-               segs=segs, colors=colors, palette=palette)
-    verts, faces, key = mesh_field(f)
-    return Mesh(verts, faces, colors[key], palette[key], design)
+    return Field(w=g.w, size_y=g.size_y, base=g.base, tops=g.base + heights, top_key=top_key,
+                 bottom_key=np.full((ny, nx), base_key, np.int64), base_key=base_key,
+                 segs=segs, colors=colors, palette=palette)
 
 
-def split_by_palette(source: Mesh | Design) -> list[tuple[int, Mesh]]:
+def palette_fields(design: Design) -> list[tuple[int, Field, float]]:
+    """The Fields of split_by_palette: (palette index, Field, z offset) per filament."""
+    if not design.palette or design.palette_index is None:
+        return []
+    g = design.grid
+    ny, nx = g.shape
+    pidx = np.asarray(design.palette_index, dtype=np.int64)
+    heights = np.asarray(design.heights, dtype=np.float64)
+    base_pal = base_palette_index(design)
+    out: list[tuple[int, Field, float]] = []
+    for k in sorted(set(pidx.reshape(-1).tolist()) | {base_pal}):
+        rgb = np.array([hex_to_rgb(design.palette[k])])
+        mine = pidx == k
+        zero = np.zeros((ny, nx), np.int64)
+        if k == base_pal:
+            tops, base, dz = g.base + np.where(mine, heights, 0.0), g.base, 0.0
+        else:
+            tops, base, dz = np.where(mine, heights, 0.0), 0.0, g.base
+        out.append((k, Field(w=g.w, size_y=g.size_y, base=base, tops=tops, top_key=zero,
+                             bottom_key=zero, base_key=0, segs={}, colors=rgb,
+                             palette=np.array([k], np.int64)), dz))
+    return out
+
+
+def iter_field_chunks(f: Field, dz: float = 0.0, band_rows: int | None = None
+                      ) -> Iterator[MeshChunk]:
+    """``iter_mesh_field`` with the field's z shifted by ``dz`` (filament parts) and the
+    faces' colours and palette indices filled in."""
+    rows = band_rows if band_rows is not None else band_rows_for(f.tops.shape[1])
+    for ch in iter_mesh_field(f, rows):
+        if dz:
+            ch.vertices[:, 2] += dz
+            ch.corners[:, :, 2] += dz
+        yield replace(ch, colors=f.colors[ch.key], palette=f.palette[ch.key])
+
+
+def iter_mesh(design: Design, band_rows: int | None = None) -> Iterator[MeshChunk]:
+    """The mesh of ``build_mesh`` as a stream of bands (memory bounded by a band).
+
+    Parameters
+    ----------
+    design : Design.
+    band_rows : rows per band; default ``meshbuild.band_rows_for(nx)`` (about 16384 bars).
+
+    Yields
+    ------
+    MeshChunk (global vertex ids; colour ids index ``design_field(design).colors``).
+    """
+    return iter_field_chunks(design_field(design), 0.0, band_rows)
+
+
+def build_mesh(design: Design, band_rows: int | None = None) -> Mesh:
+    """Mesh base plate and bars as one closed, outward-oriented 2-manifold.
+
+    Parameters
+    ----------
+    design : Design, heights (ny, nx) mm above the base, colours (ny, nx, 3) sRGB,
+        optional side segments and palette indices.
+    band_rows : rows meshed at a time (merging of faces stops between bands); default
+        ``meshbuild.band_rows_for(nx)``, the bands ``iter_mesh`` streams, so the whole
+        mesh and the streamed one are the same.
+
+    Returns
+    -------
+    Mesh
+        vertices (V, 3) float64 mm in the geometry.md frame (base bottom z = 0), faces
+        (F, 3) int64 outward, face_colors (F, 3) sRGB, face_palette (F,) int64 (-1 for
+        full colour).  Bar tops carry the bar's colour and palette index, walls the taller
+        bar's side colour or its covering Segment, the base ``base_color``.
+    """
+    f = design_field(design)
+    verts, faces, key = _concat(iter_field_chunks(f, 0.0, band_rows))
+    return Mesh(verts, faces, f.colors[key], f.palette[key], design)
+
+
+def mesh_chunk(mesh: Mesh) -> MeshChunk:
+    """A whole Mesh as one MeshChunk (for writers that take a stream of chunks)."""
+    f = np.asarray(mesh.faces, np.int64)
+    return MeshChunk(first=0, vertices=mesh.vertices, faces=f,
+                     key=np.zeros(len(f), np.int64), corners=mesh.vertices[f],
+                     carry=np.zeros(0, np.int64), colors=mesh.face_colors,
+                     palette=mesh.face_palette)
+
+
+def _concat(chunks: Iterator[MeshChunk]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    parts = list(chunks)
+    if not parts:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
+    return (np.vstack([c.vertices for c in parts]), np.vstack([c.faces for c in parts]),
+            np.concatenate([c.key for c in parts]))
+
+
+def split_by_palette(source: Mesh | Design, band_rows: int | None = None
+                     ) -> list[tuple[int, Mesh]]:
     """One closed solid per filament of a palette design, sorted by palette index.
 
     Filament k's solid is the union of the columns (z from base to base + h) of the bars
@@ -143,6 +221,7 @@ def split_by_palette(source: Mesh | Design) -> list[tuple[int, Mesh]]:
     Parameters
     ----------
     source : Mesh from build_mesh (with its design), or the Design itself.
+    band_rows : as for build_mesh.
 
     Returns
     -------
@@ -150,34 +229,74 @@ def split_by_palette(source: Mesh | Design) -> list[tuple[int, Mesh]]:
     """
     if isinstance(source, Mesh):
         if "split" not in source._cache:
-            source._cache["split"] = split_by_palette(source.design) if source.design else []
+            source._cache["split"] = (split_by_palette(source.design, band_rows)
+                                      if source.design else [])
         return list(source._cache["split"])
-    design = source
-    if not design.palette or design.palette_index is None:
-        return []
-    g = design.grid
-    ny, nx = g.shape
-    pidx = np.asarray(design.palette_index, dtype=np.int64)
-    heights = np.asarray(design.heights, dtype=np.float64)
-    base_pal = base_palette_index(design)
     out: list[tuple[int, Mesh]] = []
-    for k in sorted(set(pidx.reshape(-1).tolist()) | {base_pal}):
-        rgb = np.array([hex_to_rgb(design.palette[k])])
-        mine = pidx == k
-        zero = np.zeros((ny, nx), np.int64)
-        if k == base_pal:
-            tops, base, dz = g.base + np.where(mine, heights, 0.0), g.base, 0.0
-        else:
-            tops, base, dz = np.where(mine, heights, 0.0), 0.0, g.base
-        f = Field(w=g.w, size_y=g.size_y, base=base, tops=tops, top_key=zero,
-                   bottom_key=zero, base_key=0, segs={}, colors=rgb,
-                   palette=np.array([k], np.int64))
-        verts, faces, key = mesh_field(f)
+    for k, f, dz in palette_fields(source):
+        verts, faces, key = _concat(iter_field_chunks(f, dz, band_rows))
         if not len(faces):  # a zero-thickness base's filament with no bars
             continue
-        verts[:, 2] += dz
-        out.append((k, Mesh(verts, faces, rgb[key], np.full(len(faces), k, np.int64), design)))
+        out.append((k, Mesh(verts, faces, f.colors[key], np.full(len(faces), k, np.int64),
+                            source)))
     return out
+
+
+class StreamCheck:
+    """Checks a streamed mesh band by band, in memory bounded by a band.
+
+    Every directed edge must occur once and be matched by its reverse (closed, oriented
+    2-manifold by edges) within the band that makes it or the next one: an edge still
+    open after a band must lie on that band's last corner row (``MeshChunk.carry``).
+    Indices must be in range and no triangle degenerate.  The enclosed volume is summed.
+    The whole-mesh ``check_mesh`` (with manifold3d) is what tests use on small grids.
+    """
+
+    def __init__(self) -> None:
+        self.triangles = 0
+        self.vertices = 0
+        self.volume = 0.0
+        self._open = np.zeros((0, 2), np.int64)
+
+    def feed(self, ch: MeshChunk) -> None:
+        """Check one chunk (raises AssertionError on a defect)."""
+        f = ch.faces
+        if ch.first != self.vertices:
+            raise AssertionError(f"chunk starts at vertex {ch.first}, expected {self.vertices}")
+        self.vertices += len(ch.vertices)
+        self.triangles += len(f)
+        if len(f) and (f.min() < 0 or f.max() >= self.vertices):
+            raise AssertionError("face index out of range")
+        if not np.all(np.isfinite(ch.vertices)):
+            raise AssertionError("non-finite vertex")
+        bad = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
+        if bad.any():
+            raise AssertionError(f"{int(bad.sum())} degenerate triangles")
+        c = ch.corners
+        self.volume += float(np.einsum("ij,ij->i", c[:, 0], np.cross(c[:, 1], c[:, 2])).sum()
+                             / 6.0)
+        edges = np.vstack([self._open, np.column_stack([f.reshape(-1),
+                                                        f[:, [1, 2, 0]].reshape(-1)])])
+        n = max(self.vertices, 1)
+        d = edges[:, 0] * n + edges[:, 1]
+        uniq, count = np.unique(d, return_counts=True)
+        if np.any(count > 1):
+            raise AssertionError(f"{int(np.sum(count > 1))} directed edges used twice")
+        matched = np.isin(edges[:, 1] * n + edges[:, 0], uniq)
+        rest = edges[~matched]
+        carry = np.asarray(ch.carry, np.int64)
+        ok = np.isin(rest, carry).all(axis=1)
+        if not ok.all():
+            raise AssertionError(f"{int((~ok).sum())} edges without a partner (mesh not closed)")
+        self._open = rest
+
+    def finish(self) -> dict[str, float]:
+        """After the last chunk: no edge open, positive volume -> stats."""
+        if len(self._open):
+            raise AssertionError(f"{len(self._open)} edges without a partner at the end")
+        if self.volume <= 0:
+            raise AssertionError(f"volume {self.volume} <= 0 (inward faces?)")
+        return {"triangles": self.triangles, "vertices": self.vertices, "volume": self.volume}
 
 
 def edge_report(mesh: Mesh) -> dict[str, int]:

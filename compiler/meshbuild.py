@@ -19,6 +19,7 @@ outward-oriented, watertight 2-manifold triangle mesh, in O(bars) and without bo
 
 from __future__ import annotations
 
+import bisect
 import itertools
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -120,17 +121,30 @@ def _greedy_rects(key: np.ndarray, valid: np.ndarray) -> Iterator[tuple[int, int
 
 
 class _Builder:
-    """Collects faces as rectangles with their boundary vertices, then triangulates."""
+    """Collects the faces of one band of rows as rectangles with their boundary vertices.
 
-    def __init__(self, f: Field):
+    Vertex indices are local to the band: the ``carried`` vertices (those on the band's
+    first corner row, made by the band before) come first, as 0..nc-1, then the band's
+    own; ``glob`` maps the carried ones to their global ids.
+    """
+
+    def __init__(self, f: Field, tp: np.ndarray, carried: dict[tuple, int], r0: int, r1: int):
         self.f = f
-        ny, nx = f.tops.shape
-        self.tp = np.zeros((ny + 2, nx + 2))
-        self.tp[1:-1, 1:-1] = f.tops
+        self.r0 = r0
+        self.tpl = tp[r0:r1 + 2].tolist()  # padded tops of corner rows r0..r1, as lists
         self.zs: dict[tuple[int, int], set[float]] = {}
         self.zsorted: dict[tuple[int, int], list[float]] = {}
         self.vid: dict[tuple[int, int, float, int], int] = {}
         self.pos: list[tuple[float, float, float]] = []
+        self.glob: list[int] = []
+        for key, gid in carried.items():
+            self.vid[key] = len(self.pos)
+            self.pos.append(self._xyz(key[0], key[1], key[2]))
+            self.glob.append(gid)
+        self.n_carried = len(self.pos)
+
+    def _xyz(self, i: int, j: int, z: float) -> tuple[float, float, float]:
+        return (j * self.f.w, self.f.size_y - i * self.f.w, z)
 
     # -- vertices ------------------------------------------------------------------------
     def add_z(self, i: int, j: int, z: float) -> None:
@@ -138,8 +152,8 @@ class _Builder:
 
     def comp(self, i: int, j: int, z: float, r: int, c: int) -> int:
         """Copy of vertex (i, j, z) used by a face whose solid is column (r, c)."""
-        t = self.tp
-        nw, ne, sw, se = t[i, j], t[i, j + 1], t[i + 1, j], t[i + 1, j + 1]
+        north, south = self.tpl[i - self.r0], self.tpl[i + 1 - self.r0]
+        nw, ne, sw, se = north[j], north[j + 1], south[j], south[j + 1]
         if z > 0:
             a, b, cc, d = nw >= z, ne >= z, sw >= z, se >= z
         else:
@@ -154,7 +168,7 @@ class _Builder:
         if v is None:
             v = len(self.pos)
             self.vid[key] = v
-            self.pos.append((j * self.f.w, self.f.size_y - i * self.f.w, z))
+            self.pos.append(self._xyz(i, j, z))
         return v
 
     def zline(self, i: int, j: int) -> list[float]:
@@ -167,35 +181,51 @@ class _Builder:
     def between(self, i: int, j: int, z0: float, z1: float) -> list[float]:
         """z values of vertices on line (i, j) strictly between z0 and z1, ascending."""
         zl = self.zline(i, j)
-        a = int(np.searchsorted(zl, z0, side="right"))
-        b = int(np.searchsorted(zl, z1, side="left"))
-        return zl[a:b]
+        return zl[bisect.bisect_right(zl, z0):bisect.bisect_left(zl, z1)]
 
     def has(self, i: int, j: int, z: float) -> bool:
         return z in self.zs.get((i, j), ())
 
 
-def mesh_field(f: Field) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mesh a field: (vertices (V,3), faces (F,3) outward, colour id per face (F,))."""
+Wall = tuple[int, int, int, int, float, float, int, int]
+
+
+@dataclass(frozen=True)
+class _BandFaces:
+    """The rectangles of one band: tops and bottoms (r0, r1, c0, c1) and walls (see
+    _band_faces for the tuple layout)."""
+
+    tops: list[tuple[int, int, int, int]]
+    bottoms: list[tuple[int, int, int, int]]
+    walls: list[Wall]
+
+
+def _band_faces(f: Field, tp: np.ndarray, keys: np.ndarray, occ: np.ndarray, r0: int,
+                r1: int, last: bool) -> _BandFaces:
+    """Faces of the rows r0..r1-1: tops and bottoms greedy-merged inside the band, the
+    walls on vertical grid lines over those rows, and the walls on the horizontal grid
+    lines r0..r1-1 (line i lies between rows i-1 and i) plus the plate's south edge ny
+    for the last band.
+
+    Wall tuples: (axis, line, k0, k1, z0, z1, key, solid side) after merging along the line.
+    axis 0: plane x = line*w between columns line-1 and line, running over rows k.
+    axis 1: plane y = size_y - line*w between rows line-1 and line, over columns k.
+    """
     ny, nx = f.tops.shape
-    bld = _Builder(f)
-    tp = bld.tp
-    occ = f.tops > 0
-
-    tops = list(_greedy_rects(_key_grid(f.tops, f.top_key), occ))
-    bottoms = list(_greedy_rects(f.bottom_key, occ))
-
-    # walls: (axis, line, k0, k1, z0, z1, key, solid side) after merging along the line.
-    # axis 0: plane x = line*w between columns line-1 and line, running over rows k.
-    # axis 1: plane y = size_y - line*w between rows line-1 and line, over columns k.
-    walls: list[tuple[int, int, int, int, float, float, int, int]] = []
+    tops = [(a + r0, b + r0, c, d) for a, b, c, d in _greedy_rects(keys[r0:r1], occ[r0:r1])]
+    bottoms = [(a + r0, b + r0, c, d)
+               for a, b, c, d in _greedy_rects(f.bottom_key[r0:r1], occ[r0:r1])]
+    walls: list[Wall] = []
     for axis in (0, 1):
-        nline, nk = (nx + 1, ny) if axis == 0 else (ny + 1, nx)
-        for line in range(nline):
+        if axis == 0:
+            lines, ks, kend = range(nx + 1), range(r0, r1 + 1), r1
+        else:
+            lines, ks, kend = [*range(r0, r1), *([ny] if last else [])], range(nx + 1), nx
+        for line in lines:
             open_runs: dict[tuple[int, float, float, int], int] = {}
-            for k in range(nk + 1):
+            for k in ks:
                 pieces: set[tuple[int, float, float, int]] = set()
-                if k < nk:
+                if k < kend:
                     if axis == 0:
                         ta, tb = tp[k + 1, line], tp[k + 1, line + 1]
                     else:
@@ -218,28 +248,119 @@ def mesh_field(f: Field) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                 for pk in sorted(pieces):
                     if pk not in open_runs:
                         open_runs[pk] = k
+    return _BandFaces(tops, bottoms, walls)
 
-    # vertex z sets: z values where some face has a corner on a grid-corner line
-    for r0, r1, c0, c1 in tops:
+
+def _add_zs(bld: _Builder, f: Field, faces: _BandFaces, row: int | None = None) -> None:
+    """Vertex z sets: z values where some face has a corner on a grid-corner line; with
+    ``row``, only the corners on that corner row (a neighbouring band's faces)."""
+    def add(i: int, j: int, z: float) -> None:
+        if row is None or i == row:
+            bld.add_z(i, j, z)
+
+    for r0, r1, c0, c1 in faces.tops:
         z = float(f.tops[r0, c0])
         for i, j in ((r0, c0), (r0, c1), (r1, c0), (r1, c1)):
-            bld.add_z(i, j, z)
-    for r0, r1, c0, c1 in bottoms:
+            add(i, j, z)
+    for r0, r1, c0, c1 in faces.bottoms:
         for i, j in ((r0, c0), (r0, c1), (r1, c0), (r1, c1)):
-            bld.add_z(i, j, 0.0)
-    for axis, line, k0, k1, z0, z1, _, _ in walls:
+            add(i, j, 0.0)
+    for axis, line, k0, k1, z0, z1, _, _ in faces.walls:
         for k in (k0, k1):
             i, j = (k, line) if axis == 0 else (line, k)
-            bld.add_z(i, j, z0)
-            bld.add_z(i, j, z1)
+            add(i, j, z0)
+            add(i, j, z1)
 
+
+@dataclass(frozen=True)
+class MeshChunk:
+    """One band's share of a streamed mesh.
+
+    Attributes
+    ----------
+    first : global index of the first vertex in ``vertices``.
+    vertices : (v, 3) float64 mm, the vertices first used by this band (global indices
+        first .. first + v - 1).
+    faces : (m, 3) int64 global vertex indices, counter-clockwise seen from outside.
+    key : (m,) int64 colour id of each face (Field.colors / Field.palette).
+    corners : (m, 3, 3) float64, the positions of each face's corners.
+    carry : (c,) int64 global ids of the vertices on the band's last corner row, which the
+        next band's faces share (only edges between them may still be open).
+    colors, palette : (m, 3) sRGB and (m,) palette index of each face, when the chunk
+        comes from compiler.mesh (None straight from the mesher).
+    """
+
+    first: int
+    vertices: np.ndarray
+    faces: np.ndarray
+    key: np.ndarray
+    corners: np.ndarray
+    carry: np.ndarray
+    colors: np.ndarray | None = None
+    palette: np.ndarray | None = None
+
+
+def band_rows_for(nx: int, band_bars: int = 16384) -> int:
+    """Rows per band so that a band holds about ``band_bars`` bars (at least 8 rows)."""
+    return max(8, band_bars // max(nx, 1))
+
+
+def iter_mesh_field(f: Field, band_rows: int | None = None) -> Iterator[MeshChunk]:
+    """Mesh a field band by band (rows r0..r1-1 at a time), yielding MeshChunks whose
+    concatenation is one closed, outward-oriented 2-manifold.
+
+    Memory is bounded by the band (``band_rows`` x nx bars), not by the grid: only the
+    vertices on the corner row between two bands are carried from one band to the next.
+    Merging of tops and walls stops at band boundaries, so a grid of at most
+    ``band_rows`` rows (default: all rows) gives exactly the whole-grid mesh.
+    """
+    ny, nx = f.tops.shape
+    rows = int(band_rows) if band_rows else max(ny, 1)
+    bands = [(r0, min(r0 + rows, ny)) for r0 in range(0, ny, rows)]
+    tp = np.zeros((ny + 2, nx + 2))
+    tp[1:-1, 1:-1] = f.tops
+    keys = _key_grid(f.tops, f.top_key)
+    occ = f.tops > 0
+    cache: dict[int, _BandFaces] = {}
+
+    def faces_of(b: int) -> _BandFaces | None:
+        if b < 0 or b >= len(bands):
+            return None
+        if b not in cache:
+            a, z = bands[b]
+            cache[b] = _band_faces(f, tp, keys, occ, a, z, b == len(bands) - 1)
+        return cache[b]
+
+    carried: dict[tuple, int] = {}
+    next_id = 0
+    for b, (r0, r1) in enumerate(bands):
+        for old in [k for k in cache if k < b - 1]:
+            del cache[old]
+        cur = faces_of(b)
+        assert cur is not None
+        bld = _Builder(f, tp, carried, r0, r1)
+        _add_zs(bld, f, cur)
+        prev, nxt = faces_of(b - 1), faces_of(b + 1)
+        if prev is not None:
+            _add_zs(bld, f, prev, row=r0)
+        if nxt is not None:
+            _add_zs(bld, f, nxt, row=r1)
+        chunk, glob = _mesh_band(bld, f, cur, next_id, r1)
+        next_id = chunk.first + len(chunk.vertices)
+        carried = {k: int(glob[v]) for k, v in bld.vid.items() if k[0] == r1}
+        yield chunk
+
+
+def _mesh_band(bld: _Builder, f: Field, faces: _BandFaces, next_id: int,
+               last_row: int) -> tuple[MeshChunk, np.ndarray]:
+    """Triangulate one band's faces -> (MeshChunk, global id of each local vertex)."""
     polys: list[tuple[list[list[int]], int, int, int]] = []  # (sides, axis, sign, key)
-    for r0, r1, c0, c1 in tops:
+    for r0, r1, c0, c1 in faces.tops:
         polys.append((_hrect(bld, r0, r1, c0, c1, float(f.tops[r0, c0])), 2, 1,
                       int(f.top_key[r0, c0])))
-    for r0, r1, c0, c1 in bottoms:
+    for r0, r1, c0, c1 in faces.bottoms:
         polys.append((_hrect(bld, r0, r1, c0, c1, 0.0), 2, -1, int(f.bottom_key[r0, c0])))
-    for wall in walls:
+    for wall in faces.walls:
         axis, side = wall[0], wall[7]
         # axis 0: the taller column before the line (side 0) faces +x; axis 1: side 0 is
         # the northern row, facing -y
@@ -256,17 +377,33 @@ def mesh_field(f: Field) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         tri_poly.extend([p] * (len(tris) - n0))
     if extra:
         verts = np.vstack([verts, np.array(extra, dtype=np.float64)])
-    faces = np.array(tris, dtype=np.int64).reshape(-1, 3)
+    local = np.array(tris, dtype=np.int64).reshape(-1, 3)
     tp_idx = np.array(tri_poly, dtype=np.int64)
     axis = np.array([p[1] for p in polys], dtype=np.int64)[tp_idx]
     sign = np.array([p[2] for p in polys], dtype=np.float64)[tp_idx]
     key = np.array([p[3] for p in polys], dtype=np.int64)[tp_idx]
     # orient every triangle along its face's outward normal
-    v = verts[faces]
+    v = verts[local]
     nrm = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-    flip = nrm[np.arange(len(faces)), axis] * sign < 0
-    faces[flip] = faces[flip][:, ::-1]
-    return verts, faces, key
+    flip = nrm[np.arange(len(local)), axis] * sign < 0
+    local[flip] = local[flip][:, ::-1]
+    nc = bld.n_carried
+    glob = np.concatenate([np.asarray(bld.glob, np.int64),
+                           next_id + np.arange(len(verts) - nc, dtype=np.int64)])
+    carry = glob[sorted(v for k, v in bld.vid.items() if k[0] == last_row)]
+    chunk = MeshChunk(first=next_id, vertices=verts[nc:], faces=glob[local], key=key,
+                      corners=verts[local], carry=np.asarray(carry, np.int64))
+    return chunk, glob
+
+
+def mesh_field(f: Field, band_rows: int | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mesh a field whole: (vertices (V,3), faces (F,3) outward, colour id per face (F,))."""
+    chunks = list(iter_mesh_field(f, band_rows))
+    if not chunks:
+        return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
+    return (np.vstack([c.vertices for c in chunks]), np.vstack([c.faces for c in chunks]),
+            np.concatenate([c.key for c in chunks]))
 
 
 def _key_grid(tops: np.ndarray, key: np.ndarray) -> np.ndarray:

@@ -278,8 +278,11 @@ def _stage_quality(b: _Build) -> None:
 
 def _stage_mesh(b: _Build) -> None:
     """-> mesh: a cached compiler.mesh.build_mesh, checked by check_mesh when first built;
-    built right here when a mesh format (3mf, obj, step) is requested."""
-    assert b.spec is not None
+    built right here when a mesh format (3mf, obj, step) is requested, unless the design is
+    large enough for the mesh emitters to stream it (compiler.emit.meshio: then they check
+    the stream and report metrics["mesh"] themselves)."""
+    assert b.spec is not None and b.design is not None
+    from .emit.meshio import MESH_STREAM_BARS
     cache: list[Any] = []
 
     def mesh() -> Any:
@@ -301,7 +304,9 @@ def _stage_mesh(b: _Build) -> None:
         return cache[0]
 
     b.mesh = mesh
-    if set(b.spec.outputs) & MESH_FORMATS:
+    ny, nx = b.design.grid.shape
+    streamed = nx * ny > int(b.spec.validate.get("mesh_stream_bars", MESH_STREAM_BARS))
+    if set(b.spec.outputs) & MESH_FORMATS and not streamed:
         mesh()
 
 
@@ -314,8 +319,9 @@ def _stage_emit(b: _Build) -> None:
     from .emit import EMITTERS, EmitContext, Skipped
 
     mesh = b.mesh
+    stats: dict[str, Any] = {}
     for fmt in spec.outputs:
-        ctx = EmitContext(design=b.design, out_dir=tmp, mesh=mesh,
+        ctx = EmitContext(design=b.design, out_dir=tmp, mesh=mesh, stats=stats,
                           options={**spec.validate, "format": fmt,
                                    "metrics_supersample": spec.render.metrics_supersample})
         try:
@@ -328,6 +334,8 @@ def _stage_emit(b: _Build) -> None:
             rel = _inside(tmp, Path(p))
             assert (tmp / rel).is_file() and (tmp / rel).stat().st_size > 0, f"{fmt}: {rel} empty"
             b.files.append(rel)
+    if "mesh" in stats and "mesh" not in b.metrics:  # a streamed mesh, checked as written
+        b.metrics["mesh"] = stats["mesh"]
 
 
 def _stage_validate(b: _Build) -> None:

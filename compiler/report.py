@@ -110,8 +110,12 @@ def _triangles(design: Design, metrics: dict) -> dict[str, Any]:
     if isinstance(mesh_info, dict) and "triangles" in mesh_info:
         return {"total": mesh_info["triangles"], "per_part": mesh_info.get("per_part", [])}
     try:
+        from .emit.meshio import MESH_STREAM_BARS
         from .mesh import build_mesh, split_by_palette
     except ImportError:
+        return {"total": None, "per_part": []}
+    ny, nx = design.grid.shape
+    if nx * ny > MESH_STREAM_BARS:  # no mesh output was written: do not mesh it just to count
         return {"total": None, "per_part": []}
     mesh = build_mesh(design)
     parts = []

@@ -120,6 +120,7 @@ class EmitContext:
     out_dir: Path
     mesh: object
     options: dict
+    stats: dict = field(default_factory=dict)
 
 
 @pytest.fixture

@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import REPO, TINY, run_cli, tree_hashes
 
@@ -361,3 +362,31 @@ def test_two_builds_identical_bytes(spec_dir: Path, tmp_path: Path) -> None:
     differ = [k for k in hashes[0] if hashes[0][k] != hashes[1][k]]
     assert not differ, f"files differ between two builds: {differ}"
     assert "design.json" in hashes[0] and "metrics.json" in hashes[0]
+
+
+def test_large_design_streams_its_mesh(spec_dir: Path, tmp_path: Path, monkeypatch) -> None:
+    """Above mesh_stream_bars (lowered here to 0) the build writes 3MF and STL band by band,
+    never builds the whole mesh, and records the streamed check in metrics.json."""
+    import compiler.emit.meshio as meshio
+    import compiler.mesh as mesh_mod
+
+    monkeypatch.setattr(meshio, "MESH_STREAM_BARS", 0)
+
+    def whole(*_a, **_k):
+        raise AssertionError("the whole mesh was built")
+
+    monkeypatch.setattr(mesh_mod, "build_mesh", whole)
+    spec = spec_dir / "tiny.yaml"
+    spec.write_text(spec.read_text().replace("outputs: []", "outputs: [3mf]"))
+    out = tmp_path / "out"
+    assert _build(spec, out) == 0
+    d = out / "tiny"
+    assert {"tiny.3mf", "tiny.stl"} <= {p.name for p in d.iterdir()}
+    mesh = json.loads((d / "metrics.json").read_text())["mesh"]
+    assert mesh["streamed"] is True
+    n_stl = int(np.frombuffer((d / "tiny.stl").read_bytes()[80:84], "<u4")[0])
+    assert mesh["triangles"] == n_stl > 0
+    design = Design.from_json((d / "design.json").read_text())
+    g = design.grid
+    want = g.size_x * g.size_y * g.base + g.w ** 2 * float(design.heights.sum())
+    assert mesh["volume"] == pytest.approx(want, rel=1e-9)

@@ -24,7 +24,14 @@ from test_mesh import independent_edge_check, random_design
 from compiler.emit import EMITTERS, EmitContext, Skipped
 from compiler.emit.stl import read_stl
 from compiler.emit.threemf import BAMBU_CONFIG, PRUSA_CONFIG
-from compiler.mesh import Mesh, build_mesh, check_mesh, design_volume, hex_to_rgb
+from compiler.mesh import (
+    Mesh,
+    build_mesh,
+    check_mesh,
+    design_volume,
+    hex_to_rgb,
+    split_by_palette,
+)
 
 
 def read_3mf(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -252,3 +259,98 @@ def test_stls_written_once_when_stl_is_an_output(tmp_path):
     assert [p.name for p in _write(d, tmp_path, "3mf")] == ["once.3mf"]
     stls = [p.name for p in _write(d, tmp_path, "stl")]
     assert stls[0] == "once.stl" and len(stls) == 1 + len({*d.palette_index.ravel(), 0})
+
+
+# ---------------------------------------------------------------------------------------
+# streamed writers (compiler.emit.meshio): above mesh_stream_bars nothing whole is built
+
+STREAM = {"mesh_stream_bars": 0, "mesh_band_rows": 2}
+
+
+def _parse_obj(path: Path, mtl: Path) -> set:
+    """{(corner positions, Kd)} of an OBJ's faces."""
+    kd, cur = {}, None
+    for line in mtl.read_text().splitlines():
+        if line.startswith("newmtl "):
+            cur = line.split()[1]
+        elif line.startswith("Kd "):
+            kd[cur] = tuple(line.split()[1:])
+    verts, out, mat = [], set(), None
+    for line in path.read_text().splitlines():
+        if line.startswith("v "):
+            verts.append(tuple(line.split()[1:]))
+        elif line.startswith("usemtl "):
+            mat = line.split()[1]
+        elif line.startswith("f "):
+            out.add((tuple(verts[int(i) - 1] for i in line.split()[1:]), kd[mat]))
+    return out
+
+
+@pytest.mark.parametrize("palette", [False, True])
+def test_streamed_outputs_equal_whole_mesh_outputs(tmp_path, palette):
+    d = random_design(np.random.default_rng(11), 9, 13, palette=palette, checker=True,
+                      n_segments=20, name="big")
+    whole_dir, stream_dir = tmp_path / "whole", tmp_path / "stream"
+    whole_dir.mkdir()
+    stream_dir.mkdir()
+    mesh = build_mesh(d, band_rows=2)  # the bands the stream uses
+    mesh._cache["split"] = split_by_palette(d, band_rows=2)
+    whole = EmitContext(d, whole_dir, mesh=lambda: mesh)
+    stream = EmitContext(d, stream_dir, options=STREAM)
+    names = [p.name for p in EMITTERS["3mf"](whole) + EMITTERS["obj"](whole)]
+    assert [p.name for p in EMITTERS["3mf"](stream) + EMITTERS["obj"](stream)] == names
+    # 3MF: lib3mf reads the same vertices, triangles and triangle colours from both writers
+    a, b = read_3mf(whole_dir / "big.3mf"), read_3mf(stream_dir / "big.3mf")
+    np.testing.assert_allclose(a[0], b[0], atol=1e-6)
+    for x, y in zip(a[1:], b[1:], strict=True):
+        np.testing.assert_array_equal(x, y)
+    with zipfile.ZipFile(whole_dir / "big.3mf") as za, zipfile.ZipFile(stream_dir / "big.3mf") as zb:
+        assert za.namelist() == zb.namelist()
+        for entry in (PRUSA_CONFIG, BAMBU_CONFIG):
+            if palette:
+                assert za.read(entry) == zb.read(entry)
+    # STL: byte-identical (same triangles in the same order)
+    for n in names:
+        if n.endswith(".stl"):
+            assert (whole_dir / n).read_bytes() == (stream_dir / n).read_bytes(), n
+    # OBJ: the same faces with the same colours (grouped per band when streamed)
+    assert _parse_obj(whole_dir / "big.obj", whole_dir / "big.mtl") == \
+        _parse_obj(stream_dir / "big.obj", stream_dir / "big.mtl")
+    # the stream was checked as it was written, and says so
+    assert stream.stats["mesh"]["streamed"] is True
+    assert stream.stats["mesh"]["triangles"] == len(mesh.faces)
+    assert stream.stats["mesh"]["volume"] == pytest.approx(design_volume(d), rel=1e-9)
+    if palette:
+        assert [p["index"] for p in stream.stats["mesh"]["per_part"]] == \
+            sorted({*d.palette_index.ravel().tolist(), 0})
+
+
+def test_streamed_3mf_is_byte_deterministic_and_zip_ordered(tmp_path):
+    d = random_design(np.random.default_rng(12), 6, 9, palette=True, n_segments=5, name="sd")
+    digests = []
+    for run in range(2):
+        out = tmp_path / f"run{run}"
+        out.mkdir()
+        paths = EMITTERS["3mf"](EmitContext(d, out, options=STREAM))
+        # nothing but the outputs is left behind (the triangles' temporary file is gone)
+        assert sorted(q.name for q in out.iterdir()) == sorted(q.name for q in paths)
+        p = paths[0]
+        digests.append(hashlib.sha256(p.read_bytes()).hexdigest())
+        with zipfile.ZipFile(p) as z:
+            infos = z.infolist()
+            assert z.testzip() is None
+        assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in infos)
+        names = [i.filename for i in infos]
+        assert names == ["[Content_Types].xml", *sorted(names[1:])]
+    assert digests[0] == digests[1]
+
+
+def test_streamed_emitters_never_build_the_whole_mesh(tmp_path):
+    d = random_design(np.random.default_rng(13), 8, 8, name="nw")
+
+    def forbidden():
+        raise AssertionError("the whole mesh was built")
+
+    ctx = EmitContext(d, tmp_path, mesh=forbidden, options=STREAM)
+    for fmt in ("3mf", "stl", "obj"):
+        assert EMITTERS[fmt](ctx)

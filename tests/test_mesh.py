@@ -16,6 +16,7 @@ No reference files; nothing to regenerate.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections import Counter
 
@@ -27,11 +28,13 @@ from hypothesis import strategies as st
 from compiler.design import Design, Segment
 from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 from compiler.mesh import (
+    StreamCheck,
     build_mesh,
     check_mesh,
     design_volume,
     edge_report,
     hex_to_rgb,
+    iter_mesh,
     split_by_palette,
 )
 
@@ -142,12 +145,14 @@ CASES = [
 ]
 
 
+@pytest.mark.parametrize("band_rows", [None, 1, 3], ids=["whole", "band1", "band3"])
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("case", CASES, ids=lambda c: "-".join(f"{k}{v}" for k, v in c.items()))
-def test_random_designs_closed_and_exact(case, seed):
+def test_random_designs_closed_and_exact(case, seed, band_rows):
+    """Whole, and meshed in bands of 1 or 3 rows (what the streamed emitters write)."""
     rng = np.random.default_rng(seed)
     d = random_design(rng, **case)
-    m = build_mesh(d)
+    m = build_mesh(d, band_rows)
     independent_edge_check(m.vertices, m.faces)
     rep = check_mesh(m, design_volume(d))
     assert rep["genus"] == 0 and rep["pieces"] == 1
@@ -299,13 +304,95 @@ def _designs(draw):
 
 
 @settings(max_examples=60, deadline=None)
-@given(_designs())
-def test_property_any_small_design_is_closed(d):
-    """Near-equal heights (1e-9 .. 1e-5 mm apart), tiny segments, any bar width."""
-    m = build_mesh(d)
+@given(_designs(), st.sampled_from([None, 1, 2, 4]))
+def test_property_any_small_design_is_closed(d, band_rows):
+    """Near-equal heights (1e-9 .. 1e-5 mm apart), tiny segments, any bar width, meshed
+    whole or in bands; the streamed check agrees with the whole-mesh one."""
+    m = build_mesh(d, band_rows)
     independent_edge_check(m.vertices, m.faces)
     check_mesh(m, design_volume(d))
+    check = StreamCheck()
+    for ch in iter_mesh(d, band_rows):
+        check.feed(ch)
+    assert check.finish()["triangles"] == m.n_triangles
+    assert check.volume == pytest.approx(design_volume(d), rel=1e-9)
     total = 0.0
-    for _, part in split_by_palette(m):
+    for _, part in split_by_palette(d, band_rows):
         total += check_mesh(part, pieces=None)["volume"]
     assert total == pytest.approx(design_volume(d), rel=1e-9)
+
+
+def _chunks(d, band_rows):
+    return list(iter_mesh(d, band_rows))
+
+
+def _feed_all(chunks):
+    check = StreamCheck()
+    for ch in chunks:
+        check.feed(ch)
+    return check.finish()
+
+
+def test_streamed_bands_concatenate_to_the_banded_mesh():
+    d = random_design(np.random.default_rng(21), 11, 10, checker=True, n_segments=25,
+                      palette=True)
+    chunks = _chunks(d, 3)
+    assert len(chunks) == 4  # rows 0-2, 3-5, 6-8, 9
+    m = build_mesh(d, 3)
+    np.testing.assert_array_equal(np.vstack([c.vertices for c in chunks]), m.vertices)
+    np.testing.assert_array_equal(np.vstack([c.faces for c in chunks]), m.faces)
+    np.testing.assert_array_equal(np.vstack([c.colors for c in chunks]), m.face_colors)
+    for c in chunks:
+        np.testing.assert_array_equal(c.corners, m.vertices[c.faces])
+    # faces only use vertices of their own band or the previous band's last corner row
+    for prev, c in itertools.pairwise(chunks):
+        used = np.unique(c.faces)
+        old = used[used < c.first]
+        assert set(old.tolist()) <= set(prev.carry.tolist())
+    stats = _feed_all(chunks)
+    assert stats["volume"] == pytest.approx(design_volume(d), rel=1e-12)
+
+
+def test_stream_check_finds_defects():
+    from dataclasses import replace
+
+    d = random_design(np.random.default_rng(22), 7, 9, n_segments=10)
+    chunks = _chunks(d, 2)
+    _feed_all(chunks)  # the intact stream passes
+
+    def broken(k, faces):
+        out = list(chunks)
+        out[k] = replace(out[k], faces=faces, corners=m_vertices[faces])
+        return out
+
+    m_vertices = build_mesh(d, 2).vertices
+    mid = chunks[1]
+    with pytest.raises(AssertionError, match="without a partner"):
+        _feed_all(broken(1, mid.faces[1:]))  # a hole
+    flipped = mid.faces.copy()
+    flipped[0] = flipped[0][::-1]
+    with pytest.raises(AssertionError, match=r"used twice|without a partner"):
+        _feed_all(broken(1, flipped))  # one triangle inside out
+    doubled = np.vstack([mid.faces, mid.faces[:1]])
+    with pytest.raises(AssertionError, match="used twice"):
+        _feed_all(broken(1, doubled))
+    degenerate = mid.faces.copy()
+    degenerate[0, 1] = degenerate[0, 0]
+    with pytest.raises(AssertionError, match="degenerate"):
+        _feed_all(broken(1, degenerate))
+    with pytest.raises(AssertionError, match=r"at the end|without a partner"):
+        _feed_all(chunks[:-1])  # the stream stops early
+    inside_out = [replace(c, faces=c.faces[:, ::-1], corners=c.corners[:, ::-1]) for c in chunks]
+    with pytest.raises(AssertionError, match="volume"):
+        _feed_all(inside_out)
+
+
+def test_band_memory_is_bounded_by_the_band():
+    """Streaming keeps only one band's faces: a 4x taller grid streams in bands of the same
+    size (the bar count per band depends on nx only)."""
+    from compiler.meshbuild import band_rows_for
+
+    assert band_rows_for(128) == 128 and band_rows_for(1024) == 16 and band_rows_for(10**5) == 8
+    d = random_design(np.random.default_rng(23), 16, 64, levels=3)
+    sizes = [len(c.faces) for c in _chunks(d, 8)]
+    assert len(sizes) == 8 and max(sizes) < 2 * min(sizes)

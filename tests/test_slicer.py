@@ -6,6 +6,7 @@ folder (nothing written to the real home):
 * a 16 x 16 full-colour design: ``--info`` reports a manifold model of the design's size
   and volume, and ``--export-gcode`` at 0.1 mm layers (bar heights are multiples of 0.1 mm)
   slices it without errors, with a layer at every bar-top height;
+* both from the lib3mf writer and from the streamed one (compiler.emit.meshio);
 * a 16 x 16 four-colour palette design as one multi-part object (one part per filament,
   extruder k + 1 from ``Metadata/Slic3r_PE_model.config``, as PrusaSlicer's own
   ``--export-3mf`` of it shows), sliced with a wipe tower and ``--use-relative-e-distances``:
@@ -74,9 +75,14 @@ def _layers(gcode: str) -> list[float]:
     return [float(z) for z in re.findall(r"^;Z:([0-9.]+)", gcode, re.M)]
 
 
-def test_full_colour_3mf_slices(tmp_path):
+#: the emitter's two 3MF writers: lib3mf (whole mesh) and the streamed one (bands of 5 rows)
+WRITERS = {"lib3mf": {}, "stream": {"mesh_stream_bars": 0, "mesh_band_rows": 5}}
+
+
+@pytest.mark.parametrize("writer", WRITERS)
+def test_full_colour_3mf_slices(tmp_path, writer):
     d = _design(palette=False)
-    path = EMITTERS["3mf"](EmitContext(d, tmp_path))[0]
+    path = EMITTERS["3mf"](EmitContext(d, tmp_path, options=WRITERS[writer]))[0]
     info = _info(path, tmp_path)
     assert info["manifold"] == "yes"
     assert float(info["size_x"]) == pytest.approx(d.grid.size_x, abs=1e-4)
@@ -94,9 +100,10 @@ def test_full_colour_3mf_slices(tmp_path):
     assert not missing, f"bar tops without a layer: {missing}"
 
 
-def test_palette_3mf_uses_every_extruder(tmp_path):
+@pytest.mark.parametrize("writer", WRITERS)
+def test_palette_3mf_uses_every_extruder(tmp_path, writer):
     d = _design(palette=True)
-    path = EMITTERS["3mf"](EmitContext(d, tmp_path))[0]
+    path = EMITTERS["3mf"](EmitContext(d, tmp_path, options=WRITERS[writer]))[0]
     info = _info(path, tmp_path)
     assert info["manifold"] == "yes"
     assert float(info["volume"]) == pytest.approx(design_volume(d), rel=1e-4)

@@ -46,12 +46,15 @@ class EmitContext:
     mesh : callable returning the (cached) compiler.mesh.Mesh of the design; when None,
         one is built on first call and cached in this context.
     options : dict, emitter options (``format`` and per-format keys).
+    stats : dict the emitters fill for metrics.json (``"mesh"``: the figures of a streamed
+        mesh, see compiler.emit.meshio); may be shared by the contexts of one build.
     """
 
     design: Design
     out_dir: Path
     mesh: Callable[[], Any] | None = None
     options: dict[str, Any] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out_dir", Path(self.out_dir))
@@ -69,8 +72,10 @@ class EmitContext:
             object.__setattr__(self, "mesh", _mesh)
 
 
-#: default size limit of the mesh formats (3mf, stl, obj), in bars; ``options["mesh_max_bars"]``
-MESH_MAX_BARS = 512 * 512
+#: default size limit of the mesh formats (3mf, stl, obj), in bars; ``options["mesh_max_bars"]``.
+#: They stream above ``meshio.MESH_STREAM_BARS``, so the limit is one of file size and time
+#: (about 7 triangles and 0.1 ms of meshing per bar), not of memory.
+MESH_MAX_BARS = 4096 * 4096
 
 
 def check_size(ctx: EmitContext, fmt: str, option: str = "mesh_max_bars",

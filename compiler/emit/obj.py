@@ -29,38 +29,60 @@ def material_name(index: int, rgb8: np.ndarray, palette_index: int = -1) -> str:
     return name
 
 
-def obj_texts(name: str, mesh: Any) -> tuple[str, str]:
-    """(OBJ text, MTL text) of a mesh.
+def _material_table(ctx: Any) -> np.ndarray:
+    """Distinct (r, g, b, palette index) rows of the faces (sorted), int64 (K, 4)."""
+    from ..mesh import design_field
+    from .meshio import streaming
 
-    Parameters
-    ----------
-    name : design name, [a-z0-9_-]+ (re-validated).
-    mesh : compiler.mesh.Mesh, face_colors (F, 3) sRGB and face_palette (F,).
+    if streaming(ctx):
+        f = design_field(ctx.design)
+        cols, pal = f.colors, f.palette
+    else:
+        m = ctx.mesh()
+        cols, pal = m.face_colors, m.face_palette
+    rgb8 = np.clip(np.rint(np.asarray(cols) * 255.0), 0, 255).astype(np.int64)
+    return np.unique(np.column_stack([rgb8, np.asarray(pal, np.int64)]), axis=0)
+
+
+def write_obj(ctx: Any, obj_path: Path, mtl_path: Path) -> None:
+    """Write ``<name>.obj`` and ``<name>.mtl`` from the context's mesh stream.
+
+    Vertices of each chunk come before the faces that use them (OBJ allows that); within a
+    chunk the faces are grouped by material, so a whole (small) mesh has one ``usemtl``
+    group per material and a streamed one a group per material and band.
     """
+    from .meshio import whole_chunks
+
+    name = ctx.design.name
     if not _NAME_RE.fullmatch(name):
         raise ValueError(f"design name {name!r} does not match [a-z0-9_-]+")
-    rgb8 = np.clip(np.rint(mesh.face_colors * 255.0), 0, 255).astype(np.int64)
-    keys = np.column_stack([rgb8, mesh.face_palette])
-    table, inv = np.unique(keys, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
+    table = _material_table(ctx)
     names = [material_name(k, row[:3], int(row[3])) for k, row in enumerate(table)]
+    code = table @ np.array([1 << 26, 1 << 18, 1 << 10, 1]) + 1  # palette index >= -1
     mtl = [f"# {name}.mtl - Parallax, one material per colour; Kd is sRGB", ""]
     for n, row in zip(names, table, strict=True):
         r, g, b = (f"{x / 255.0:.6f}" for x in row[:3])
         mtl += [f"newmtl {n}", f"Ka {r} {g} {b}", f"Kd {r} {g} {b}", "Ks 0 0 0", "d 1",
                 "illum 1", ""]
-    obj = [f"# {name}.obj - Parallax heightfield, millimetres, z up, base bottom at z = 0",
-           f"mtllib {name}.mtl", f"o {name}"]
-    obj += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in np.asarray(mesh.vertices)]
-    order = np.argsort(inv, kind="stable")
-    faces = np.asarray(mesh.faces, np.int64)[order] + 1
-    mats = inv[order]
-    starts = np.flatnonzero(np.r_[True, mats[1:] != mats[:-1]])
-    ends = np.r_[starts[1:], len(mats)]
-    for s, e in zip(starts, ends, strict=True):
-        obj.append(f"usemtl {names[mats[s]]}")
-        obj += [f"f {a} {b} {c}" for a, b, c in faces[s:e]]
-    return "\n".join(obj) + "\n", "\n".join(mtl)
+    v_fmt, f_fmt = "v %.6f %.6f %.6f\n", "f %d %d %d\n"
+    with open(obj_path, "w", encoding="ascii", newline="\n") as fh:
+        fh.write(f"# {name}.obj - Parallax heightfield, millimetres, z up, base bottom at "
+                 f"z = 0\nmtllib {name}.mtl\no {name}\n")
+        for ch in whole_chunks(ctx):
+            fh.write("".join([v_fmt % tuple(v)
+                              for v in np.asarray(ch.vertices, np.float64).tolist()]))
+            rgb8 = np.clip(np.rint(np.asarray(ch.colors) * 255.0), 0, 255).astype(np.int64)
+            keys = np.column_stack([rgb8, np.asarray(ch.palette, np.int64)])
+            inv = np.searchsorted(code, keys @ np.array([1 << 26, 1 << 18, 1 << 10, 1]) + 1)
+            order = np.argsort(inv, kind="stable")
+            faces = np.asarray(ch.faces, np.int64)[order] + 1
+            mats = inv[order]
+            starts = np.flatnonzero(np.r_[True, mats[1:] != mats[:-1]]) if len(mats) else []
+            ends = np.r_[starts[1:], len(mats)] if len(mats) else []
+            for s0, e0 in zip(starts, ends, strict=True):
+                fh.write(f"usemtl {names[mats[s0]]}\n")
+                fh.write("".join([f_fmt % tuple(f) for f in faces[s0:e0].tolist()]))
+    mtl_path.write_text("\n".join(mtl), encoding="ascii", newline="\n")
 
 
 def emit(ctx: Any) -> list[Path]:
@@ -74,9 +96,7 @@ def emit(ctx: Any) -> list[Path]:
 
     check_size(ctx, "obj")
     d = ctx.design
-    obj, mtl = obj_texts(d.name, ctx.mesh())
     out = Path(ctx.out_dir)
     po, pm = out / f"{d.name}.obj", out / f"{d.name}.mtl"
-    po.write_text(obj, encoding="ascii", newline="\n")
-    pm.write_text(mtl, encoding="ascii", newline="\n")
+    write_obj(ctx, po, pm)
     return [po, pm]

@@ -17,6 +17,22 @@ _HEX_RE = re.compile(r"#?[0-9a-fA-F]{6}")
 _STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
 
 
+def _records(corners: np.ndarray) -> bytes:
+    """50-byte STL records of triangles given by their corners (m, 3, 3) mm."""
+    v = np.asarray(corners, np.float64)
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    n = n / np.where(norm > 0, norm, 1.0)
+    rec = np.zeros(len(v), dtype=_STL_DTYPE)
+    rec["normal"] = n
+    rec["v"] = v
+    return rec.tobytes()
+
+
+def _header(label: str) -> bytes:
+    return f"binary STL {label}".encode("ascii")[:80].ljust(80, b" ")
+
+
 def stl_bytes(vertices: np.ndarray, faces: np.ndarray, label: str = "parallax") -> bytes:
     """Binary STL of a triangle mesh.
 
@@ -30,15 +46,44 @@ def stl_bytes(vertices: np.ndarray, faces: np.ndarray, label: str = "parallax") 
     -------
     bytes, 84 + 50 * F long.
     """
-    head = f"binary STL {label}".encode("ascii")[:80].ljust(80, b" ")
     v = np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)]
-    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-    norm = np.linalg.norm(n, axis=1, keepdims=True)
-    n = n / np.where(norm > 0, norm, 1.0)
-    rec = np.zeros(len(v), dtype=_STL_DTYPE)
-    rec["normal"] = n
-    rec["v"] = v
-    return head + np.uint32(len(v)).tobytes() + rec.tobytes()
+    return _header(label) + np.uint32(len(v)).tobytes() + _records(v)
+
+
+class StlWriter:
+    """Binary STL written as triangles arrive (the count is patched in at ``close``).
+
+    ``with StlWriter(path, label) as w: w.add(chunk.corners)`` gives the same bytes as
+    ``stl_bytes`` of the concatenated triangles.
+    """
+
+    def __init__(self, path: Path, label: str):
+        self.path = Path(path)
+        self.count = 0
+        self._fh = open(self.path, "wb")
+        self._fh.write(_header(label) + b"\0\0\0\0")
+
+    def add(self, corners: np.ndarray) -> None:
+        """Append triangles given by their corners (m, 3, 3) mm."""
+        if len(corners):
+            self._fh.write(_records(corners))
+            self.count += len(corners)
+
+    def close(self) -> None:
+        if self.count >= 2**32:
+            raise ValueError(f"{self.path.name}: {self.count} triangles do not fit an STL")
+        self._fh.seek(80)
+        self._fh.write(np.uint32(self.count).tobytes())
+        self._fh.close()
+
+    def __enter__(self) -> StlWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if exc[0] is None:
+            self.close()
+        else:
+            self._fh.close()
 
 
 def read_stl(data: bytes) -> tuple[np.ndarray, np.ndarray]:
@@ -57,28 +102,46 @@ def filament_stl_name(name: str, index: int, hex_colour: str) -> str:
     return f"{name}-{int(index)}-{hex_colour.lstrip('#').lower()}.stl"
 
 
+def stl_paths(ctx: Any) -> tuple[Path, dict[int, Path]]:
+    """(whole-mesh STL path, {palette index: filament STL path}) of a context."""
+    d = ctx.design
+    out = Path(ctx.out_dir)
+    whole = out / f"{filament_stl_name(d.name, 0, '000000')[: -len('-0-000000.stl')]}.stl"
+    parts = ({k: out / filament_stl_name(d.name, k, p) for k, p in enumerate(d.palette)}
+             if d.palette else {})
+    return whole, parts
+
+
 def write_stls(ctx: Any) -> list[Path]:
     """Write ``<name>.stl`` and, with a palette, one STL per filament.
 
+    Meshes are streamed band by band above ``options["mesh_stream_bars"]``
+    (compiler.emit.meshio), so memory stays bounded by a band.
+
     Parameters
     ----------
-    ctx : EmitContext (design, out_dir, mesh).
+    ctx : EmitContext (design, out_dir, mesh, options, stats).
 
     Returns
     -------
     list of Path written, whole mesh first, then filaments by palette index.
     """
-    from ..mesh import split_by_palette
+    from .meshio import part_streams, whole_chunks
 
     d = ctx.design
-    mesh = ctx.mesh()
-    out = Path(ctx.out_dir)
-    whole = out / f"{filament_stl_name(d.name, 0, '000000')[: -len('-0-000000.stl')]}.stl"
-    whole.write_bytes(stl_bytes(mesh.vertices, mesh.faces, d.name))
+    whole, part_paths = stl_paths(ctx)
+    with StlWriter(whole, d.name) as w:
+        for ch in whole_chunks(ctx):
+            w.add(ch.corners)
     paths = [whole]
-    for k, part in split_by_palette(mesh):
-        p = out / filament_stl_name(d.name, k, d.palette[k])
-        p.write_bytes(stl_bytes(part.vertices, part.faces, f"{d.name} filament {k}"))
+    for k, stream in part_streams(ctx):
+        p = part_paths[k]
+        with StlWriter(p, f"{d.name} filament {k}") as w:
+            for ch in stream():
+                w.add(ch.corners)
+        if w.count == 0:  # a zero-thickness base's filament with no bars
+            p.unlink()
+            continue
         paths.append(p)
     return paths
 

@@ -19,6 +19,8 @@ import ctypes
 import hashlib
 import io
 import re
+import shutil
+import tempfile
 import uuid
 import zipfile
 from pathlib import Path
@@ -200,6 +202,115 @@ def threemf_bytes(design: Any, mesh: Any) -> bytes:
                         BAMBU_CONFIG: _bambu_config(oid, name, volumes)})
 
 
+# ---------------------------------------------------------------------------------------
+# streamed writer (designs above options["mesh_stream_bars"], see compiler.emit.meshio)
+
+CONTENT_TYPES = (
+    b'<?xml version="1.0" encoding="UTF-8"?>\n'
+    b'<Types xmlns="http://schemas.openxmlformats.org/package/2006/content-types">\n'
+    b' <Default Extension="model" '
+    b'ContentType="application/vnd.ms-package.3dmanufacturing-3dmodel+xml"/>\n'
+    b' <Default Extension="rels" '
+    b'ContentType="application/vnd.openxmlformats-package.relationships+xml"/>\n'
+    b' <Default Extension="config" ContentType="application/xml"/>\n'
+    b"</Types>\n")
+RELS = (
+    b'<?xml version="1.0" encoding="UTF-8"?>\n'
+    b'<Relationships xmlns="http://schemas.openxmlformats.org/package/2006/relationships">\n'
+    b' <Relationship Type="http://schemas.microsoft.com/3dmanufacturing/2013/01/3dmodel" '
+    b'Target="/3D/3dmodel.model" Id="rel0"/>\n'
+    b"</Relationships>\n")
+MODEL = "3D/3dmodel.model"
+#: resource ids of the streamed model (as lib3mf numbers them)
+_OBJECT_ID, _GROUP_ID = 1, 2
+#: above this many bars the model entry may pass 2 GiB: write it as zip64
+_ZIP64_BARS = 2_000_000
+
+
+def _zinfo(name: str) -> zipfile.ZipInfo:
+    info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
+    info.compress_type = zipfile.ZIP_DEFLATED  # level: zlib's default (6), as in rezip
+    info.external_attr = 0o644 << 16
+    info.create_system = 3
+    return info
+
+
+def _vertex_xml(v: np.ndarray) -> bytes:
+    fmt = '     <vertex x="%.6f" y="%.6f" z="%.6f"/>\n'
+    return "".join([fmt % tuple(r) for r in np.asarray(v, np.float64).tolist()]).encode("ascii")
+
+
+def _triangle_xml(f: np.ndarray, ids: np.ndarray) -> bytes:
+    fmt = f'     <triangle v1="%d" v2="%d" v3="%d" pid="{_GROUP_ID}" p1="%d"/>\n'
+    rows = np.column_stack([np.asarray(f, np.int64), np.asarray(ids, np.int64)]).tolist()
+    return "".join([fmt % tuple(r) for r in rows]).encode("ascii")
+
+
+def write_3mf_stream(ctx: Any, path: Path) -> None:
+    """Write the design's 3MF band by band, never holding its whole mesh.
+
+    Same content as ``threemf_bytes`` (one object: the whole mesh in full colour, or the
+    filament solids one after another with the PrusaSlicer and Bambu metadata), written as
+    3MF core + materials XML by hand, since lib3mf needs the whole mesh in memory.  The
+    vertices go straight into the zip entry and the triangles into an unnamed temporary
+    file in ``ctx.out_dir``, appended after the vertices (3MF puts every vertex first).
+    Deterministic: fixed entry order, dates and deflate level, no UUIDs.
+    """
+    from .meshio import colour_ids, part_streams, rgb8, whole_chunks, whole_colour_table
+
+    d = ctx.design
+    name = d.name
+    if not _NAME_RE.fullmatch(name):
+        raise ValueError(f"design name {name!r} does not match [a-z0-9_-]+")
+    if d.palette:
+        for p in d.palette:
+            if not _HEX_RE.fullmatch(p):
+                raise ValueError(f"palette colour {p!r} is not #rrggbb")
+        from ..mesh import hex_to_rgb
+
+        table = np.unique(rgb8(np.array([hex_to_rgb(p) for p in d.palette])), axis=0)
+        streams = [(k, s) for k, s in part_streams(ctx)]
+    else:
+        table = whole_colour_table(ctx)
+        streams = [(None, lambda: whole_chunks(ctx))]
+    ny, nx = d.grid.shape
+    head = ['<?xml version="1.0" encoding="UTF-8"?>',
+            '<model unit="millimeter" xml:lang="en-US" '
+            'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02" '
+            'xmlns:m="http://schemas.microsoft.com/3dmanufacturing/material/2015/02">',
+            ' <resources>', f'  <m:colorgroup id="{_GROUP_ID}">']
+    head += [f'   <m:color color="#{r:02X}{g:02X}{b:02X}FF"/>' for r, g, b in table.tolist()]
+    head += ["  </m:colorgroup>",
+             f'  <object id="{_OBJECT_ID}" name={quoteattr(name)} type="model" '
+             f'pid="{_GROUP_ID}" pindex="0">', "   <mesh>", "    <vertices>", ""]
+    volumes: list[tuple[int, int, str, int]] = []
+    with zipfile.ZipFile(path, "w") as zf, tempfile.TemporaryFile(dir=ctx.out_dir) as tri:
+        zf.writestr(_zinfo("[Content_Types].xml"), CONTENT_TYPES)
+        with zf.open(_zinfo(MODEL), "w", force_zip64=nx * ny > _ZIP64_BARS) as fh:
+            fh.write("\n".join(head).encode("utf-8"))
+            nv = nf = 0
+            for k, stream in streams:
+                f0, v0 = nf, nv
+                for ch in stream():
+                    fh.write(_vertex_xml(ch.vertices))
+                    nv += len(ch.vertices)
+                    tri.write(_triangle_xml(ch.faces + v0, colour_ids(table, ch.colors)))
+                    nf += len(ch.faces)
+                if k is not None and nf > f0:
+                    hexc = d.palette[k].lstrip("#").lower()
+                    volumes.append((f0, nf - 1, f"{name}-{k}-{hexc}", k + 1))
+            fh.write(b"    </vertices>\n    <triangles>\n")
+            tri.seek(0)
+            shutil.copyfileobj(tri, fh, 1 << 20)
+            fh.write((f"    </triangles>\n   </mesh>\n  </object>\n </resources>\n"
+                      f' <build>\n  <item objectid="{_OBJECT_ID}"/>\n </build>\n</model>\n'
+                      ).encode())
+        if volumes:
+            zf.writestr(_zinfo(PRUSA_CONFIG), _prusa_config(_OBJECT_ID, name, volumes))
+            zf.writestr(_zinfo(BAMBU_CONFIG), _bambu_config(_OBJECT_ID, name, volumes))
+        zf.writestr(_zinfo("_rels/.rels"), RELS)
+
+
 def emit(ctx: Any) -> list[Path]:
     """Emitter entry point (``EMITTERS["3mf"]``).
 
@@ -214,13 +325,16 @@ def emit(ctx: Any) -> list[Path]:
     list of Path: ``<name>.3mf``, then the STLs.
     """
     from . import check_size
+    from .meshio import streaming
     from .stl import write_stls
 
     check_size(ctx, "3mf")
     d = ctx.design
-    mesh = ctx.mesh()
     path = Path(ctx.out_dir) / f"{d.name}.3mf"
-    path.write_bytes(threemf_bytes(d, mesh))
+    if str(ctx.options.get("3mf_writer", "auto")) == "stream" or streaming(ctx):
+        write_3mf_stream(ctx, path)
+    else:
+        path.write_bytes(threemf_bytes(d, ctx.mesh()))
     paths = [path]
     # with "stl" among the spec's outputs, EMITTERS["stl"] writes them (once)
     listed = "stl" in (d.spec.get("outputs") or ())
