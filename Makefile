@@ -13,7 +13,7 @@ SPECS := $(wildcard specs/*.yaml)
 BUILT := $(patsubst specs/%.yaml,out/.stamps/%,$(SPECS))
 PYTEST_ARGS ?=
 
-.PHONY: all setup test test-fast bench bench-render bench-scale experiments lint sz clean help
+.PHONY: all setup test test-fast bench bench-render bench-scale bench-mesh experiments lint sz clean help
 
 all: $(BUILT) ## compile every specs/*.yaml into out/<name>/ (only what changed)
 
@@ -43,7 +43,7 @@ test: setup ## run the whole test suite (installs what it needs first)
 test-fast: setup ## fast tests only (no external programs, no slow builds)
 	$(PY) -m pytest -q -m "not slow and not povray and not openscad and not prusaslicer and not step and not chromium"
 
-bench: bench-render bench-scale ## all benchmarks (about 20 minutes)
+bench: bench-render bench-scale bench-mesh ## all benchmarks (about 30 minutes)
 
 bench-render: setup ## renderer vs JAX -> bench/results.json and bench/results.md
 	$(PY) -m pip install -q -e '.[bench]'
@@ -51,6 +51,9 @@ bench-render: setup ## renderer vs JAX -> bench/results.json and bench/results.m
 
 bench-scale: setup ## tiled optimisation vs grid size and workers -> bench/scale.json, docs/scale.md
 	$(PY) bench/bench_scale.py --out bench/scale.json --md docs/scale.md
+
+bench-mesh: setup ## 3MF + STL writers, whole vs streamed, vs grid size -> bench/mesh.json, docs/outputs-mesh.md
+	$(PY) bench/bench_mesh.py --out bench/mesh.json --md docs/outputs-mesh.md
 
 experiments: setup ## reproduce the paper's studies -> docs/results.md
 	$(PY) docs/experiments.py --out docs/results.md

@@ -155,7 +155,7 @@ def iter_mesh(design: Design, band_rows: int | None = None) -> Iterator[MeshChun
     Parameters
     ----------
     design : Design.
-    band_rows : rows per band; default ``meshbuild.band_rows_for(nx)`` (about 16384 bars).
+    band_rows : rows per band; default ``meshbuild.band_rows_for(nx)`` (about 4096 bars).
 
     Yields
     ------

@@ -300,9 +300,14 @@ class MeshChunk:
     palette: np.ndarray | None = None
 
 
-def band_rows_for(nx: int, band_bars: int = 16384) -> int:
-    """Rows per band so that a band holds about ``band_bars`` bars (at least 8 rows)."""
-    return max(8, band_bars // max(nx, 1))
+def band_rows_for(nx: int, band_bars: int = 4096) -> int:
+    """Rows per band so that a band holds about ``band_bars`` bars (at least 4 rows).
+
+    Measured on a 256 x 256 worst-case design (bench/bench_mesh.py's): bands of 64 / 16 / 8
+    rows peaked at 212 / 73 / 48 MB above the design, with 573480 / 573528 / 573592
+    triangles, and the 16-row bands were the fastest (11.9 s against 19.4 s for 64 rows).
+    """
+    return max(4, band_bars // max(nx, 1))
 
 
 def iter_mesh_field(f: Field, band_rows: int | None = None) -> Iterator[MeshChunk]:

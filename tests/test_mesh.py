@@ -9,7 +9,8 @@ colour, side segments, palettes) and on hand-made cases:
   exact volume size_x * size_y * base + w^2 * sum(h);
 * bounding box, and the colour of every triangle against the design (top = bar colour,
   wall = taller bar's side colour or its Segment, base = base colour);
-* mesh economy (a flat plate is 20 triangles), determinism, the 128 x 128 speed budget.
+* mesh economy (a flat plate is 20 triangles), determinism, banded meshes (what the
+  streamed writers use) and the streamed check (StreamCheck) with its negative controls.
 
 No reference files; nothing to regenerate.
 """
@@ -17,7 +18,6 @@ No reference files; nothing to regenerate.
 from __future__ import annotations
 
 import itertools
-import time
 from collections import Counter
 
 import numpy as np
@@ -258,21 +258,22 @@ def test_check_mesh_rejects_defects():
 
 
 @pytest.mark.slow
-def test_128_speed_budget(tmp_path):
+def test_128_banded_mesh_and_outputs(tmp_path):
+    """A 128 x 128 design (4 bands of 32 rows) is one closed manifold with manifold3d, and
+    its 3MF and OBJ are written.  Times are measured in bench/bench_mesh.py, not here."""
     from compiler.emit import EMITTERS, EmitContext
 
     rng = np.random.default_rng(0)
     for palette in (False, True):
         d = random_design(rng, 128, 128, levels=30, n_colors=4096, step=0.1,
                           palette=palette, n_segments=2000, name="big")
-        t0 = time.perf_counter()
         ctx = EmitContext(d, tmp_path)
         m = ctx.mesh()
         for fmt in ("3mf", "obj"):
-            EMITTERS[fmt](ctx)
-        elapsed = time.perf_counter() - t0
+            assert EMITTERS[fmt](ctx)
         check_mesh(m, design_volume(d))
-        assert elapsed < 60.0, f"128 x 128 mesh + 3MF/STL/OBJ took {elapsed:.1f} s"
+        for _, part in split_by_palette(m):
+            check_mesh(part, pieces=None)
 
 
 _H = st.sampled_from([0.3, 0.3 + 1e-7, 0.3 + 1e-5, 1.0, 2.5, 2.5 + 1e-9])
@@ -392,7 +393,7 @@ def test_band_memory_is_bounded_by_the_band():
     size (the bar count per band depends on nx only)."""
     from compiler.meshbuild import band_rows_for
 
-    assert band_rows_for(128) == 128 and band_rows_for(1024) == 16 and band_rows_for(10**5) == 8
+    assert band_rows_for(128) == 32 and band_rows_for(1024) == 4 and band_rows_for(10**5) == 4
     d = random_design(np.random.default_rng(23), 16, 64, levels=3)
     sizes = [len(c.faces) for c in _chunks(d, 8)]
     assert len(sizes) == 8 and max(sizes) < 2 * min(sizes)

@@ -3,7 +3,7 @@
 A small design's mesh is built whole once (``EmitContext.mesh``, checked by the pipeline
 with manifold3d) and handed to the writers as one chunk.  Above ``mesh_stream_bars`` bars
 (default 256 x 256) nothing whole is built: the writers consume ``compiler.mesh.iter_mesh``
-band by band, so memory is bounded by a band of rows (about 16384 bars), not by the grid,
+band by band, so memory is bounded by a band of rows (about 4096 bars), not by the grid,
 and each stream is checked on the fly by ``compiler.mesh.StreamCheck`` (closed, oriented,
 positive volume), whose figures go to ``ctx.stats["mesh"]`` for metrics.json.
 """
@@ -59,7 +59,7 @@ def part_streams(ctx: Any) -> list[tuple[int, Callable[[], Iterator[Any]]]]:
 
 
 def _band_rows(ctx: Any) -> int | None:
-    """``options["mesh_band_rows"]``: rows per streamed band (default: about 16384 bars)."""
+    """``options["mesh_band_rows"]``: rows per streamed band (default: about 4096 bars)."""
     rows = ctx.options.get("mesh_band_rows")
     return int(rows) if rows else None
 

@@ -112,6 +112,36 @@ def stl_paths(ctx: Any) -> tuple[Path, dict[int, Path]]:
     return whole, parts
 
 
+class StlSink:
+    """The STL files of a design, fed chunk by chunk: ``sink(None, chunk)`` for the whole
+    mesh, ``sink(k, chunk)`` for filament k; each file is opened at its first chunk.
+    ``close()`` finishes them and returns their paths, whole mesh first, then filaments by
+    palette index (a filament with no triangles is deleted and left out)."""
+
+    def __init__(self, ctx: Any):
+        self.name = ctx.design.name
+        self.whole, self.parts = stl_paths(ctx)
+        self.writers: dict[int | None, StlWriter] = {}
+
+    def __call__(self, k: int | None, chunk: Any) -> None:
+        w = self.writers.get(k)
+        if w is None:
+            w = self.writers[k] = (StlWriter(self.whole, self.name) if k is None else
+                                   StlWriter(self.parts[k], f"{self.name} filament {k}"))
+        w.add(chunk.corners)
+
+    def close(self) -> list[Path]:
+        paths = []
+        for k in sorted(self.writers, key=lambda k: -1 if k is None else k):
+            w = self.writers[k]
+            w.close()
+            if w.count == 0 and k is not None:  # a zero-thickness base's filament, no bars
+                w.path.unlink()
+                continue
+            paths.append(w.path)
+        return paths
+
+
 def write_stls(ctx: Any) -> list[Path]:
     """Write ``<name>.stl`` and, with a palette, one STL per filament.
 
@@ -128,22 +158,13 @@ def write_stls(ctx: Any) -> list[Path]:
     """
     from .meshio import part_streams, whole_chunks
 
-    d = ctx.design
-    whole, part_paths = stl_paths(ctx)
-    with StlWriter(whole, d.name) as w:
-        for ch in whole_chunks(ctx):
-            w.add(ch.corners)
-    paths = [whole]
+    sink = StlSink(ctx)
+    for ch in whole_chunks(ctx):
+        sink(None, ch)
     for k, stream in part_streams(ctx):
-        p = part_paths[k]
-        with StlWriter(p, f"{d.name} filament {k}") as w:
-            for ch in stream():
-                w.add(ch.corners)
-        if w.count == 0:  # a zero-thickness base's filament with no bars
-            p.unlink()
-            continue
-        paths.append(p)
-    return paths
+        for ch in stream():
+            sink(k, ch)
+    return sink.close()
 
 
 def emit(ctx: Any) -> list[Path]:

@@ -23,6 +23,7 @@ import shutil
 import tempfile
 import uuid
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
@@ -246,7 +247,8 @@ def _triangle_xml(f: np.ndarray, ids: np.ndarray) -> bytes:
     return "".join([fmt % tuple(r) for r in rows]).encode("ascii")
 
 
-def write_3mf_stream(ctx: Any, path: Path) -> None:
+def write_3mf_stream(ctx: Any, path: Path,
+                     sink: Callable[[int | None, Any], None] | None = None) -> None:
     """Write the design's 3MF band by band, never holding its whole mesh.
 
     Same content as ``threemf_bytes`` (one object: the whole mesh in full colour, or the
@@ -254,7 +256,9 @@ def write_3mf_stream(ctx: Any, path: Path) -> None:
     3MF core + materials XML by hand, since lib3mf needs the whole mesh in memory.  The
     vertices go straight into the zip entry and the triangles into an unnamed temporary
     file in ``ctx.out_dir``, appended after the vertices (3MF puts every vertex first).
-    Deterministic: fixed entry order, dates and deflate level, no UUIDs.
+    Deterministic: fixed entry order, dates and deflate level, no UUIDs.  ``sink(k, chunk)``,
+    if given, also gets every chunk (k = None for the whole mesh, else the filament), so
+    the STLs can be written in the same pass (stl.StlSink).
     """
     from .meshio import colour_ids, part_streams, rgb8, whole_chunks, whole_colour_table
 
@@ -292,6 +296,8 @@ def write_3mf_stream(ctx: Any, path: Path) -> None:
             for k, stream in streams:
                 f0, v0 = nf, nv
                 for ch in stream():
+                    if sink is not None:
+                        sink(k, ch)
                     fh.write(_vertex_xml(ch.vertices))
                     nv += len(ch.vertices)
                     tri.write(_triangle_xml(ch.faces + v0, colour_ids(table, ch.colors)))
@@ -325,19 +331,24 @@ def emit(ctx: Any) -> list[Path]:
     list of Path: ``<name>.3mf``, then the STLs.
     """
     from . import check_size
-    from .meshio import streaming
-    from .stl import write_stls
+    from .meshio import streaming, whole_chunks
+    from .stl import StlSink, write_stls
 
     check_size(ctx, "3mf")
     d = ctx.design
     path = Path(ctx.out_dir) / f"{d.name}.3mf"
-    if str(ctx.options.get("3mf_writer", "auto")) == "stream" or streaming(ctx):
-        write_3mf_stream(ctx, path)
-    else:
-        path.write_bytes(threemf_bytes(d, ctx.mesh()))
-    paths = [path]
     # with "stl" among the spec's outputs, EMITTERS["stl"] writes them (once)
     listed = "stl" in (d.spec.get("outputs") or ())
-    if ctx.options.get("3mf_stl", not listed):
-        paths += write_stls(ctx)
-    return paths
+    stls = bool(ctx.options.get("3mf_stl", not listed))
+    if str(ctx.options.get("3mf_writer", "auto")) == "stream" or streaming(ctx):
+        # one pass over the mesh writes the 3MF and the STLs of the same chunks
+        sink = StlSink(ctx) if stls else None
+        write_3mf_stream(ctx, path, sink)
+        if sink is None:
+            return [path]
+        if d.palette:  # the 3MF holds the filament solids; the whole-mesh STL needs a pass
+            for ch in whole_chunks(ctx):
+                sink(None, ch)
+        return [path, *sink.close()]
+    path.write_bytes(threemf_bytes(d, ctx.mesh()))
+    return [path, *write_stls(ctx)] if stls else [path]
