@@ -289,15 +289,14 @@ def test_photo_and_sweep_switch_and_determinism(tmp_path):
 
 @pytest.mark.povray
 @needs_povray
-def test_povray_speed_64x64_four_views(tmp_path):
+def test_povray_64x64_four_views(tmp_path):
     rng = np.random.default_rng(10)
     views = [(270.0, 45.0), (33.0, 40.0), (137.5, 25.0), (0.0, 90.0)]
     d = random_design(rng, nx=64, ny=64, n_seg=200, views=views)
     t0 = time.perf_counter()
     m = validate(d, targets_for(d, rng), tmp_path,
                  {"photo": False, "sweep": False, "supersample": 4})
-    seconds = time.perf_counter() - t0
-    assert seconds < 60, seconds
+    seconds = time.perf_counter() - t0  # reported, not asserted (speed lives in benchmarks)
     assert min(v["agree_frac_2_255"] for v in m["views"].values()) >= 0.99
     print(f"64x64, 4 views, 4x4 samples: validate {seconds:.1f} s "
           f"(POV-Ray {m['povray']['seconds']:.1f} s)")
@@ -356,3 +355,55 @@ def test_every_example_spec_agrees(tmp_path):
             assert v["agree_frac_2_255"] >= 0.99, (spec.name, name, v)
         built += 1
     assert built >= 3
+
+
+# ---------------------------------------------------------------- streamed mesh scenes
+
+STREAM = {"mesh_stream_bars": 0, "mesh_band_rows": 2}
+
+
+def _mesh2(text: str) -> tuple[list[str], list[tuple[str, ...]], list[str]]:
+    """(vertex rows, face rows (a, b, c, texture), texture rows) of a scene's mesh2."""
+    block = text[text.index("mesh2 {"):]
+    verts = re.findall(r"^    <([^>]+)>,?$", block.split("texture_list")[0], re.M)
+    faces = re.findall(r"^    <(\d+), (\d+), (\d+)>, (\d+),?$", block, re.M)
+    n_v = int(re.search(r"vertex_vectors \{ (\d+),", block).group(1))
+    n_f = int(re.search(r"face_indices \{ (\d+),", block).group(1))
+    assert (n_v, n_f) == (len(verts), len(faces))
+    tex = re.findall(r"^#declare T(\d+) = texture \{ pigment \{ srgb <([^>]+)>", text, re.M)
+    return verts, faces, [t[1] for t in sorted(tex, key=lambda t: int(t[0]))]
+
+
+def test_streamed_scene_has_the_banded_mesh(tmp_path):
+    from compiler.mesh import build_mesh
+
+    d = random_design(np.random.default_rng(5), nx=9, ny=7, n_seg=10)
+    m = build_mesh(d, band_rows=2)
+    whole_dir, stream_dir = tmp_path / "w", tmp_path / "s"
+    whole_dir.mkdir()
+    stream_dir.mkdir()
+    emit(EmitContext(d, whole_dir, mesh=lambda: m))
+    emit(EmitContext(d, stream_dir, mesh=lambda: pytest.fail("whole mesh built"),
+                     options=STREAM))
+    assert sorted(p.name for p in stream_dir.iterdir()) == ["rand.pov"]  # no temp files left
+    a, b = ((whole_dir / "rand.pov").read_text(), (stream_dir / "rand.pov").read_text())
+    assert "// geometry: mesh" in b and "@@" not in b
+    va, fa, ta = _mesh2(a)
+    vb, fb, tb = _mesh2(b)
+    assert va == vb and len(va) == len(m.vertices)
+    # same triangles, each with the same colour (texture numbering may differ)
+    assert [f[:3] for f in fa] == [f[:3] for f in fb] and len(fb) == len(m.faces)
+    assert [ta[int(f[3])] for f in fa] == [tb[int(f[3])] for f in fb]
+
+
+@pytest.mark.povray
+@needs_povray
+def test_streamed_scene_agrees_with_exact_renderer(tmp_path):
+    rng = np.random.default_rng(6)
+    d = random_design(rng, nx=9, ny=8, n_seg=10, views=VIEWS[:4])
+    emit(EmitContext(d, tmp_path, options=STREAM))
+    m = validate(d, targets_for(d, rng), tmp_path,
+                 {"photo": False, "sweep": False, "pov_geometry": "mesh", "supersample": 4})
+    assert "mesh (compiler.mesh.iter_mesh" in (tmp_path / "rand.pov").read_text()
+    for name, v in m["views"].items():
+        assert v["agree_frac_2_255"] >= 0.99, (name, v)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -134,7 +135,8 @@ def _segment_region(design: Design, seg: Any) -> tuple[np.ndarray, np.ndarray]:
     return np.array([x0, at - e, z0]), np.array([x1, at + e, z1])
 
 
-def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh") -> dict[str, Any]:
+def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh",
+                  stream: bool = False) -> dict[str, Any]:
     """Everything the scene template needs, as numbers and lists of numbers.
 
     Parameters
@@ -142,6 +144,9 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh") -> d
     design : Design.
     mesh : compiler.mesh.Mesh or None; for ``geometry == "mesh"`` it is built when None.
     geometry : "boxes" or "mesh".
+    stream : with "mesh", leave the triangles out: the template gets ``mesh_stream`` and
+        markers that ``write_scene`` fills band by band (textures: every colour of the
+        design's mesh field, sorted).
     """
     g = design.grid
     tex = _Textures()
@@ -159,6 +164,7 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh") -> d
         "base": _f(g.base), "views": views, "photo": photo_setup(design),
         "boxes": geometry == "boxes", "base_texture": base_t, "bars": [], "segmented": [],
         "triangles": [], "vertices": [], "seg_eps": _f(_SEG_EPS * g.w), "geometry": geometry,
+        "mesh_stream": False,
     }
     if geometry == "boxes":
         by_bar: dict[tuple[int, int], list[Any]] = {}
@@ -182,6 +188,13 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh") -> d
                     )
                 else:
                     ctx["bars"].append({"lo": _v(lo), "hi": _v(hi), "t": tex(color)})
+    elif geometry == "mesh" and stream:
+        from ..mesh import design_field
+
+        table = np.unique(np.round(np.asarray(design_field(design).colors), 9), axis=0)
+        ctx["mesh_stream"] = True
+        ctx["mesh_table"] = table  # sorted colours of the stream, and their texture numbers
+        ctx["mesh_texture"] = np.array([tex(col) for col in table], np.int64)
     elif geometry == "mesh":
         if mesh is None:
             from ..mesh import build_mesh
@@ -215,6 +228,11 @@ def render_scene(design: Design, mesh: Any = None, geometry: str = "mesh") -> st
     -------
     str, the scene (numbers only; see templates/scene.pov.tmpl for the declared switches).
     """
+    return _render(scene_context(design, mesh, geometry))
+
+
+def _render(ctx: dict[str, Any]) -> str:
+    """Render templates/scene.pov.tmpl with a scene_context."""
     import jinja2
 
     env = jinja2.Environment(
@@ -225,10 +243,11 @@ def render_scene(design: Design, mesh: Any = None, geometry: str = "mesh") -> st
         keep_trailing_newline=True,
         autoescape=False,
     )
-    return env.get_template(_TEMPLATE.name).render(**scene_context(design, mesh, geometry))
+    return env.get_template(_TEMPLATE.name).render(**ctx)
 
 
-def write_scene(design: Design, out_dir: Path, mesh: Any = None, geometry: str = "mesh") -> Path:
+def write_scene(design: Design, out_dir: Path, mesh: Any = None, geometry: str = "mesh",
+                chunks: Iterable[Any] | None = None) -> Path:
     """Write ``out_dir/<name>.pov``.
 
     Parameters
@@ -236,6 +255,10 @@ def write_scene(design: Design, out_dir: Path, mesh: Any = None, geometry: str =
     design : Design; its name must match ``[a-z0-9_-]+``.
     out_dir : Path, existing folder.
     mesh, geometry : as for ``render_scene``.
+    chunks : with geometry "mesh", the mesh as compiler.mesh.MeshChunks (a large design's
+        stream, compiler.emit.meshio): vertices and faces go to two unnamed temporary files
+        in ``out_dir`` as they come and are spliced into the scene at the end (mesh2 wants
+        the counts first), so the whole mesh is never held.
 
     Returns
     -------
@@ -244,8 +267,52 @@ def write_scene(design: Design, out_dir: Path, mesh: Any = None, geometry: str =
     if not _NAME.match(design.name):
         raise BuildError(f"POV-Ray scene: design name {design.name!r} is not [a-z0-9_-]+")
     path = Path(out_dir) / f"{design.name}.pov"
-    path.write_text(render_scene(design, mesh, geometry), encoding="utf-8", newline="\n")
+    if chunks is None or geometry != "mesh":
+        path.write_text(render_scene(design, mesh, geometry), encoding="utf-8", newline="\n")
+        return path
+    import shutil
+    import tempfile
+
+    sc = scene_context(design, None, geometry, stream=True)
+    head, rest = _render(sc).split("@@VERTICES@@\n", 1)
+    middle, tail = rest.split("@@FACES@@\n", 1)
+    table, texture = sc["mesh_table"], sc["mesh_texture"]
+    nv = nf = 0
+    with tempfile.TemporaryFile(dir=out_dir) as vf, tempfile.TemporaryFile(dir=out_dir) as ff:
+        for ch in chunks:
+            rows = _rows(ch.vertices)
+            if rows:
+                vf.write(((",\n" if nv else "") + ",\n".join(f"    <{r}>" for r in rows))
+                         .encode("ascii"))
+                nv += len(rows)
+            if len(ch.faces):
+                t = texture[_texture_ids(table, ch.colors)]
+                f = np.column_stack([np.asarray(ch.faces, np.int64), t]).tolist()
+                ff.write(((",\n" if nf else "")
+                          + ",\n".join(f"    <{a}, {b}, {c}>, {k}" for a, b, c, k in f))
+                         .encode("ascii"))
+                nf += len(f)
+        with open(path, "wb") as out:
+            out.write(head.replace("@@N_VERTICES@@", str(nv)).encode("utf-8"))
+            vf.seek(0)
+            shutil.copyfileobj(vf, out, 1 << 20)
+            out.write(b"\n" + middle.replace("@@N_FACES@@", str(nf)).encode("utf-8"))
+            ff.seek(0)
+            shutil.copyfileobj(ff, out, 1 << 20)
+            out.write(b"\n" + tail.encode("utf-8"))
     return path
+
+
+def _texture_ids(table: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+    """Row of each colour (rounded to 9 decimals) in the sorted texture table."""
+    want = np.round(np.asarray(rgb, np.float64), 9)
+    # lexicographic search over (r, g, b) rows of the sorted unique table
+    view = np.ascontiguousarray(table).view([("r", "f8"), ("g", "f8"), ("b", "f8")]).ravel()
+    key = np.ascontiguousarray(want).view(view.dtype).ravel()
+    ids = np.searchsorted(view, key)
+    if len(key) and (ids.max() >= len(view) or np.any(view[np.minimum(ids, len(view) - 1)] != key)):
+        raise BuildError("POV-Ray scene: a face colour is missing from the texture table")
+    return ids
 
 
 def emit(ctx: Any) -> list[Path]:
@@ -261,8 +328,12 @@ def emit(ctx: Any) -> list[Path]:
     -------
     list of Path: ``[out_dir/<name>.pov]``.
     """
+    from .meshio import streaming, whole_chunks
+
     options = dict(getattr(ctx, "options", None) or {})
     geometry = str(options.get("pov_geometry", "mesh"))
+    if geometry == "mesh" and streaming(ctx):
+        return [write_scene(ctx.design, Path(ctx.out_dir), None, geometry, whole_chunks(ctx))]
     mesh = ctx.mesh() if geometry == "mesh" else None
     return [write_scene(ctx.design, Path(ctx.out_dir), mesh, geometry)]
 
