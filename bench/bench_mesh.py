@@ -89,15 +89,17 @@ def _peak_mb() -> float:
 
 def _markdown(rows: list[dict], header: str) -> str:
     out = [header, "",
-           "| grid | bars | writer | triangles | wall s | us / bar | peak MB above the design "
-           "| 3MF MB | STL MB |", "|---|---|---|---|---|---|---|---|---|"]
+           "| grid | bars | writer | triangles | wall s | CPU s | CPU us / bar "
+           "| peak MB above the design | 3MF MB | STL MB |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "skipped" in r:
             out.append(f"| {r['grid']} | {r['grid'] ** 2} | {r['mode']} | | skipped: "
-                       f"{r['skipped']} | | | | |")
+                       f"{r['skipped']} | | | | | |")
             continue
         out.append(f"| {r['grid']} | {r['bars']} | {r['mode']} | {r['triangles']} | "
-                   f"{r['wall_s']} | {1e6 * r['wall_s'] / r['bars']:.0f} | {r['emit_peak_mb']} "
+                   f"{r['wall_s']} | {r['cpu_s']} | {1e6 * r['cpu_s'] / r['bars']:.0f} "
+                   f"| {r['emit_peak_mb']} "
                    f"| {r['mb_3mf']} | {r['mb_stl']} |")
     return "\n".join(out) + "\n"
 
@@ -109,10 +111,18 @@ def main() -> None:
                     help="largest grid also written whole (lib3mf, in memory)")
     ap.add_argument("--out", type=Path, default=REPO / "bench" / "mesh.json")
     ap.add_argument("--md", type=Path, default=None)
+    ap.add_argument("--md-only", action="store_true",
+                    help="only rewrite --md from the records in --out (no measurement)")
     ap.add_argument("--child", nargs=2, metavar=("N", "MODE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         print(json.dumps(child(int(args.child[0]), args.child[1])))
+        return
+    if args.md_only:
+        rows = json.loads(args.out.read_text())
+        text = args.md.read_text()
+        begin = text.split("<!-- bench-mesh:begin -->", 1)[1].lstrip("\n")
+        _write_md(args.md, rows, begin.split("\n", 1)[0])
         return
     rows = []
     for n in args.grids:
@@ -135,11 +145,15 @@ def main() -> None:
                   f"{platform.machine()}, {os.cpu_count()} CPUs (shared, load {load}); "
                   f"`bench/bench_mesh.py`, 3MF + STL of a worst-case design (random heights, "
                   f"colours and 5% side segments)._")
-        text = args.md.read_text()
-        begin, end = "<!-- bench-mesh:begin -->", "<!-- bench-mesh:end -->"
-        head, rest = text.split(begin, 1)
-        _, tail = rest.split(end, 1)
-        args.md.write_text(head + begin + "\n" + _markdown(rows, header) + end + tail)
+        _write_md(args.md, rows, header)
+
+
+def _write_md(md: Path, rows: list[dict], header: str) -> None:
+    text = md.read_text()
+    begin, end = "<!-- bench-mesh:begin -->", "<!-- bench-mesh:end -->"
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    md.write_text(head + begin + "\n" + _markdown(rows, header) + end + tail)
 
 
 if __name__ == "__main__":
