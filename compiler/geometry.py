@@ -75,13 +75,17 @@ def tan_elevation(elevation: float) -> float:
 
 
 def pixel_anchors(
-    grid: Grid, height: int, width: int, s: int = 1, shift: tuple[float, float] | None = None
+    grid: Grid, height: int, width: int, s: int = 1, shift: tuple[float, float] | None = None,
+    rows: tuple[int, int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Ray anchors on the anchor plane, s x s stratified per pixel cell.
 
+    ``rows = (i0, i1)`` gives only the image rows i0..i1-1 (the same numbers as those rows
+    of the whole image), for renderers that work in blocks of rows.
+
     Returns
     -------
-    x, y : ndarray of shape (height, width, s, s), float64, mm.
+    x, y : ndarray of shape (height, width, s, s) (height = i1 - i0 with ``rows``), float64, mm.
         Pixel (i, j) sub-ray (a, b) is at x = (j + (b + 0.5 + SUB_SHIFT[0])/s) * size_x / width,
         y = size_y - (i + (a + 0.5 + SUB_SHIFT[1])/s) * size_y / height.  With s = 1 there is
         no shift: these are geometry.md's pixel anchors.  With s > 1 the stratified grid is
@@ -93,10 +97,11 @@ def pixel_anchors(
     dx, dy = (SUB_SHIFT if s > 1 else (0.0, 0.0)) if shift is None else shift
     subx = (np.arange(s) + 0.5 + dx) / s
     suby = (np.arange(s) + 0.5 + dy) / s
+    i0, i1 = (0, height) if rows is None else rows
     jj = np.arange(width)[None, :, None, None] + subx[None, None, None, :]
-    ii = np.arange(height)[:, None, None, None] + suby[None, None, :, None]
-    x = np.broadcast_to(jj * (grid.size_x / width), (height, width, s, s))
-    y = np.broadcast_to(grid.size_y - ii * (grid.size_y / height), (height, width, s, s))
+    ii = np.arange(i0, i1)[:, None, None, None] + suby[None, None, :, None]
+    x = np.broadcast_to(jj * (grid.size_x / width), (i1 - i0, width, s, s))
+    y = np.broadcast_to(grid.size_y - ii * (grid.size_y / height), (i1 - i0, width, s, s))
     return np.ascontiguousarray(x), np.ascontiguousarray(y)
 
 

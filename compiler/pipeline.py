@@ -190,14 +190,13 @@ def exact_view_metrics(design: Design, target: ViewTarget, h_max: float, s: int,
     MSE is the alpha-weighted mean over pixels and channels of the squared sRGB difference;
     PSNR = 10 log10(1 / MSE), with MSE floored at MSE_FLOOR.
     """
-    from .render.exact import render_exact
-    from .render.rays import trace_view
+    from .render.exact import render_view
 
     H, W = target.alpha.shape
     reach = max(h_max, float(design.heights.max()))
-    rays = trace_view(design.grid, target.azimuth, target.elevation, reach,
-                      height=H, width=W, s=s)
-    image = render_exact(design.heights, design.colors, rays, design.segments)
+    # in blocks of rows: a large design's whole view at s x s rays would not fit in memory
+    image = render_view(design.heights, design.colors, design.grid, target.azimuth,
+                        target.elevation, reach, H, W, s, design.segments)
     mse = weighted_mse(image, target.rgb, target.alpha)
     return {"mse_exact": mse, "psnr_exact": psnr(mse)}, image
 

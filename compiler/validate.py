@@ -283,12 +283,10 @@ def sample_shift(grid: Any, height: int, width: int, s: int) -> tuple[float, flo
 def exact_image(design: Design, azimuth: float, elevation: float, height: int, width: int,
                 s: int) -> np.ndarray:
     """Exact render of a view on a (height, width) grid with s x s rays per pixel."""
-    from .render.exact import render_exact
-    from .render.rays import trace_view
+    from .render.exact import render_view
 
-    rays = trace_view(design.grid, azimuth, elevation, float(np.max(design.heights)),
-                      height=height, width=width, s=s)
-    return render_exact(design.heights, design.colors, rays, design.segments)
+    return render_view(design.heights, design.colors, design.grid, azimuth, elevation,
+                       float(np.max(design.heights)), height, width, s, design.segments)
 
 
 def sweep_path(views: list[tuple[float, float]], frames: int) -> list[tuple[float, float]]:

@@ -196,3 +196,23 @@ def test_grazing_elevation_stays_bounded():
     assert rays.cell.shape[1] <= 2 * 32 + 4
     heights, colors = random_field(3, 32, 32, 1.0, 0.1, 4.0)
     assert render_exact(heights, colors, rays).shape == (32, 32, 3)
+
+
+@pytest.mark.parametrize(("az", "el", "res", "s"), [
+    (0.0, 45.0, None, 4), (33.0, 40.0, (11, 9), 3), (225.0, 30.0, (20, 14), 2),
+    (137.5, 90.0, None, 1)])
+def test_render_view_in_row_blocks_is_bit_identical(az, el, res, s):
+    """render_view (blocks of image rows, bounded memory) = one whole-view trace."""
+    from compiler.design import Segment
+    from compiler.render.exact import render_exact, render_view
+
+    rng = np.random.default_rng(3)
+    g = Grid(12.0, 9.0, 12, 9, 1.0)
+    h = rng.uniform(0.1, 4.0, g.shape)
+    c = rng.random((*g.shape, 3))
+    segs = (Segment(2, 3, 1, 0.2, 1.5, (1.0, 0.0, 0.0)), Segment(5, 7, 3, 0.0, 3.0, (0, 1, 0)))
+    hh, ww = res or g.shape
+    whole = render_exact(h, c, trace_view(g, az, el, 4.0, hh, ww, s), segs)
+    for block in (1, ww * s * s, 3 * ww * s * s + 5, 10**9):  # 1 row at a time .. all rows
+        np.testing.assert_array_equal(
+            render_view(h, c, g, az, el, 4.0, hh, ww, s, segs, block_rays=block), whole)

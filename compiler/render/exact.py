@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import FACE_TOP
+from ..geometry import FACE_TOP, Grid
 from .rays import ViewRays
 
 
@@ -84,3 +84,27 @@ def render_exact(
     hits = trace_hits(heights, rays)
     rgb = shade(hits, colors, segments)
     return rgb.reshape(rays.height, rays.width, rays.s * rays.s, 3).mean(axis=2)
+
+
+#: rays per block of ``render_view`` (about 2 million: a few hundred MB of slots at most)
+VIEW_BLOCK_RAYS = 1 << 21
+
+
+def render_view(heights: np.ndarray, colors: np.ndarray, grid: Grid, azimuth: float,
+                elevation: float, h_max: float, height: int, width: int, s: int,
+                segments: tuple = (), block_rays: int = VIEW_BLOCK_RAYS) -> np.ndarray:
+    """``render_exact`` of a whole view, traced and shaded in blocks of image rows.
+
+    The same image as ``render_exact(heights, colors, trace_view(grid, azimuth, elevation,
+    h_max, height, width, s), segments)``, bit for bit, with memory bounded by
+    ``block_rays`` rays instead of the whole view's height * width * s^2.
+    """
+    from .rays import trace_view
+
+    step = max(1, int(block_rays) // max(1, width * s * s))
+    out = np.empty((height, width, 3))
+    for i0 in range(0, height, step):
+        i1 = min(height, i0 + step)
+        rays = trace_view(grid, azimuth, elevation, h_max, height, width, s, rows=(i0, i1))
+        out[i0:i1] = render_exact(heights, colors, rays, segments)
+    return out

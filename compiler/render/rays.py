@@ -110,6 +110,7 @@ def trace_view(
     periodic: bool = False,
     dtype: type = np.float64,
     shift: tuple[float, float] | None = None,
+    rows: tuple[int, int] | None = None,
 ) -> ViewRays:
     """Trace every ray of a view through the grid.
 
@@ -122,11 +123,15 @@ def trace_view(
     s : int, s x s stratified rays per pixel cell.
     dtype : float64 (default) or float32 for ``off`` / ``off_out``.
     shift : sub-ray lattice offset in sub-cells (default geometry.SUB_SHIFT for s > 1).
+    rows : (i0, i1): only the rays of image rows i0..i1-1, the same as those rows of the
+        whole view's rays (the result has height i1 - i0); see exact.render_view.
     """
     height = grid.ny if height is None else height
     width = grid.nx if width is None else width
     w = grid.w
-    px, py = pixel_anchors(grid, height, width, s, shift)
+    px, py = pixel_anchors(grid, height, width, s, shift, rows)
+    if rows is not None:
+        height = rows[1] - rows[0]
     px, py = px.ravel(), py.ravel()
     n = px.size
     tan_el = tan_elevation(elevation)
