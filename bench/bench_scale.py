@@ -68,13 +68,14 @@ def one(n: int, workers: int, tile: int, effort: str, options: dict) -> dict:
     import dask
     from dask.distributed import Client, LocalCluster
 
-    from compiler.cluster import SINGLE_THREAD_ENV
+    from compiler.cluster import DASK_CONFIG, SINGLE_THREAD_ENV
     from compiler.problem import OptimizeConfig
     from compiler.tiling import optimize_tiled
 
     problem = make_problem(n)
     cfg = OptimizeConfig(0, effort, 3600.0, dict(options))
-    with tempfile.TemporaryDirectory(prefix="bench-scale-") as tmp, dask.config.set({"temporary-directory": tmp}):
+    with tempfile.TemporaryDirectory(prefix="bench-scale-") as tmp, \
+            dask.config.set({"temporary-directory": tmp, **DASK_CONFIG}):
         t0 = time.monotonic()
         with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                           dashboard_address=None, env=dict(SINGLE_THREAD_ENV), local_directory=tmp) as cluster, \

@@ -37,6 +37,11 @@ CHECKPOINT_VERSION = 1
 #: worker processes do one thing at a time: keep BLAS/OpenMP from oversubscribing the cores
 SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
+#: Dask keeps the last ``low-level-log-length`` (default 1000) messages of every connection
+#: for debugging, every tile task under 1 MB among them: at 1024 x 1024 bars that was every
+#: task of the run, about 0.8 KB per bar in the driver (client and LocalCluster scheduler)
+DASK_CONFIG = {"distributed.admin.low-level-log-length": 0}
+
 
 class TileFailed(RuntimeError):
     """A tile failed on every attempt (its original error is the ``__cause__``)."""
@@ -159,7 +164,7 @@ class TileRunner:
         import dask
         from dask.distributed import Client, LocalCluster
 
-        conf = {"distributed.scheduler.allowed-failures": max(self.retries, 0)}
+        conf = {**DASK_CONFIG, "distributed.scheduler.allowed-failures": max(self.retries, 0)}
         if self.scratch_dir is not None:
             scratch = self.scratch_dir / "dask-scratch"
             scratch.mkdir(parents=True, exist_ok=True)

@@ -409,6 +409,39 @@ def test_tiled_segments_match_whole_plate_fit():
     assert total <= ref_total * 1.02
 
 
+def _echo(task: dict) -> dict:
+    return {"key": task["key"]}
+
+
+def _n_tasks(dask_scheduler) -> int:
+    return len(dask_scheduler.tasks)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fixed", [True, False])
+def test_local_cluster_keeps_no_finished_tasks(monkeypatch, fixed):
+    """Dask keeps the last 1000 messages of every connection for debugging, tile tasks
+    included, in the driver that hosts the LocalCluster's scheduler (docs/scale.md, Memory);
+    the runner turns that log off, so finished tasks are freed.  Without it (the negative
+    control) every task stays alive."""
+    pytest.importorskip("distributed")
+    import gc
+
+    if not fixed:
+        monkeypatch.setattr("compiler.cluster.DASK_CONFIG", {})
+    # (a list value keeps the dict tracked by the garbage collector, as a tile task is)
+    tasks = ({"key": f"k{i}", "probe_payload": [np.full(20000, float(i))]} for i in range(12))
+    with TileRunner(workers=1) as run:
+        assert len(list(run.run(_echo, tasks))) == 12
+        for _ in range(100):  # the scheduler forgets released tasks asynchronously
+            if run.client.run_on_scheduler(_n_tasks) == 0:
+                break
+            time.sleep(0.05)
+        gc.collect()
+        alive = sum(1 for o in gc.get_objects() if isinstance(o, dict) and "probe_payload" in o)
+    assert alive == (0 if fixed else 12)
+
+
 def test_runner_modes():
     assert TileRunner(workers=0).inline
     assert TileRunner(workers=None).workers == (os.cpu_count() or 1)
@@ -473,34 +506,38 @@ def test_time_limit_bounds_the_whole_run(tmp_path):
 
 
 class _SlowRefine:
-    """run_task, then a pause after every refine tile (so the deadline falls inside the refine pass)."""
+    """run_task, then a pause after the second refine tile, so the deadline falls inside the
+    first refine round whatever the machine's speed (inline runs only: it counts calls)."""
 
     def __init__(self, seconds: float):
         self.seconds = seconds
+        self.refines = 0
 
     def __call__(self, task: dict) -> dict:
         res = run_task(task)
         if task["mode"] == "refine":
-            time.sleep(self.seconds)
+            self.refines += 1
+            if self.refines == 2:
+                time.sleep(self.seconds)
         return res
 
 
 def test_time_limit_skips_whole_refine_rounds():
-    """The deadline passes during a refine round of 4 tiles: that round still runs all its
-    tiles, the later rounds none, and the design stays complete."""
+    """The deadline passes during the first refine round of 4 tiles: that round still runs
+    all its tiles (on no time: each keeps its result only if better), the 7 later rounds of
+    the 2 sweeps none, and the design stays complete."""
     p = make_problem(48)
-    cfg = OptimizeConfig(3, "draft", 2.5, {**FAST, "tile_sweeps": 2})
-    out = optimize_tiled(p, cfg, tile=12, workers=0, task_fn=_SlowRefine(0.25))
+    limit = 3.0
+    cfg = OptimizeConfig(3, "draft", limit, {**FAST, "tile_sweeps": 2})
+    out = optimize_tiled(p, cfg, tile=12, workers=0, task_fn=_SlowRefine(limit))
     st = out.stats
     assert st["rounds"] == 4 and st["sweeps"] == 2
-    ran = {}
+    ran: dict = {}
     for r in out.history:
         if r["pass"] == "refine":
             ran.setdefault((r["sweep"], r["round"]), []).append(r["tile"])
-    assert ran, "the free pass should finish well within 2.5 s"
-    assert all(len(tiles) == 4 for tiles in ran.values()), ran
-    assert len(ran) + st["rounds_skipped"] == 8 and st["rounds_skipped"] >= 1
-    # the rounds that ran are the first ones, in order
-    assert sorted(ran) == sorted(itertools.islice(itertools.product((1, 2), range(4)), len(ran)))
-    assert out.stopped_by_time and st["cut_passes"][-2:] == ["refine", "segments"]
+    assert not st["tiles_stopped_by_time"].get("free"), "the free pass should finish well within 3 s"
+    assert list(ran) == [(1, 0)] and len(ran[(1, 0)]) == 4, ran
+    assert st["rounds_skipped"] == 7
+    assert out.stopped_by_time and st["cut_passes"] == ["refine", "segments"] and st["segments_skipped"]
     _complete(p, out)
