@@ -348,14 +348,15 @@ def check_mesh(mesh: Mesh, volume: float | None = None, pieces: int | None = 1,
     Checks: finite vertices and valid indices; every edge shared by exactly two triangles
     with opposite orientation (``edge_report``); positive volume, equal to ``volume`` if
     given (mm^3, relative tolerance ``rtol``); and manifold3d's own check: status NoError,
-    Euler characteristic 2 * pieces (genus 0 for one piece), the same volume.
+    Euler characteristic 2 * pieces (genus 0 for one piece; any genus with pieces=None), the same volume.
 
     Parameters
     ----------
     mesh : Mesh.
     volume : expected volume in mm^3 (e.g. ``design_volume(design)``), or None.
-    pieces : expected number of connected pieces, or None to accept any number of
-        genus-0 pieces (filament meshes).
+    pieces : expected number of connected pieces, each of genus 0; or None to accept any
+        number of pieces of any genus (filament meshes: one filament's bars can form a ring
+        around other bars, a solid of genus 1).
 
     Returns
     -------
@@ -386,9 +387,9 @@ def check_mesh(mesh: Mesh, volume: float | None = None, pieces: int | None = 1,
     assert status == manifold3d.Error.NoError, f"manifold3d status {status}"
     n_pieces = _pieces(f, len(v))
     genus = int(m.genus())
-    # manifold's genus is 1 - chi/2 for the whole mesh; k genus-0 pieces give 1 - k
-    assert genus == 1 - n_pieces, f"genus {genus} with {n_pieces} pieces"
     if pieces is not None:
+        # manifold's genus is 1 - chi/2 for the whole mesh; k genus-0 pieces give 1 - k
+        assert genus == 1 - n_pieces, f"genus {genus} with {n_pieces} pieces"
         assert n_pieces == pieces, f"{n_pieces} pieces, expected {pieces}"
     mvol = float(m.volume())
     if volume is not None:
