@@ -24,6 +24,7 @@ import json
 import logging
 import os
 import resource
+import warnings
 import zipfile
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import ExitStack
@@ -174,11 +175,18 @@ class TileRunner:
             if self.scheduler is not None:
                 self.client = self._stack.enter_context(Client(self.scheduler, timeout="30s"))
             else:
-                cluster = self._stack.enter_context(LocalCluster(
-                    n_workers=self.workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                    dashboard_address=None, silence_logs=logging.WARNING, env=dict(SINGLE_THREAD_ENV),
-                    local_directory=None if self.scratch_dir is None else str(self.scratch_dir / "dask-scratch"),
-                ))
+                with warnings.catch_warnings():
+                    # the scheduler's HTTP server (no dashboard) falls back to a free port when
+                    # another cluster has 8787 (make -j2 of two tiled specs); not the user's
+                    # concern, so not on their terminal
+                    warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
+                    cluster = self._stack.enter_context(LocalCluster(
+                        n_workers=self.workers, threads_per_worker=1, processes=True,
+                        host="127.0.0.1", dashboard_address=None, silence_logs=logging.WARNING,
+                        env=dict(SINGLE_THREAD_ENV),
+                        local_directory=None if self.scratch_dir is None
+                        else str(self.scratch_dir / "dask-scratch"),
+                    ))
                 self.client = self._stack.enter_context(Client(cluster))
         except BaseException:
             self._stack.close()

@@ -34,7 +34,7 @@ from .publish import exchange_dirs as _exchange
 from .publish import recover as recover
 from .publish import touch_stamp as touch_stamp
 from .publish import write_depfile as write_depfile
-from .spec import Spec, hex_to_rgb, load_spec, to_problem
+from .spec import AUTO_TILE, AUTO_TILE_BARS, Spec, hex_to_rgb, load_spec, to_problem
 
 log = logging.getLogger("parallax")
 
@@ -130,6 +130,12 @@ def _stage_optimise(b: _Build) -> None:
     assert b.spec is not None
     problem, cfg = to_problem(b.spec, b.targets)
     tile = cfg.options.get("tile")
+    g = b.spec.grid
+    if not tile and b.spec.repeat is None and g.nx * g.ny > AUTO_TILE_BARS:
+        tile = list(AUTO_TILE)  # a large grid is tiled even when the spec does not say so
+        b.metrics.setdefault("notes", []).append(
+            f"{g.nx} x {g.ny} bars > {AUTO_TILE_BARS}: optimised in tiles of "
+            f"{AUTO_TILE[0]} x {AUTO_TILE[1]} (optimize.tile sets the size)")
     if tile:
         from .tiling import optimize_tiled
 

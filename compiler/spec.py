@@ -32,7 +32,12 @@ OPTION_CHOICES: dict[str, tuple[str, ...]] = {
     "init": ("flat", "wall-x", "wall-y", "criss-cross", "random"),
 }
 OPTION_BOOLS = ("coarse_to_fine", "block_coordinate", "anneal", "segments", "dither")
-MAX_BARS = 1024
+#: largest grid side, bars: a 1.3 m poster at 300 dpi (tiled, see AUTO_TILE_BARS)
+MAX_BARS = 16384
+#: grids with more bars than this are optimised in tiles (AUTO_TILE) unless optimize.tile
+#: is given: the untiled optimiser's rays and state grow with the whole grid
+AUTO_TILE_BARS = 256 * 256
+AUTO_TILE = (128, 128)
 MAX_RESOLUTION = 2048
 
 TOP_KEYS = ("name", "surface", "printer", "views", "repeat", "optimize", "outputs",
@@ -271,6 +276,10 @@ def _read_spec(rd: NodeReader, root: yaml.Node, base_dir: Path, stem: str | None
                               f"{list(v.resolution)} must be divisible by the {tiles[0]} x "
                               f"{tiles[1]} tiles of the repeat unit")
     optimize = _read_optimize(rd, top.get("optimize"))
+    if not (isinstance(top.get("optimize"), yaml.MappingNode)
+            and any(k.value == "time_limit_s" for k, _ in top["optimize"].value)):
+        optimize = replace(optimize, time_limit_s=default_time_limit_s(
+            surface.bars[0] * surface.bars[1]))
     outputs = OUTPUTS
     if "outputs" in top:
         seen: list[str] = []
@@ -433,6 +442,17 @@ def _resolve_image(rd: NodeReader, node: yaml.Node, path: str, text: str, base_d
     return f
 
 
+#: optimize.time_limit_s when the spec gives none: 600 s per 65536 bars (256 x 256), and at
+#: least 600 s.  It is a safety cap (spec.md), so it grows with the work: a tiled 512 x 512
+#: build at effort draft takes 10 to 20 minutes on 2 cores, and a flat 600 s would cut it.
+DEFAULT_TIME_LIMIT_S = 600.0
+
+
+def default_time_limit_s(bars: int) -> float:
+    """The default safety cap of a grid of ``bars`` bars, seconds."""
+    return DEFAULT_TIME_LIMIT_S * max(1.0, bars / 65536.0)
+
+
 def _read_optimize(rd: NodeReader, node: yaml.Node | None) -> OptimizeSpec:
     if node is None:
         return OptimizeSpec()
@@ -462,7 +482,7 @@ def _read_optimize(rd: NodeReader, node: yaml.Node | None) -> OptimizeSpec:
         seed=rd.integer(m["seed"], "optimize.seed", 0, 2**32 - 1) if "seed" in m else 0,
         effort=rd.choice(m["effort"], "optimize.effort", EFFORTS) if "effort" in m else "normal",
         time_limit_s=rd.positive(m["time_limit_s"], "optimize.time_limit_s")
-        if "time_limit_s" in m else 600.0,
+        if "time_limit_s" in m else DEFAULT_TIME_LIMIT_S,
         options=dict(sorted(opts.items())),
     )
 

@@ -390,3 +390,32 @@ def test_large_design_streams_its_mesh(spec_dir: Path, tmp_path: Path, monkeypat
     g = design.grid
     want = g.size_x * g.size_y * g.base + g.w ** 2 * float(design.heights.sum())
     assert mesh["volume"] == pytest.approx(want, rel=1e-9)
+
+
+def test_large_grid_is_tiled_by_default(spec_dir: Path, tmp_path: Path, monkeypatch) -> None:
+    """Above AUTO_TILE_BARS (lowered to 32 here) a spec without optimize.tile is optimised
+    in tiles of AUTO_TILE; with optimize.tile given, that size is used."""
+    import compiler.tiling as tiling
+    from compiler.optimize import optimize
+
+    calls = []
+
+    def fake_tiled(problem, cfg, tile, workers, scheduler, checkpoint_dir, progress):
+        calls.append(tile)
+        return optimize(problem, cfg, progress)  # the real optimiser, untiled, to finish
+
+    monkeypatch.setattr(pipeline, "AUTO_TILE_BARS", 32)
+    monkeypatch.setattr(tiling, "optimize_tiled", fake_tiled)
+    spec = spec_dir / "tiny.yaml"
+    text = spec.read_text().replace("repeat:\n  unit: [4, 4]\n", "")
+    spec.write_text(text)
+    assert _build(spec, tmp_path / "out") == 0
+    assert calls == [tuple(pipeline.AUTO_TILE)]
+    notes = json.loads((tmp_path / "out" / "tiny" / "metrics.json").read_text())["notes"]
+    assert "optimised in tiles of 128 x 128" in notes[0]
+    spec.write_text(text.replace("effort: draft", "effort: draft\n  tile: [4, 4]"))
+    assert _build(spec, tmp_path / "out2") == 0
+    assert calls[-1] == (4, 4)
+    monkeypatch.setattr(pipeline, "AUTO_TILE_BARS", 10**9)
+    assert _build(spec_dir / "tiny.yaml", tmp_path / "out3") == 0
+    assert len(calls) == 3  # the explicit tile is used whatever the threshold

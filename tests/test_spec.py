@@ -393,3 +393,22 @@ def test_fuzzed_values_never_traceback(spec_dir: Path, text: str) -> None:
     g = problem.grid
     assert g.nx % (problem.repeat or (1, 1))[0] == 0 and 0 < problem.h_min < problem.h_max
     assert 0 < problem.views[0].elevation <= 90 and 0 <= problem.views[0].azimuth < 360
+
+
+@pytest.mark.parametrize(("bars", "given", "want"), [
+    (4, None, 600.0), (256, None, 600.0), (512, None, 2400.0), (1200, None, 13183.59375),
+    (512, 90, 90.0), (4, 1e5, 1e5)])
+def test_default_time_limit_grows_with_the_grid(bars: int, given, want: float) -> None:
+    """time_limit_s is a safety cap: when the spec gives none it is 600 s per 256 x 256 bars
+    (at least 600 s), so a large tiled build is not cut short by default."""
+    text = (f"surface: {{size_mm: [{bars}, {bars}], bars: [{bars}, {bars}], "
+            f"height_mm: [0.1, 1], base_mm: 1}}\n"
+            "views: [{azimuth: 0, elevation: 45, color: '#abc'}]\n")
+    if given is not None:
+        text += f"optimize: {{time_limit_s: {given}, effort: draft}}\n"
+    elif bars == 512:
+        text += "optimize: {effort: draft}\n"  # an optimize section without the key
+    s = parse_spec(text, stem="t")
+    assert s.optimize.time_limit_s == pytest.approx(want)
+    _, cfg = to_problem(s, ())  # what the optimiser gets
+    assert cfg.time_limit_s == pytest.approx(want)
