@@ -24,6 +24,7 @@ import shutil
 import subprocess
 import tempfile
 import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -119,18 +120,47 @@ def check_scene(path: Path) -> None:
     Debian's POV-Ray 3.7.0.10 does not enforce ``povray.conf``'s file I/O restrictions on
     ``#fopen`` (measured: a scene wrote outside every permitted path), so this check, on
     the file actually rendered, is what keeps a tampered ``.pov`` from reading or writing.
+    It reads the scene line by line (a large design's scene is hundreds of MB).  Comments
+    are taken as not nested, so anything POV-Ray (which nests ``/* */``) parses as code is
+    checked as code here too.
     """
     import re
 
-    text = Path(path).read_text(encoding="utf-8", errors="replace")
-    code = re.sub(r"/\*.*?\*/", " ", re.sub(r"//[^\n]*", " ", text), flags=re.S)
-    if '"' in code:
-        raise BuildError(f"refusing to render {Path(path).name}: it contains a string literal "
-                         "(emitted scenes hold numbers only)")
-    bad = sorted(set(re.findall(r"[A-Za-z_][A-Za-z_0-9]*", code)) & _BANNED_WORDS)
+    word = re.compile(r"[A-Za-z_][A-Za-z_0-9]*")
+    words: set[str] = set()
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        for code in _code_parts(fh):
+            if '"' in code:
+                raise BuildError(f"refusing to render {Path(path).name}: it contains a string "
+                                 "literal (emitted scenes hold numbers only)")
+            words.update(word.findall(code))
+    bad = sorted(words & _BANNED_WORDS)
     if bad:
         raise BuildError(f"refusing to render {Path(path).name}: it uses {', '.join(bad)} "
                          "(emitted scenes hold numbers only)")
+
+
+def _code_parts(lines: Iterable[str]) -> Iterator[str]:
+    """The text of a POV-Ray scene outside ``//`` and ``/* */`` comments, piece by piece."""
+    in_block = False
+    for line in lines:
+        i, n = 0, len(line)
+        while i < n:
+            if in_block:
+                j = line.find("*/", i)
+                if j < 0:
+                    break
+                in_block, i = False, j + 2
+                continue
+            a, b = line.find("//", i), line.find("/*", i)
+            if a < 0 and b < 0:
+                yield line[i:]
+                break
+            if b < 0 or 0 <= a < b:
+                yield line[i:a]
+                break
+            yield line[i:b]
+            in_block, i = True, b + 2
 
 
 class PovRunner:
@@ -180,7 +210,8 @@ class PovRunner:
         self.close()
 
     def render(
-        self, out_rel: str, width: int, height: int, declares: dict[str, float], aa: bool = False
+        self, out_rel: str, width: int, height: int, declares: dict[str, float], aa: bool = False,
+        raw: bool = False,
     ) -> np.ndarray:
         """Render the scene with POV-Ray.
 
@@ -190,10 +221,13 @@ class PovRunner:
         width, height : int, image size in pixels.
         declares : dict of identifier -> number, passed as ``Declare=K=V`` (numbers only).
         aa : bool, adaptive anti-aliasing (photos); validation renders use none.
+        raw : return the 8-bit values (uint8) instead of floats (an 8th of the memory for the
+            large supersampled validation renders; ``box_average`` takes either).
 
         Returns
         -------
-        ndarray of shape (height, width, 3), float64, sRGB in [0, 1] (8-bit values / 255).
+        ndarray of shape (height, width, 3), float64, sRGB in [0, 1] (8-bit values / 255),
+        or uint8 with ``raw``.
         """
         from PIL import Image
 
@@ -226,15 +260,16 @@ class PovRunner:
                 f"POV-Ray failed on {self.scene.name} (exit {proc.returncode}, {declares}):\n{tail}"
             )
         with Image.open(out) as im:
-            return np.asarray(im.convert("RGB"), np.float64) / 255.0
+            data = np.asarray(im.convert("RGB"))
+        return data if raw else data.astype(np.float64) / 255.0
 
 
     def render_temp(self, width: int, height: int, declares: dict[str, float],
-                    aa: bool = False) -> np.ndarray:
+                    aa: bool = False, raw: bool = False) -> np.ndarray:
         """Like render, to a hidden file in the scene's folder that is always removed."""
         rel = f".parallax-render-{os.getpid()}.png"
         try:
-            return self.render(rel, width, height, declares, aa)
+            return self.render(rel, width, height, declares, aa, raw)
         finally:
             (self.cwd / rel).unlink(missing_ok=True)
 
@@ -246,9 +281,13 @@ def _num(v: float) -> str:
 
 
 def box_average(image: np.ndarray, s: int) -> np.ndarray:
-    """Average s x s blocks: (H*s, W*s, 3) -> (H, W, 3)."""
+    """Average s x s blocks: (H*s, W*s, 3) -> (H, W, 3) float64.  An 8-bit image (uint8) is
+    summed in integers and scaled by 1/255 (never converted to floats whole)."""
     hs, ws, ch = image.shape
-    return image.reshape(hs // s, s, ws // s, s, ch).mean(axis=(1, 3))
+    blocks = image.reshape(hs // s, s, ws // s, s, ch)
+    if image.dtype == np.uint8:
+        return blocks.sum(axis=(1, 3), dtype=np.uint32) / (255.0 * s * s)
+    return blocks.mean(axis=(1, 3))
 
 
 def _save_png(path: Path, image: np.ndarray) -> None:
@@ -359,8 +398,10 @@ def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None
             t0 = pov.seconds
             dx, dy = sample_shift(design.grid, hgt, wid, s)
             big = pov.render_temp(wid * s, hgt * s,
-                                  {"VIEW": k, "MODE": 0, "SHIFT_X": dx, "SHIFT_Y": dy})
+                                  {"VIEW": k, "MODE": 0, "SHIFT_X": dx, "SHIFT_Y": dy},
+                                  raw=True)
             img_pov = box_average(big, s)
+            del big
             img_exact = exact_image(design, t.azimuth, t.elevation, hgt, wid, s)
             _save_png(renders / f"{t.name}.png", img_pov)
             _save_png(renders / f"{t.name}-exact.png", img_exact)
@@ -384,12 +425,22 @@ def _people_renders(design: Design, out_dir: Path, opt: dict) -> dict[str, float
 
     They only show what the print looks like, so they use the boxes form (same numbers,
     cameras and lights as ``<name>.pov``): POV-Ray parses it about twice and traces it about
-    three times as fast as the mesh form at 128 x 128 bars.
+    three times as fast as the mesh form at 128 x 128 bars.  Above ``mesh_stream_bars`` they
+    use ``<name>.pov`` itself (its streamed mesh), whose text is never held in memory.
     """
-    from .emit.pov import render_scene
+    from .emit.meshio import MESH_STREAM_BARS
+    from .emit.pov import render_scene, scene_geometry
 
-    scene = out_dir / f".{design.name}-photo.pov"
-    scene.write_text(render_scene(design, geometry="boxes"), encoding="utf-8", newline="\n")
+    ny, nx = design.grid.shape
+    main_scene = out_dir / f"{design.name}.pov"
+    if nx * ny > MESH_STREAM_BARS and main_scene.exists() and scene_geometry(main_scene) == "mesh":
+        # a large design: the boxes scene would be built whole in memory (about 5 KB per
+        # bar); the streamed mesh scene already on disk has the same cameras and lights
+        scene, temporary = main_scene, False
+    else:
+        scene, temporary = out_dir / f".{design.name}-photo.pov", True
+        scene.write_text(render_scene(design, geometry="boxes"), encoding="utf-8",
+                         newline="\n")
     times: dict[str, float] = {}
     renders = out_dir / "renders"
     try:
@@ -406,7 +457,8 @@ def _people_renders(design: Design, out_dir: Path, opt: dict) -> dict[str, float
                 _sweep(design, pov, renders, opt)
                 times["sweep_seconds"] = pov.seconds - t0
     finally:
-        scene.unlink(missing_ok=True)
+        if temporary:
+            scene.unlink(missing_ok=True)
     return times
 
 

@@ -407,3 +407,35 @@ def test_streamed_scene_agrees_with_exact_renderer(tmp_path):
     assert "mesh (compiler.mesh.iter_mesh" in (tmp_path / "rand.pov").read_text()
     for name, v in m["views"].items():
         assert v["agree_frac_2_255"] >= 0.99, (name, v)
+
+
+def test_box_average_of_8bit_values_equals_the_float_average():
+    rng = np.random.default_rng(0)
+    raw = rng.integers(0, 256, (12, 18, 3)).astype(np.uint8)
+    for s in (1, 2, 3, 6):
+        np.testing.assert_allclose(box_average(raw, s), box_average(raw / 255.0, s),
+                                   rtol=0, atol=1e-15)
+    assert box_average(raw, 3).dtype == np.float64
+
+
+@pytest.mark.parametrize(("tail", "refused"), [
+    ("/* #fopen F chr(47) write */", False),            # inside a block comment
+    ("/* spans\n #fopen F chr(47) write\n lines */", False),
+    ("/* closed */ #fopen F chr(47) write", True),       # after the comment closes
+    ("/* a // b */ #fopen F chr(47) write", True),      # '//' inside a block comment
+    ("// /* opens nothing\n#fopen F chr(47) write", True),
+    ("/* /* nested, taken as not nested */ #read */", True),  # stricter than POV-Ray
+    ("#declare Q = 1; // str( in a line comment", False),
+])
+def test_check_scene_comments(tmp_path, tail, refused):
+    from compiler.validate import check_scene
+
+    d = random_design(np.random.default_rng(6))
+    good = write_scene(d, tmp_path)
+    scene = tmp_path / "c.pov"
+    scene.write_text(good.read_text() + "\n" + tail + "\n")
+    if refused:
+        with pytest.raises(BuildError, match=r"refusing to render c\.pov"):
+            check_scene(scene)
+    else:
+        check_scene(scene)

@@ -86,8 +86,9 @@ def render_exact(
     return rgb.reshape(rays.height, rays.width, rays.s * rays.s, 3).mean(axis=2)
 
 
-#: rays per block of ``render_view`` (about 2 million: a few hundred MB of slots at most)
-VIEW_BLOCK_RAYS = 1 << 21
+#: rays per block of ``render_view``.  A 512 x 512 view at 4 x 4 rays and 45 degrees took
+#: 4.1 s with blocks of 2^18 rays (133 MB above the design) and 4.2 s with 2^20 (689 MB)
+VIEW_BLOCK_RAYS = 1 << 18
 
 
 def render_view(heights: np.ndarray, colors: np.ndarray, grid: Grid, azimuth: float,
