@@ -398,8 +398,15 @@ def _stage_publish(b: _Build) -> None:
     stages = {k: round(v, 3) for k, v in b.timings.items() if k in _STAGE_NAMES}
     details = {k: round(v, 3) for k, v in b.timings.items() if k not in _STAGE_NAMES}
     total = round(time.perf_counter() - b.t_start, 3)
+    import resource
+
+    # peak resident memory of this process and of the largest finished child (POV-Ray, ...)
+    memory = {"peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+              "children_peak_rss_mb":
+                  round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)}
     (tmp / "timings.json").write_text(
-        canonical_json({"stages_s": stages, "details_s": details, "total_s": total}),
+        canonical_json({"stages_s": stages, "details_s": details, "total_s": total,
+                        "memory": memory}),
         encoding="utf-8")
     fsync_tree(tmp)
     final = b.out_root / spec.name

@@ -68,6 +68,7 @@ def test_build_real_optimiser_no_outputs(spec_dir: Path, tmp_path: Path) -> None
     assert (d / "renders" / "front-exact.png").is_file()
     timings = json.loads((d / "timings.json").read_text())
     assert "optimise" in timings["stages_s"] and timings["total_s"] > 0
+    assert timings["memory"]["peak_rss_mb"] > 10  # this process, resident MB
     assert "time" not in (d / "metrics.json").read_text().replace("stopped_by_time", "")
 
 
