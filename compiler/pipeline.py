@@ -325,20 +325,25 @@ def _stage_emit(b: _Build) -> None:
 
     mesh = b.mesh
     stats: dict[str, Any] = {}
-    for fmt in spec.outputs:
-        ctx = EmitContext(design=b.design, out_dir=tmp, mesh=mesh, stats=stats,
-                          options={**spec.validate, "format": fmt,
-                                   "metrics_supersample": spec.render.metrics_supersample})
-        try:
-            paths = EMITTERS[fmt](ctx)
-        except Skipped as e:
-            b.metrics["skipped"][fmt] = str(getattr(e, "reason", e))
-            log.warning("%s: %s output skipped: %s", spec.name, fmt, b.metrics["skipped"][fmt])
-            continue
-        for p in paths:
-            rel = _inside(tmp, Path(p))
-            assert (tmp / rel).is_file() and (tmp / rel).stat().st_size > 0, f"{fmt}: {rel} empty"
-            b.files.append(rel)
+    try:
+        for fmt in spec.outputs:
+            ctx = EmitContext(design=b.design, out_dir=tmp, mesh=mesh, stats=stats,
+                              options={**spec.validate, "format": fmt, "mesh_spool": True,
+                                       "metrics_supersample": spec.render.metrics_supersample})
+            try:
+                paths = EMITTERS[fmt](ctx)
+            except Skipped as e:
+                b.metrics["skipped"][fmt] = str(getattr(e, "reason", e))
+                log.warning("%s: %s output skipped: %s", spec.name, fmt, b.metrics["skipped"][fmt])
+                continue
+            for p in paths:
+                rel = _inside(tmp, Path(p))
+                assert (tmp / rel).is_file() and (tmp / rel).stat().st_size > 0, f"{fmt}: {rel} empty"
+                b.files.append(rel)
+    finally:
+        spool = stats.pop("_spool", None)  # the streamed mesh kept for the emitters' replays
+        if spool is not None:
+            spool.close()
     if "mesh" in stats and "mesh" not in b.metrics:  # a streamed mesh, checked as written
         b.metrics["mesh"] = stats["mesh"]
 

@@ -377,12 +377,18 @@ def test_large_design_streams_its_mesh(spec_dir: Path, tmp_path: Path, monkeypat
         raise AssertionError("the whole mesh was built")
 
     monkeypatch.setattr(mesh_mod, "build_mesh", whole)
+    passes = []
+    real = mesh_mod.iter_field_chunks
+    monkeypatch.setattr(mesh_mod, "iter_field_chunks",
+                        lambda *a, **k: passes.append(1) or real(*a, **k))
     spec = spec_dir / "tiny.yaml"
-    spec.write_text(spec.read_text().replace("outputs: []", "outputs: [3mf]"))
+    spec.write_text(spec.read_text().replace("outputs: []", "outputs: [3mf, obj]"))
     out = tmp_path / "out"
     assert _build(spec, out) == 0
+    assert len(passes) == 1  # the OBJ replays the 3MF's spooled mesh
     d = out / "tiny"
-    assert {"tiny.3mf", "tiny.stl"} <= {p.name for p in d.iterdir()}
+    assert {"tiny.3mf", "tiny.stl", "tiny.obj"} <= {p.name for p in d.iterdir()}
+    assert not [p for p in d.iterdir() if p.name.startswith(".")]
     mesh = json.loads((d / "metrics.json").read_text())["mesh"]
     assert mesh["streamed"] is True
     n_stl = int(np.frombuffer((d / "tiny.stl").read_bytes()[80:84], "<u4")[0])

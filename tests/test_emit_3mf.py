@@ -354,3 +354,43 @@ def test_streamed_emitters_never_build_the_whole_mesh(tmp_path):
     ctx = EmitContext(d, tmp_path, mesh=forbidden, options=STREAM)
     for fmt in ("3mf", "stl", "obj"):
         assert EMITTERS[fmt](ctx)
+
+
+@pytest.mark.parametrize("palette", [False, True])
+def test_streamed_whole_mesh_is_meshed_once_and_replayed(tmp_path, monkeypatch, palette):
+    """Emitters sharing ctx.stats (as the pipeline's do) mesh the whole design once and
+    replay the spool; the files equal those of emitters that each mesh afresh."""
+    from dataclasses import replace
+
+    import compiler.mesh as mesh_mod
+    from compiler.design import ViewInfo
+    from compiler.emit.meshio import MeshSpool
+
+    d = random_design(np.random.default_rng(14), 9, 11, palette=palette, checker=True,
+                      n_segments=15, name="sp")
+    d = replace(d, views=(ViewInfo("v", 30.0, 45.0),))  # the POV-Ray scene needs a view
+    calls = []
+    real = mesh_mod.iter_field_chunks
+
+    def counting(f, dz=0.0, band_rows=None):
+        calls.append(len(f.colors))
+        return real(f, dz, band_rows)
+
+    monkeypatch.setattr(mesh_mod, "iter_field_chunks", counting)
+    shared, fresh = tmp_path / "shared", tmp_path / "fresh"
+    shared.mkdir()
+    fresh.mkdir()
+    stats: dict = {}
+    for fmt in ("3mf", "obj", "pov"):
+        EMITTERS[fmt](EmitContext(d, shared, options={**STREAM, "mesh_spool": True},
+                                  stats=stats))
+    n_parts = len({*d.palette_index.ravel().tolist(), 0}) if palette else 0
+    assert len(calls) == 1 + n_parts  # the whole mesh once, each filament solid once
+    assert isinstance(stats["_spool"], MeshSpool) and stats["_spool"].complete
+    stats["_spool"].close()
+    for fmt in ("3mf", "obj", "pov"):
+        EMITTERS[fmt](EmitContext(d, fresh, options=STREAM))
+    names = sorted(p.name for p in shared.iterdir())
+    assert names == sorted(p.name for p in fresh.iterdir())
+    for n in names:
+        assert (shared / n).read_bytes() == (fresh / n).read_bytes(), n

@@ -31,13 +31,83 @@ def rgb8(rgb: np.ndarray) -> np.ndarray:
 
 
 def whole_chunks(ctx: Any) -> Iterator[Any]:
-    """The whole design's mesh as MeshChunks (one chunk, or bands when streaming)."""
-    from ..mesh import iter_mesh, mesh_chunk
+    """The whole design's mesh as MeshChunks (one chunk, or bands when streaming).
 
-    if streaming(ctx):
-        yield from _checked(ctx, "whole", iter_mesh(ctx.design, _band_rows(ctx)))
-    else:
+    Streaming with ``options["mesh_spool"]`` (the pipeline sets it), the first complete pass
+    also saves the chunks to a spool (an unnamed temporary file in ``ctx.out_dir``, kept in
+    ``ctx.stats["_spool"]``, which the pipeline shares between its emitters and closes after
+    them); later passes (OBJ, POV-Ray after the 3MF) replay it instead of meshing again.
+    """
+    from ..mesh import design_field, iter_field_chunks, mesh_chunk
+
+    if not streaming(ctx):
         yield mesh_chunk(ctx.mesh())
+        return
+    spool = ctx.stats.get("_spool")
+    if isinstance(spool, MeshSpool) and spool.complete:
+        yield from spool.replay()
+        return
+    f = design_field(ctx.design)
+    if not ctx.options.get("mesh_spool"):
+        yield from _checked(ctx, "whole", iter_field_chunks(f, 0.0, _band_rows(ctx)))
+        return
+    spool = MeshSpool(ctx.out_dir, f.colors, f.palette)
+    try:
+        for ch in _checked(ctx, "whole", iter_field_chunks(f, 0.0, _band_rows(ctx))):
+            spool.write(ch)
+            yield ch
+    except BaseException:
+        spool.close()
+        raise
+    spool.complete = True
+    old = ctx.stats.get("_spool")
+    if isinstance(old, MeshSpool):
+        old.close()
+    ctx.stats["_spool"] = spool
+
+
+class MeshSpool:
+    """MeshChunks of one mesh saved to an unnamed temporary file, for replay.
+
+    Per chunk: first vertex id, vertices, faces, colour ids (into the field's colour and
+    palette tables, stored once) and the carried ids; corner positions are rebuilt on replay
+    from the chunk's and the previous chunk's vertices (a band's faces only use those).
+    """
+
+    def __init__(self, folder: Any, colors: np.ndarray, palette: np.ndarray):
+        import tempfile
+
+        self.fh = tempfile.TemporaryFile(dir=folder)
+        self.colors, self.palette = np.asarray(colors), np.asarray(palette)
+        self.n = 0
+        self.complete = False
+
+    def write(self, ch: Any) -> None:
+        for a in (np.array([ch.first], np.int64), ch.vertices, ch.faces,
+                  np.asarray(ch.key, np.int32), ch.carry):
+            np.save(self.fh, np.ascontiguousarray(a), allow_pickle=False)
+        self.n += 1
+
+    def replay(self) -> Iterator[Any]:
+        from ..meshbuild import MeshChunk
+
+        self.fh.seek(0)
+        prev_first, prev_v = 0, np.zeros((0, 3))
+        for _ in range(self.n):
+            first, verts, faces, key, carry = (np.load(self.fh, allow_pickle=False)
+                                               for _ in range(5))
+            first = int(first[0])
+            here = faces >= first
+            corners = np.empty((*faces.shape, 3))
+            corners[here] = verts[faces[here] - first]
+            corners[~here] = prev_v[faces[~here] - prev_first]
+            yield MeshChunk(first=first, vertices=verts, faces=faces, key=key.astype(np.int64),
+                            corners=corners, carry=carry, colors=self.colors[key],
+                            palette=self.palette[key])
+            prev_first, prev_v = first, verts
+
+    def close(self) -> None:
+        self.fh.close()
 
 
 def part_streams(ctx: Any) -> list[tuple[int, Callable[[], Iterator[Any]]]]:
