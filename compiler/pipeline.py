@@ -26,6 +26,7 @@ import numpy as np
 
 from . import publish as _publish
 from .design import Design, Segment, ViewInfo, canonical_json, check_design
+from .emit import meshio as _meshio  # bound at import: tests swap compiler.emit out
 from .errors import BuildError, SpecError
 from .problem import ViewTarget
 from .publish import TEMPLATES as TEMPLATES  # re-exported (X as X): __main__ and tests use them
@@ -40,6 +41,8 @@ log = logging.getLogger("parallax")
 
 #: a perfect match would have infinite PSNR; MSE is floored here so metrics stay JSON numbers
 MSE_FLOOR = 1e-12
+#: above this many bars the sweep GIF is left out unless validate.sweep asks for it
+SWEEP_MAX_BARS = 256 * 256
 #: outputs that are written from the triangle mesh
 MESH_FORMATS = {"3mf", "obj", "step"}
 
@@ -287,7 +290,6 @@ def _stage_mesh(b: _Build) -> None:
     large enough for the mesh emitters to stream it (compiler.emit.meshio: then they check
     the stream and report metrics["mesh"] themselves)."""
     assert b.spec is not None and b.design is not None
-    from .emit.meshio import MESH_STREAM_BARS
     cache: list[Any] = []
 
     def mesh() -> Any:
@@ -310,7 +312,7 @@ def _stage_mesh(b: _Build) -> None:
 
     b.mesh = mesh
     ny, nx = b.design.grid.shape
-    streamed = nx * ny > int(b.spec.validate.get("mesh_stream_bars", MESH_STREAM_BARS))
+    streamed = nx * ny > int(b.spec.validate.get("mesh_stream_bars", _meshio.MESH_STREAM_BARS))
     if set(b.spec.outputs) & MESH_FORMATS and not streamed:
         mesh()
 
@@ -358,6 +360,14 @@ def _stage_validate(b: _Build) -> None:
     from .validate import validate
 
     opts = {**spec.validate, "supersample": spec.render.metrics_supersample}
+    g = spec.grid
+    if "sweep" not in spec.validate and g.nx * g.ny > SWEEP_MAX_BARS:
+        # POV-Ray parses the whole scene for every one of the sweep's frames (8 s each at
+        # 512 x 512, about 45 s at 1200 x 1200); the views' validation renders still run
+        opts["sweep"] = False
+        b.metrics.setdefault("notes", []).append(
+            f"{g.nx} x {g.ny} bars > {SWEEP_MAX_BARS}: no sweep GIF (validate.sweep: true "
+            f"asks for it)")
     result = validate(b.design, b.targets, tmp, opts) or {}
     for name, m in result.get("views", {}).items():
         assert name in b.metrics["views"], f"validate returned an unknown view {name!r}"

@@ -426,3 +426,22 @@ def test_large_grid_is_tiled_by_default(spec_dir: Path, tmp_path: Path, monkeypa
     monkeypatch.setattr(pipeline, "AUTO_TILE_BARS", 10**9)
     assert _build(spec_dir / "tiny.yaml", tmp_path / "out3") == 0
     assert len(calls) == 3  # the explicit tile is used whatever the threshold
+
+
+def test_large_design_leaves_out_the_sweep_unless_asked(spec_dir: Path, tmp_path: Path,
+                                                         fake_backends, monkeypatch) -> None:
+    # TEST DOUBLES (fake_backends); SWEEP_MAX_BARS lowered so the 8 x 8 tiny spec counts
+    monkeypatch.setattr(pipeline, "SWEEP_MAX_BARS", 32)
+    text = TINY.replace("outputs: []", "outputs: [pov]")
+    (spec_dir / "s.yaml").write_text(text)
+    assert _build(spec_dir / "s.yaml", tmp_path / "a") == 0
+    assert fake_backends.calls["validate"][-1]["sweep"] is False
+    notes = json.loads((tmp_path / "a" / "tiny" / "metrics.json").read_text())["notes"]
+    assert any("no sweep GIF" in n for n in notes)
+    (spec_dir / "s.yaml").write_text(text + "validate: {sweep: true}\n")
+    assert _build(spec_dir / "s.yaml", tmp_path / "b") == 0
+    assert fake_backends.calls["validate"][-1]["sweep"] is True
+    monkeypatch.setattr(pipeline, "SWEEP_MAX_BARS", 10**9)
+    (spec_dir / "s.yaml").write_text(text)
+    assert _build(spec_dir / "s.yaml", tmp_path / "c") == 0
+    assert "sweep" not in fake_backends.calls["validate"][-1]  # validate's default (on)
