@@ -135,18 +135,25 @@ def _tile_opts(cfg: OptimizeConfig) -> dict:
     return opts
 
 
+def _tile_setup(task: dict) -> tuple:
+    """What every tile solve starts from: (core, cfg, options, the box's rays at the final
+    supersampling, the box problem masked to the pixels its core decides, view weights or
+    None when none of them is seen)."""
+    sub, core, cfg = task["problem"], task["core"], task["cfg"]
+    opts = _tile_opts(cfg)
+    fine = trace_tile(sub, int(opts["final_supersample"]))
+    prob = masked(sub, core_mask(sub, core, fine), task["alpha_totals"])
+    return core, cfg, opts, fine, prob, _weights(prob)
+
+
 def solve_free(task: dict) -> dict:
     """Optimise a tile's box from scratch (``compiler.optimize.optimize``); keep the core."""
     from .optimize import optimize
     from .optimize.colors import best_colors
 
     t0 = time.monotonic()
-    sub, core, cfg = task["problem"], task["core"], task["cfg"]
-    opts = _tile_opts(cfg)
-    fine = trace_tile(sub, int(opts["final_supersample"]))
-    prob = masked(sub, core_mask(sub, core, fine), task["alpha_totals"])
+    core, cfg, _, fine, prob, wts = _tile_setup(task)
     r0, r1, c0, c1 = core
-    wts = _weights(prob)
     if wts is None:  # nothing of this tile is seen
         h, c = task["h"], task["c"]
         pidx = None
@@ -177,12 +184,8 @@ def solve_refine(task: dict) -> dict:
     from .optimize.solvers import solve
 
     t0 = time.monotonic()
-    sub, core, cfg = task["problem"], task["core"], task["cfg"]
-    opts = _tile_opts(cfg)
-    fine = trace_tile(sub, int(opts["final_supersample"]))
-    prob = masked(sub, core_mask(sub, core, fine), task["alpha_totals"])
+    core, _, opts, fine, prob, wts = _tile_setup(task)
     targets = list(prob.views)
-    wts = _weights(prob)
     r0, r1, c0, c1 = core
     h0, col0, p0 = task["h"], task["c"], task.get("pidx")
     keep = {"key": task["key"], "h": h0[r0:r1, c0:c1].copy(), "c": col0[r0:r1, c0:c1].copy(),
