@@ -18,6 +18,7 @@ are reproducible bit for bit.  A run that raises is reported as an error and the
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import subprocess
@@ -635,9 +636,34 @@ def sec_palette(st: Study) -> str:
             + table(["case", "full colour", *pals], rows))
 
 
+def _bench_block(path: Path, begin: str, end: str) -> str:
+    """The table a benchmark wrote between two markers of a doc page."""
+    text = path.read_text()
+    return text.split(begin, 1)[1].split(end, 1)[0].strip() + "\n"
+
+
+def sec_scale(st: Study) -> str:
+    """Issue 8's measurements, as the benchmarks of ``make bench`` last recorded them."""
+    seams = json.loads((ROOT / "bench" / "seams.json").read_text())
+    rows = "".join(f"| {r['run']} | {r['all']:.6f} | {r['0-3']:.6f} | {r['3-6']:.6f} | "
+                   f"{r['6-12']:.6f} | {r['12-inf']:.6f} |\n" for r in seams)
+    return ("## Scale (issue 8)\n\nNot re-measured by `make experiments`: these are the records of "
+            "`make bench` (`bench/bench_scale.py`, `bench/bench_mesh.py`) and of "
+            "`bench/bench_seams.py`, copied from docs/scale.md and docs/outputs-mesh.md, "
+            "which explain them.\n\nTiled optimisation against grid size (2 views), and 1 against "
+            "2 local Dask workers:\n\n"
+            + _bench_block(HERE / "scale.md", "<!-- bench:begin -->", "<!-- bench:end -->")
+            + "\n3MF + STL of a worst-case design, the whole mesh against the streamed writers:\n\n"
+            + _bench_block(HERE / "outputs-mesh.md", "<!-- bench-mesh:begin -->",
+                           "<!-- bench-mesh:end -->")
+            + "\nSeams at 128 x 128 (exact MSE by distance from the tile boundaries, bars; "
+              "`bench/seams.json`):\n\n| run | all | < 3 | 3..6 | 6..12 | farther |\n"
+              "|---|---|---|---|---|---|\n" + rows)
+
+
 SECTIONS = {"table3": sec_table3, "cmyk": sec_cmyk, "targets": sec_targets, "regularisers": sec_regularisers,
             "heaviside": sec_heaviside, "init": sec_init, "compat": sec_compat, "views": sec_views,
-            "segments": sec_segments, "palette": sec_palette}
+            "segments": sec_segments, "palette": sec_palette, "scale": sec_scale}
 
 
 def git_state() -> str:
