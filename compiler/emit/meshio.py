@@ -49,20 +49,17 @@ def whole_chunks(ctx: Any) -> Iterator[Any]:
         return
     f = design_field(ctx.design)
     if not ctx.options.get("mesh_spool"):
-        yield from _checked(ctx, "whole", iter_field_chunks(f, 0.0, _band_rows(ctx)))
+        yield from _checked(ctx, None, iter_field_chunks(f, 0.0, _band_rows(ctx)))
         return
     spool = MeshSpool(ctx.out_dir, f.colors, f.palette)
     try:
-        for ch in _checked(ctx, "whole", iter_field_chunks(f, 0.0, _band_rows(ctx))):
+        for ch in _checked(ctx, None, iter_field_chunks(f, 0.0, _band_rows(ctx))):
             spool.write(ch)
             yield ch
     except BaseException:
         spool.close()
         raise
     spool.complete = True
-    old = ctx.stats.get("_spool")
-    if isinstance(old, MeshSpool):
-        old.close()
     ctx.stats["_spool"] = spool
 
 
@@ -123,7 +120,7 @@ def part_streams(ctx: Any) -> list[tuple[int, Callable[[], Iterator[Any]]]]:
         return [(k, lambda part=part: iter([mesh_chunk(part)]))
                 for k, part in split_by_palette(ctx.mesh())]
     rows = _band_rows(ctx)
-    return [(k, lambda k=k, f=f, dz=dz: _checked(ctx, f"part {k}",
+    return [(k, lambda k=k, f=f, dz=dz: _checked(ctx, k,
                                                  iter_field_chunks(f, dz, rows)))
             for k, f, dz in palette_fields(ctx.design)]
 
@@ -155,23 +152,24 @@ def colour_ids(table: np.ndarray, rgb: np.ndarray) -> np.ndarray:
     return ids
 
 
-def _checked(ctx: Any, label: str, chunks: Iterator[Any]) -> Iterator[Any]:
-    """Pass chunks through a StreamCheck; record its figures under ctx.stats["mesh"]."""
+def _checked(ctx: Any, part: int | None, chunks: Iterator[Any]) -> Iterator[Any]:
+    """Pass chunks through a StreamCheck; record its figures under ctx.stats["mesh"]
+    (``part``: the filament solid's palette index, None for the whole mesh)."""
     from ..mesh import StreamCheck
 
     check = StreamCheck()
     for ch in chunks:
         check.feed(ch)
         yield ch
-    if check.triangles == 0 and label != "whole":
+    if check.triangles == 0 and part is not None:
         return
     stats = check.finish()
     mesh_stats = ctx.stats.setdefault("mesh", {"streamed": True})
-    if label == "whole":
+    if part is None:
         mesh_stats.update({"triangles": stats["triangles"], "vertices": stats["vertices"],
                            "volume": round(stats["volume"], 6)})
-    else:
-        parts = mesh_stats.setdefault("per_part", [])
-        if not any(p["index"] == int(label.split()[1]) for p in parts):
-            parts.append({"index": int(label.split()[1]), "triangles": stats["triangles"]})
-            parts.sort(key=lambda p: p["index"])
+        return
+    parts = mesh_stats.setdefault("per_part", [])
+    if not any(p["index"] == part for p in parts):
+        parts.append({"index": part, "triangles": stats["triangles"]})
+        parts.sort(key=lambda p: p["index"])

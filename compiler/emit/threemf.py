@@ -273,7 +273,7 @@ def write_3mf_stream(ctx: Any, path: Path,
         from ..mesh import hex_to_rgb
 
         table = np.unique(rgb8(np.array([hex_to_rgb(p) for p in d.palette])), axis=0)
-        streams = [(k, s) for k, s in part_streams(ctx)]
+        streams = list(part_streams(ctx))
     else:
         table = whole_colour_table(ctx)
         streams = [(None, lambda: whole_chunks(ctx))]
