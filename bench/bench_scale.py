@@ -1,4 +1,4 @@
-"""Scale benchmark of tiled optimisation (compiler/tiling.py on compiler/cluster.py).
+"""Scale benchmark of tiled optimisation (compiler/optimize/tiled/driver.py on compiler/optimize/tiled/cluster.py).
 
 Measures wall time and peak memory of ``optimize_tiled`` against grid size (square grids,
 2 views) with 2 local Dask worker processes, and the speed-up of 2 workers over 1 on one
@@ -58,8 +58,8 @@ def make_problem(n: int):
         im = im.crop(((w - s) // 2, (h - s) // 2, (w - s) // 2 + s, (h - s) // 2 + s))
         return np.asarray(im.resize((n, n), Image.Resampling.BOX), np.float64) / 255.0
 
-    views = (ViewTarget("landscape", 270.0, ELEVATION, img("landscape.jpg"), np.ones((n, n))),
-             ViewTarget("fruit", 90.0, ELEVATION, img("fruit.jpg"), np.ones((n, n))))
+    views = (ViewTarget.of("landscape", 270.0, ELEVATION, img("landscape.jpg"), np.ones((n, n))),
+             ViewTarget.of("fruit", 90.0, ELEVATION, img("fruit.jpg"), np.ones((n, n))))
     return Problem(Grid(n * BAR_MM, n * BAR_MM, n, n, 1.0), H_MIN, H_MAX, views)
 
 
@@ -68,9 +68,9 @@ def one(n: int, workers: int, tile: int, effort: str, options: dict) -> dict:
     import dask
     from dask.distributed import Client, LocalCluster
 
-    from compiler.cluster import DASK_CONFIG, SINGLE_THREAD_ENV
+    from compiler.optimize.tiled.cluster import DASK_CONFIG, SINGLE_THREAD_ENV
+    from compiler.optimize.tiled.driver import optimize_tiled
     from compiler.problem import OptimizeConfig
-    from compiler.tiling import optimize_tiled
 
     problem = make_problem(n)
     cfg = OptimizeConfig(0, effort, 3600.0, dict(options))

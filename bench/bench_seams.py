@@ -54,8 +54,8 @@ def main() -> None:
     from bench_scale import make_problem
 
     from compiler.optimize import optimize
+    from compiler.optimize.tiled.driver import optimize_tiled
     from compiler.problem import OptimizeConfig
-    from compiler.tiling import optimize_tiled
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=128)

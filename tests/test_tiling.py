@@ -1,4 +1,4 @@
-"""Tiled optimisation (compiler/tiling.py) and its execution (compiler/cluster.py).
+"""Tiled optimisation (compiler/optimize/tiled/) and its execution (tiled/cluster.py).
 
 Checks: the halo formula; tile plans partition the grid, are pixel-aligned, and their
 colouring never puts two tiles that share a bar or a pixel in one round; a tile's box
@@ -23,23 +23,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compiler.cluster import Checkpoints, FailFirst, TileFailed, TileRunner
 from compiler.geometry import Grid
 from compiler.optimize.colors import exact_mse
-from compiler.optimize.run import trace_all
+from compiler.optimize.schedule import trace_all
+from compiler.optimize.tiled.cluster import Checkpoints, FailFirst, TileFailed, TileRunner
+from compiler.optimize.tiled.driver import optimize_tiled
+from compiler.optimize.tiled.plan import core_mask, halo_bars, pixel_rows, plan_tiles, tile_problem, trace_tile
+from compiler.optimize.tiled.solve import PinnedObjective, run_task
 from compiler.problem import OptimizeConfig, Problem, ViewTarget
 from compiler.render.exact import render_exact
-from compiler.tiling import (
-    PinnedObjective,
-    _pixel_rows,
-    core_mask,
-    halo_bars,
-    optimize_tiled,
-    plan_tiles,
-    run_task,
-    tile_problem,
-    trace_tile,
-)
 
 REPO = Path(__file__).resolve().parent.parent
 #: cheap optimiser settings: the tests check wiring and invariants, not quality
@@ -69,7 +61,7 @@ def make_problem(n: int = 24, res: tuple[int, int] | None = None, az=(250.0, 70.
         alpha = np.ones((h, h))
         if not opaque:
             alpha[: h // 6, : h // 6] = 0.0
-        views.append(ViewTarget(f"v{i}", a, el, rgb, alpha, 1.0 + i))
+        views.append(ViewTarget.of(f"v{i}", a, el, rgb, alpha, 1.0 + i))
     return Problem(Grid(0.25 * n, 0.25 * n, n, n, 1.0), 0.2, 0.6, tuple(views), palette)
 
 
@@ -131,8 +123,8 @@ def test_box_renders_kept_pixels_like_the_plate(az, res):
         rays = trace_tile(sub, 3)
         for img_full, ry, m in zip(full, rays, core_mask(sub, t.local_core(), rays), strict=True):
             img = render_exact(h[R0:R1, C0:C1], c[R0:R1, C0:C1], ry)
-            rs = _pixel_rows(24, img_full.shape[0], R0, R1)
-            cs = _pixel_rows(24, img_full.shape[1], C0, C1)
+            rs = pixel_rows(24, img_full.shape[0], R0, R1)
+            cs = pixel_rows(24, img_full.shape[1], C0, C1)
             np.testing.assert_array_equal(img[m], img_full[rs, cs][m])
             assert m.any()
 
@@ -338,7 +330,7 @@ def test_killed_build_resumes(tmp_path):
         f"sys.path.insert(0, {str(REPO)!r}); sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
         "from test_tiling import make_problem, FAST\n"
         "from compiler.problem import OptimizeConfig\n"
-        "from compiler.tiling import optimize_tiled\n"
+        "from compiler.optimize.tiled.driver import optimize_tiled\n"
         "if __name__ == '__main__':\n"
         "    out = optimize_tiled(make_problem(24), OptimizeConfig(3, 'draft', 600.0, dict(FAST)), tile=12,\n"
         f"                         workers=int(sys.argv[1]), checkpoint_dir={str(tmp_path / 'ck')!r})\n"
@@ -368,9 +360,10 @@ def test_tiled_segments_match_whole_plate_fit():
     number of FISTA steps, whose progress depends on the system's size), which also couples
     the faces one pixel's rays see, and a tile sees only part of a halo face's pixels.
     """
-    from compiler.optimize.run import segment_length
+    from compiler.optimize.schedule import segment_length
     from compiler.optimize.segments import fit_segments
-    from compiler.tiling import _segment_task, _State, _task, solve_measure, solve_segments
+    from compiler.optimize.tiled.driver import PlateState, segment_task, tile_task
+    from compiler.optimize.tiled.solve import solve_measure, solve_segments
 
     p = make_problem(24, opaque=True)
     rng = np.random.default_rng(5)
@@ -380,11 +373,11 @@ def test_tiled_segments_match_whole_plate_fit():
     dense = trace_all(p, p.grid, 4, False)
     c_ref, segs_ref, _ = fit_segments(h, c, dense, list(p.views), w, segment_length(p))
     plan = plan_tiles(p, 10)
-    state = _State(h.copy(), c.copy(), None)
+    state = PlateState(h.copy(), c.copy(), None)
     totals = [float(v.alpha.sum()) for v in p.views]
     cfg = OptimizeConfig(0, "draft", 600.0, {})
     got = []
-    tasks = [_segment_task(p, plan, t, state, cfg, totals) for t in plan.tiles]
+    tasks = [segment_task(p, plan, t, state, cfg, totals) for t in plan.tiles]
     for t, task in zip(plan.tiles, tasks, strict=True):
         res = solve_segments(task)
         state.put(t, res)
@@ -400,7 +393,7 @@ def test_tiled_segments_match_whole_plate_fit():
     for t in plan.tiles:
         R0, R1, C0, C1 = t.box
         inside = [sg for sg in got if R0 <= sg.r < R1 and C0 <= sg.c < C1]
-        r = solve_measure({**_task(p, t, state, "measure", t.key, cfg, 0, totals), "s": 4, "segments": inside})
+        r = solve_measure({**tile_task(p, t, state, "measure", t.key, cfg, 0, totals), "s": 4, "segments": inside})
         sq += r["sq"]
         ws += r["wsum"]
     total, per = exact_mse(state.h, state.c, dense, list(p.views), w, tuple(got))
@@ -417,18 +410,29 @@ def _n_tasks(dask_scheduler) -> int:
     return len(dask_scheduler.tasks)
 
 
+def _probes_alive() -> int:
+    import gc
+
+    gc.collect()
+    return sum(1 for o in gc.get_objects() if isinstance(o, dict) and "probe_payload" in o)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("fixed", [True, False])
 def test_local_cluster_keeps_no_finished_tasks(monkeypatch, fixed):
     """Dask keeps the last 1000 messages of every connection for debugging, tile tasks
     included, in the driver that hosts the LocalCluster's scheduler (docs/scale.md, Memory);
     the runner turns that log off, so finished tasks are freed.  Without it (the negative
-    control) every task stays alive."""
+    control) every task stays alive.
+
+    The scheduler drops its copy of a task (deserialized from the graph the client sent)
+    asynchronously: after it has forgotten every task, one copy was sometimes still alive
+    for a moment (about 0.1 s, under load), referenced from no Python object of the runner
+    or of this test, so the count is polled too before it is compared."""
     pytest.importorskip("distributed")
-    import gc
 
     if not fixed:
-        monkeypatch.setattr("compiler.cluster.DASK_CONFIG", {})
+        monkeypatch.setattr("compiler.optimize.tiled.cluster.DASK_CONFIG", {})
     # (a list value keeps the dict tracked by the garbage collector, as a tile task is)
     tasks = ({"key": f"k{i}", "probe_payload": [np.full(20000, float(i))]} for i in range(12))
     with TileRunner(workers=1) as run:
@@ -437,9 +441,14 @@ def test_local_cluster_keeps_no_finished_tasks(monkeypatch, fixed):
             if run.client.run_on_scheduler(_n_tasks) == 0:
                 break
             time.sleep(0.05)
-        gc.collect()
-        alive = sum(1 for o in gc.get_objects() if isinstance(o, dict) and "probe_payload" in o)
-    assert alive == (0 if fixed else 12)
+        want = 0 if fixed else 12
+        alive = _probes_alive()
+        for _ in range(50):  # up to 5 s
+            if alive == want:
+                break
+            time.sleep(0.1)
+            alive = _probes_alive()
+    assert alive == want
 
 
 def test_runner_modes():
