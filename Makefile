@@ -56,10 +56,10 @@ bench-mesh: setup ## 3MF + STL writers, whole vs streamed, vs grid size -> bench
 	$(PY) bench/bench_mesh.py --out bench/mesh.json --md docs/outputs-mesh.md
 
 experiments: setup ## reproduce the paper's studies -> docs/results.md
-	$(PY) docs/experiments.py --out docs/results.md
+	$(PY) tools/experiments.py --out docs/results.md
 
 lint: setup ## ruff
-	$(PY) -m ruff check compiler tests bench
+	$(PY) -m ruff check compiler tests bench tools
 
 sz: ## lines per module (split above ~600)
 	@find compiler -name '*.py' | xargs wc -l | sort -n | tail -n 15

@@ -1,5 +1,5 @@
 """Mesh emitter benchmark: wall time and peak memory of writing the 3MF and STL of a design,
-whole (lib3mf, the mesh built in memory) against streamed (compiler.emit.meshio, band by
+whole (lib3mf, the mesh built in memory) against streamed (compiler.mesh.stream, band by
 band), for square grids of 128 to 1024 bars.
 
 The design is a worst case for the mesher: continuous random heights (no two bars merge),

@@ -62,7 +62,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _scheduler(text: str) -> str:
-    from .spec import SCHEDULER_RE
+    from .spec.language import SCHEDULER_RE
 
     if not SCHEDULER_RE.fullmatch(text):
         raise argparse.ArgumentTypeError(f"not a Dask scheduler address: {text!r} (expected tcp://HOST:PORT)")

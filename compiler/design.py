@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .geometry import FACE_NAMES, Grid
+from .problem import View
 
 
 @dataclass(frozen=True)
@@ -38,16 +39,6 @@ class Segment:
 
 
 @dataclass(frozen=True)
-class ViewInfo:
-    """A view as emitted files need it (cameras, file names)."""
-
-    name: str
-    azimuth: float
-    elevation: float
-    weight: float = 1.0
-
-
-@dataclass(frozen=True)
 class Design:
     """A coloured heightfield of bars on a base plate (geometry.md frame).
 
@@ -62,7 +53,7 @@ class Design:
     palette : tuple of "#rrggbb" or None (full colour).
     palette_index : ndarray of shape (ny, nx), int64, or None; index of each bar's colour.
     base_color : tuple of 3 floats, sRGB colour of the base plate.
-    views : tuple of ViewInfo.
+    views : tuple of View.
     spec : dict, the resolved spec it came from (JSON-able).
     seed : int.
     metrics : dict, JSON-able.
@@ -72,7 +63,7 @@ class Design:
     grid: Grid
     heights: np.ndarray
     colors: np.ndarray
-    views: tuple[ViewInfo, ...] = ()
+    views: tuple[View, ...] = ()
     segments: tuple[Segment, ...] = ()
     palette: tuple[str, ...] | None = None
     palette_index: np.ndarray | None = None
@@ -148,7 +139,7 @@ class Design:
             grid=grid,
             heights=np.asarray(d["heights_mm"], dtype=np.float64),
             colors=np.asarray(d["colors"], dtype=np.float64),
-            views=tuple(ViewInfo(v["name"], v["azimuth"], v["elevation"], v.get("weight", 1.0))
+            views=tuple(View(v["name"], v["azimuth"], v["elevation"], v.get("weight", 1.0))
                         for v in d.get("views", [])),
             segments=segs,
             palette=tuple(d["palette"]) if d.get("palette") else None,

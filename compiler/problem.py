@@ -10,25 +10,67 @@ from .geometry import Grid
 
 
 @dataclass(frozen=True)
-class ViewTarget:
-    """One view and the picture it must show.
+class View:
+    """One view: where it is seen from and how much it counts (the one view record).
 
     Attributes
     ----------
-    name : str
+    name : str, [a-z0-9_-]+ (validated by the spec loader); it names the view's files.
     azimuth, elevation : float, degrees (geometry.md).
     weight : float, the view's weight in the loss.
-    rgb : ndarray of shape (H, W, 3), float64, sRGB in [0, 1], the target on the view's
-        sample grid (pixel (i, j) anchored as geometry.md says).
-    alpha : ndarray of shape (H, W), float64 in [0, 1], per-pixel weight (0 = ignored).
     """
 
     name: str
     azimuth: float
     elevation: float
+    weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class ViewTarget:
+    """One view and the picture it must show.
+
+    Attributes
+    ----------
+    view : View.
+    rgb : ndarray of shape (H, W, 3), float64, sRGB in [0, 1], the target on the view's
+        sample grid (pixel (i, j) anchored as geometry.md says).
+    alpha : ndarray of shape (H, W), float64 in [0, 1], per-pixel weight (0 = ignored).
+    """
+
+    view: View
     rgb: np.ndarray
     alpha: np.ndarray
-    weight: float = 1.0
+
+    @classmethod
+    def of(cls, name: str, azimuth: float, elevation: float, rgb: np.ndarray, alpha: np.ndarray,
+           weight: float = 1.0) -> ViewTarget:
+        """A target from the view's fields and its pixels."""
+        return cls(View(name, float(azimuth), float(elevation), float(weight)), rgb, alpha)
+
+    def with_pixels(self, rgb: np.ndarray, alpha: np.ndarray) -> ViewTarget:
+        """The same view with other target pixels (coarse levels, repeating units, tiles)."""
+        return ViewTarget(self.view, rgb, alpha)
+
+    @property
+    def name(self) -> str:
+        """The view's name."""
+        return self.view.name
+
+    @property
+    def azimuth(self) -> float:
+        """Degrees."""
+        return self.view.azimuth
+
+    @property
+    def elevation(self) -> float:
+        """Degrees."""
+        return self.view.elevation
+
+    @property
+    def weight(self) -> float:
+        """The view's weight in the loss."""
+        return self.view.weight
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .errors import SpecError
-from .spec import Spec
+from .spec.language import Spec
 
 TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
 

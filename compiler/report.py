@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from .design import Design
+from .pngio import save_png, save_rgba_png
 
 _TEMPLATE = Path(__file__).resolve().parents[1] / "templates" / "report.html.tmpl"
 
@@ -34,21 +35,6 @@ def height_image(heights: np.ndarray) -> np.ndarray:
     k = np.clip(np.floor(x).astype(int), 0, len(_RAMP) - 2)
     u = (x - k)[..., None]
     return _RAMP[k] * (1 - u) + _RAMP[k + 1] * u
-
-
-def _save_png(path: Path, image: np.ndarray) -> None:
-    from PIL import Image
-
-    a = np.clip(np.rint(np.asarray(image, np.float64) * 255.0), 0, 255).astype(np.uint8)
-    Image.fromarray(a, "RGB").save(path, optimize=False)
-
-
-def _rgba_png(path: Path, rgb: np.ndarray, alpha: np.ndarray) -> None:
-    from PIL import Image
-
-    a = np.concatenate([np.asarray(rgb, np.float64), np.asarray(alpha, np.float64)[..., None]], 2)
-    a = np.clip(np.rint(a * 255.0), 0, 255).astype(np.uint8)
-    Image.fromarray(a, "RGBA").save(path, optimize=False)
 
 
 def curve_plot(history: list[dict], width: int = 640, height: int = 240) -> dict[str, Any]:
@@ -104,24 +90,13 @@ def curve_plot(history: list[dict], width: int = 640, height: int = 240) -> dict
     return out
 
 
-def _triangles(design: Design, metrics: dict) -> dict[str, Any]:
-    """Triangle counts: from metrics["mesh"] when the pipeline recorded them, else built."""
+def _triangles(metrics: dict) -> dict[str, Any]:
+    """Triangle counts as the mesh stage or the streamed writers recorded them (None when no
+    mesh output was written)."""
     mesh_info = metrics.get("mesh") if isinstance(metrics, dict) else None
     if isinstance(mesh_info, dict) and "triangles" in mesh_info:
         return {"total": mesh_info["triangles"], "per_part": mesh_info.get("per_part", [])}
-    try:
-        from .emit.meshio import MESH_STREAM_BARS
-        from .mesh import build_mesh, split_by_palette
-    except ImportError:
-        return {"total": None, "per_part": []}
-    ny, nx = design.grid.shape
-    if nx * ny > MESH_STREAM_BARS:  # no mesh output was written: do not mesh it just to count
-        return {"total": None, "per_part": []}
-    mesh = build_mesh(design)
-    parts = []
-    if design.palette is not None:
-        parts = [{"index": int(i), "triangles": len(m.faces)} for i, m in split_by_palette(mesh)]
-    return {"total": len(mesh.faces), "per_part": parts}
+    return {"total": None, "per_part": []}
 
 
 def _files(out_dir: Path) -> list[dict[str, Any]]:
@@ -149,6 +124,60 @@ def _view_metrics(metrics: dict) -> dict[str, dict]:
     return {k: v for k, v in (metrics or {}).items() if isinstance(v, dict)}
 
 
+def _view_row(t: Any, m: dict, renders: Path) -> dict[str, Any]:
+    """One view's row of the report: its images (target, exact, POV-Ray, photo) and figures."""
+    hgt, wid = t.rgb.shape[:2]
+    cells = []
+    for label, fname, key in (("target", f"{t.name}-target.png", None),
+                              ("exact", f"{t.name}-exact.png", "exact"),
+                              ("POV-Ray", f"{t.name}.png", "pov"),
+                              ("photo", f"{t.name}-photo.png", None)):
+        if not (renders / fname).exists():
+            cells.append({"label": label, "src": None, "pixelated": False, "mse": None,
+                          "psnr": None})
+            continue
+        cell: dict[str, Any] = {"label": label, "src": "renders/" + urllib.parse.quote(fname),
+                                "pixelated": label != "photo", "mse": None, "psnr": None}
+        if key and f"mse_{key}" in m:
+            cell["mse"] = f"{m[f'mse_{key}']:.5f}"
+            cell["psnr"] = f"{m[f'psnr_{key}']:.2f}"
+        cells.append(cell)
+    return {
+        "name": t.name, "azimuth": f"{t.azimuth:g}", "elevation": f"{t.elevation:g}",
+        "size": f"{wid} x {hgt}", "cells": cells,
+        "agree": (f"{100 * m['agree_frac_2_255']:.2f}% of pixels within 2/255, "
+                  f"mean |diff| {255 * m['agree_mad']:.3f}/255"
+                  if "agree_frac_2_255" in m else None),
+        "img_w": int(wid * max(1, round(256 / max(wid, hgt)))),
+    }
+
+
+def _info(design: Design, metrics: dict) -> list[tuple[str, str]]:
+    """The design's summary table: grid, plate, heights, colours, triangles, validation."""
+    g, h = design.grid, design.heights
+    info = [
+        ("grid", f"{g.nx} x {g.ny} bars"),
+        ("plate", f"{g.size_x:g} x {g.size_y:g} mm, base {g.base:g} mm"),
+        ("bar width", f"{g.w:.4g} mm"),
+        ("height range", f"{h.min():.3f} .. {h.max():.3f} mm above the base"),
+        ("side segments", str(len(design.segments))),
+        ("colours", f"palette of {len(design.palette)}" if design.palette else "full colour"),
+        ("seed", str(design.seed)),
+    ]
+    tri = _triangles(metrics)
+    info.append(("triangles", f"{tri['total']:,}" if tri["total"] is not None else "n/a"))
+    for part in tri["per_part"]:
+        info.append((f"triangles, palette {part['index']}", f"{part['triangles']:,}"))
+    pov = metrics.get("povray", {}) if isinstance(metrics, dict) else {}
+    if "supersample" in pov:
+        text = f"POV-Ray {pov.get('version', '')}, {pov['supersample']}x{pov['supersample']} "
+        text += "samples per pixel"
+        if "seconds" in pov:
+            text += f", {pov['seconds']:.1f} s"
+        info.append(("validation", text.replace("POV-Ray ,", "POV-Ray,")))
+    return info
+
+
 def write_report(design: Design, targets: tuple, metrics: dict, history: list[dict],
                  out_dir: Path) -> Path:
     """Write ``out_dir/report.html`` (and its images in ``out_dir/renders/``).
@@ -157,7 +186,7 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
     ----------
     design : Design.
     targets : tuple of compiler.problem.ViewTarget.
-    metrics : dict, validate()'s result (``{"views": {name: {...}}, ...}``) or a flat
+    metrics : dict, metrics.json's content (``{"views": {name: {...}}, ...}``) or a flat
         per-view dict; ``metrics["mesh"]["triangles"]`` is used when present.
     history : list of dict with ``step``, ``loss`` and optionally ``exact_mse``.
     out_dir : Path of the build folder.
@@ -171,60 +200,15 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
     out_dir = Path(out_dir)
     renders = out_dir / "renders"
     renders.mkdir(parents=True, exist_ok=True)
-    _save_png(renders / "heightmap.png", height_image(design.heights))
-    _save_png(renders / "colormap.png", design.colors)
+    save_png(renders / "heightmap.png", height_image(design.heights))
+    save_png(renders / "colormap.png", design.colors)
     per_view = _view_metrics(metrics)
-    g = design.grid
-    scale = max(1, round(256 / max(g.nx, g.ny)))
     rows = []
     for t in targets:
-        _rgba_png(renders / f"{t.name}-target.png", t.rgb, t.alpha)
-        m = per_view.get(t.name, {})
-        hgt, wid = t.rgb.shape[:2]
-        cells = []
-        for label, fname, key in (("target", f"{t.name}-target.png", None),
-                                  ("exact", f"{t.name}-exact.png", "exact"),
-                                  ("POV-Ray", f"{t.name}.png", "pov"),
-                                  ("photo", f"{t.name}-photo.png", None)):
-            if not (renders / fname).exists():
-                cells.append({"label": label, "src": None, "pixelated": False, "mse": None,
-                              "psnr": None})
-                continue
-            cell: dict[str, Any] = {"label": label, "src": "renders/" + urllib.parse.quote(fname),
-                                    "pixelated": label != "photo", "mse": None, "psnr": None}
-            if key and f"mse_{key}" in m:
-                cell["mse"] = f"{m[f'mse_{key}']:.5f}"
-                cell["psnr"] = f"{m[f'psnr_{key}']:.2f}"
-            cells.append(cell)
-        rows.append({
-            "name": t.name, "azimuth": f"{t.azimuth:g}", "elevation": f"{t.elevation:g}",
-            "size": f"{wid} x {hgt}", "cells": cells,
-            "agree": (f"{100 * m['agree_frac_2_255']:.2f}% of pixels within 2/255, "
-                      f"mean |diff| {255 * m['agree_mad']:.3f}/255"
-                      if "agree_frac_2_255" in m else None),
-            "img_w": int(wid * max(1, round(256 / max(wid, hgt)))),
-        })
-    h = design.heights
-    info = [
-        ("grid", f"{g.nx} x {g.ny} bars"),
-        ("plate", f"{g.size_x:g} x {g.size_y:g} mm, base {g.base:g} mm"),
-        ("bar width", f"{g.w:.4g} mm"),
-        ("height range", f"{h.min():.3f} .. {h.max():.3f} mm above the base"),
-        ("side segments", str(len(design.segments))),
-        ("colours", f"palette of {len(design.palette)}" if design.palette else "full colour"),
-        ("seed", str(design.seed)),
-    ]
-    tri = _triangles(design, metrics)
-    info.append(("triangles", f"{tri['total']:,}" if tri["total"] is not None else "n/a"))
-    for part in tri["per_part"]:
-        info.append((f"triangles, palette {part['index']}", f"{part['triangles']:,}"))
-    pov = metrics.get("povray", {}) if isinstance(metrics, dict) else {}
-    if "supersample" in pov:
-        text = f"POV-Ray {pov.get('version', '')}, {pov['supersample']}x{pov['supersample']} "
-        text += "samples per pixel"
-        if "seconds" in pov:
-            text += f", {pov['seconds']:.1f} s"
-        info.append(("validation", text.replace("POV-Ray ,", "POV-Ray,")))
+        save_rgba_png(renders / f"{t.name}-target.png", t.rgb, t.alpha)
+        rows.append(_view_row(t, per_view.get(t.name, {}), renders))
+    g, h = design.grid, design.heights
+    scale = max(1, round(256 / max(g.nx, g.ny)))
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(_TEMPLATE.parent)), autoescape=True,
         undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
@@ -233,7 +217,7 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
     # list files before writing the page, then add the page itself
     files = _files(out_dir)
     html = env.get_template(_TEMPLATE.name).render(
-        name=design.name, info=info, views=rows, plot=curve_plot(history),
+        name=design.name, info=_info(design, metrics), views=rows, plot=curve_plot(history),
         maps={"w": g.nx * scale, "h": g.ny * scale, "h_min": f"{h.min():.2f}",
               "h_max": f"{h.max():.2f}"},
         sweep=(renders / "sweep.gif").exists(), files=files,

@@ -24,7 +24,7 @@ import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +33,8 @@ import numpy as np
 from .design import Design
 from .errors import BuildError
 from .geometry import pixel_anchors
+from .metrics import agreement, psnr, weighted_mse
+from .pngio import save_png
 
 #: identifiers that could name, read or write a file (every file name is a string, and these
 #: are the ways to make one without a quote) or print; an emitted scene has none of them
@@ -65,43 +67,6 @@ DEFAULTS: dict[str, Any] = {
     "sweep_ms": 120,
     "threads": 0,
 }
-
-
-def weighted_mse(image: np.ndarray, target: np.ndarray, alpha: np.ndarray) -> float:
-    """Alpha-weighted MSE over pixels and channels, sRGB in [0, 1] (geometry.md).
-
-    Parameters
-    ----------
-    image, target : ndarray of shape (H, W, 3), sRGB in [0, 1].
-    alpha : ndarray of shape (H, W), per-pixel weight in [0, 1].
-    """
-    wsum = float(np.sum(alpha))
-    if wsum <= 0:
-        return 0.0
-    err = np.sum((np.asarray(image) - np.asarray(target)) ** 2, axis=2)
-    return float(np.sum(alpha * err) / (3.0 * wsum))
-
-
-def psnr(mse: float) -> float:
-    """PSNR in dB for a peak of 1; capped at 100 dB for mse == 0 (JSON has no inf)."""
-    return 100.0 if mse <= 1e-10 else float(-10.0 * math.log10(mse))
-
-
-def agreement(a: np.ndarray, b: np.ndarray, tol: float = 2.0 / 255.0) -> dict[str, float]:
-    """How closely two renders of one view agree.
-
-    Returns
-    -------
-    dict: ``agree_mad`` (mean |a - b| over pixels and channels), ``agree_frac_2_255``
-        (share of pixels whose largest channel difference is <= tol), ``agree_max``.
-    """
-    diff = np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64))
-    worst = diff.max(axis=2)
-    return {
-        "agree_mad": float(diff.mean()),
-        "agree_frac_2_255": float(np.mean(worst <= tol + 1e-12)),
-        "agree_max": float(worst.max()),
-    }
 
 
 def _povray() -> str:
@@ -290,13 +255,6 @@ def box_average(image: np.ndarray, s: int) -> np.ndarray:
     return blocks.mean(axis=(1, 3))
 
 
-def _save_png(path: Path, image: np.ndarray) -> None:
-    from PIL import Image
-
-    a = np.clip(np.rint(np.asarray(image) * 255.0), 0, 255).astype(np.uint8)
-    Image.fromarray(a, "RGB").save(path, optimize=False)
-
-
 def sample_shift(grid: Any, height: int, width: int, s: int) -> tuple[float, float]:
     """Offset (mm) of the exact renderer's s x s sample grid from POV-Ray's pixel centres.
 
@@ -317,15 +275,6 @@ def sample_shift(grid: Any, height: int, width: int, s: int) -> tuple[float, flo
         raise BuildError("validate: the sample grid of pixel_anchors is not a shifted regular "
                          "lattice, so one POV-Ray image cannot sample the same rays")
     return float(dx.flat[0]), float(dy.flat[0])
-
-
-def exact_image(design: Design, azimuth: float, elevation: float, height: int, width: int,
-                s: int) -> np.ndarray:
-    """Exact render of a view on a (height, width) grid with s x s rays per pixel."""
-    from .render.exact import render_view
-
-    return render_view(design.heights, design.colors, design.grid, azimuth, elevation,
-                       float(np.max(design.heights)), height, width, s, design.segments)
 
 
 def sweep_path(views: list[tuple[float, float]], frames: int) -> list[tuple[float, float]]:
@@ -352,35 +301,31 @@ def sweep_path(views: list[tuple[float, float]], frames: int) -> list[tuple[floa
     return out
 
 
-def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None = None) -> dict:
-    """Render every view with POV-Ray and compare it with the exact render and the target.
+def validate(design: Design, targets: tuple, scene: Path, exact_images: Mapping[str, np.ndarray],
+             options: dict | None = None) -> dict:
+    """Render every view of the scene with POV-Ray; compare with the exact renders and targets.
 
     Parameters
     ----------
-    design : Design; its views are matched to targets by name.
+    design : Design the scene was emitted from (its views index the scene's cameras).
     targets : tuple of compiler.problem.ViewTarget (rgb (H, W, 3), alpha (H, W)).
-    out_dir : Path holding ``<name>.pov`` (written by emit/pov.py if missing).
+    scene : Path of ``<name>.pov`` (emit/pov.py); renders go to ``renders/`` beside it.
+    exact_images : view name -> the exact render (H, W, 3) at ``options["supersample"]``
+        rays per pixel side (the pipeline's exact-metrics stage).
     options : dict, see ``DEFAULTS`` (``supersample``, ``timeout_s``, ``photo``, ``sweep``,
-        sizes, ``sweep_frames``, ``threads``, and ``pov_geometry`` for a missing scene).
+        sizes, ``sweep_frames``, ``threads``, ``streamed``: the design's mesh is streamed).
 
     Returns
     -------
     dict
-        ``{"views": {name: {mse_exact, psnr_exact, mse_pov, psnr_pov, agree_mad,
-        agree_frac_2_255, agree_max, width, height, supersample, pov_seconds}},
-        "povray": {"seconds", "supersample", "photo_seconds", "sweep_seconds"}}``.
-        Writes ``renders/<view>.png`` (POV-Ray), ``renders/<view>-exact.png``,
+        ``{"views": {name: {mse_pov, psnr_pov, agree_mad, agree_frac_2_255, agree_max, width,
+        height, supersample, pov_seconds}}, "povray": {"seconds", "supersample", "version",
+        "photo_seconds", "sweep_seconds"}}``.  Writes ``renders/<view>.png`` (POV-Ray),
         ``renders/<view>-photo.png`` and ``renders/sweep.gif`` (when enabled).
     """
     opt = {**DEFAULTS, **(options or {})}
-    out_dir = Path(out_dir)
-    scene = out_dir / f"{design.name}.pov"
-    from .emit.pov import scene_geometry, write_scene
-
-    wanted = opt.get("pov_geometry")
-    if not scene.exists() or (wanted is not None and scene_geometry(scene) != wanted):
-        # no scene yet, or one emitted with the other geometry form than asked for
-        write_scene(design, out_dir, geometry=str(wanted or "mesh"))
+    scene = Path(scene)
+    out_dir = scene.parent
     renders = out_dir / "renders"
     renders.mkdir(exist_ok=True)
     s = int(opt["supersample"])
@@ -393,47 +338,40 @@ def validate(design: Design, targets: tuple, out_dir: Path, options: dict | None
         for t in targets:
             if t.name not in index:
                 raise BuildError(f"validate: view {t.name!r} is not a view of the design")
-            k = index[t.name]
             hgt, wid = t.rgb.shape[:2]
             t0 = pov.seconds
             dx, dy = sample_shift(design.grid, hgt, wid, s)
             big = pov.render_temp(wid * s, hgt * s,
-                                  {"VIEW": k, "MODE": 0, "SHIFT_X": dx, "SHIFT_Y": dy},
+                                  {"VIEW": index[t.name], "MODE": 0, "SHIFT_X": dx, "SHIFT_Y": dy},
                                   raw=True)
             img_pov = box_average(big, s)
             del big
-            img_exact = exact_image(design, t.azimuth, t.elevation, hgt, wid, s)
-            _save_png(renders / f"{t.name}.png", img_pov)
-            _save_png(renders / f"{t.name}-exact.png", img_exact)
-            mse_e = weighted_mse(img_exact, t.rgb, t.alpha)
+            save_png(renders / f"{t.name}.png", img_pov)
             mse_p = weighted_mse(img_pov, t.rgb, t.alpha)
             result["views"][t.name] = {
-                "mse_exact": mse_e, "psnr_exact": psnr(mse_e),
                 "mse_pov": mse_p, "psnr_pov": psnr(mse_p),
-                **agreement(img_exact, img_pov),
+                **agreement(exact_images[t.name], img_pov),
                 "width": wid, "height": hgt, "supersample": s,
                 "pov_seconds": pov.seconds - t0,
             }
         result["povray"]["seconds"] = pov.seconds
     if opt["photo"] or opt["sweep"]:
-        result["povray"].update(_people_renders(design, out_dir, opt))
+        result["povray"].update(_people_renders(design, scene, opt))
     return result
 
 
-def _people_renders(design: Design, out_dir: Path, opt: dict) -> dict[str, float]:
+def _people_renders(design: Design, main_scene: Path, opt: dict) -> dict[str, float]:
     """Photos and sweep, from a temporary ``boxes`` scene of the same design.
 
     They only show what the print looks like, so they use the boxes form (same numbers,
     cameras and lights as ``<name>.pov``): POV-Ray parses it about twice and traces it about
-    three times as fast as the mesh form at 128 x 128 bars.  Above ``mesh_stream_bars`` they
-    use ``<name>.pov`` itself (its streamed mesh), whose text is never held in memory.
+    three times as fast as the mesh form at 128 x 128 bars.  A streamed design (``streamed``)
+    uses ``<name>.pov`` itself when it holds the streamed mesh, whose text is never in memory.
     """
-    from .emit.meshio import MESH_STREAM_BARS
     from .emit.pov import render_scene, scene_geometry
 
-    ny, nx = design.grid.shape
-    main_scene = out_dir / f"{design.name}.pov"
-    if nx * ny > MESH_STREAM_BARS and main_scene.exists() and scene_geometry(main_scene) == "mesh":
+    out_dir = main_scene.parent
+    if opt.get("streamed") and scene_geometry(main_scene) == "mesh":
         # a large design: the boxes scene would be built whole in memory (about 5 KB per
         # bar); the streamed mesh scene already on disk has the same cameras and lights
         scene, temporary = main_scene, False
@@ -450,7 +388,7 @@ def _people_renders(design: Design, out_dir: Path, opt: dict) -> dict[str, float
                 for k, v in enumerate(design.views):
                     img = pov.render_temp(pw, ph, {"VIEW": k, "MODE": 1}, aa=True)
                     # re-encoded: POV-Ray's PNG carries a render date (tIME, tEXt)
-                    _save_png(renders / f"{v.name}-photo.png", img)
+                    save_png(renders / f"{v.name}-photo.png", img)
                 times["photo_seconds"] = pov.seconds
             if opt["sweep"]:
                 t0 = pov.seconds
@@ -480,4 +418,4 @@ def _sweep(design: Design, pov: PovRunner, renders: Path, opt: dict) -> Path:
     return out
 
 
-__all__ = ["DEFAULTS", "agreement", "psnr", "sweep_path", "validate", "weighted_mse"]
+__all__ = ["DEFAULTS", "PovRunner", "box_average", "check_scene", "sweep_path", "validate"]

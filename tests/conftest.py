@@ -164,8 +164,10 @@ def fake_backends(monkeypatch: pytest.MonkeyPatch) -> types.SimpleNamespace:
             return [p]
         return emit
 
-    def validate(design, targets, out_dir, options=None):
+    def validate(design, targets, scene, exact_images, options=None):
         calls["validate"].append(options)
+        out_dir = Path(scene).parent
+        assert set(exact_images) == {t.name for t in targets}
         (Path(out_dir) / "renders").mkdir(exist_ok=True)
         views = {}
         for t in targets:

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from conftest import REPO, TINY, run_cli, tree_hashes
 
-from compiler import __version__, pipeline
+from compiler import __version__, pipeline, stages
 from compiler.__main__ import main
 from compiler.design import Design
 
@@ -368,8 +368,8 @@ def test_two_builds_identical_bytes(spec_dir: Path, tmp_path: Path) -> None:
 def test_large_design_streams_its_mesh(spec_dir: Path, tmp_path: Path, monkeypatch) -> None:
     """Above mesh_stream_bars (lowered here to 0) the build writes 3MF and STL band by band,
     never builds the whole mesh, and records the streamed check in metrics.json."""
-    import compiler.emit.meshio as meshio
-    import compiler.mesh as mesh_mod
+    import compiler.mesh.build as mesh_mod
+    import compiler.mesh.stream as meshio
 
     monkeypatch.setattr(meshio, "MESH_STREAM_BARS", 0)
 
@@ -402,7 +402,7 @@ def test_large_design_streams_its_mesh(spec_dir: Path, tmp_path: Path, monkeypat
 def test_large_grid_is_tiled_by_default(spec_dir: Path, tmp_path: Path, monkeypatch) -> None:
     """Above AUTO_TILE_BARS (lowered to 32 here) a spec without optimize.tile is optimised
     in tiles of AUTO_TILE; with optimize.tile given, that size is used."""
-    import compiler.tiling as tiling
+    import compiler.optimize.tiled.driver as tiling
     from compiler.optimize import optimize
 
     calls = []
@@ -411,19 +411,19 @@ def test_large_grid_is_tiled_by_default(spec_dir: Path, tmp_path: Path, monkeypa
         calls.append(tile)
         return optimize(problem, cfg, progress)  # the real optimiser, untiled, to finish
 
-    monkeypatch.setattr(pipeline, "AUTO_TILE_BARS", 32)
+    monkeypatch.setattr(stages, "AUTO_TILE_BARS", 32)
     monkeypatch.setattr(tiling, "optimize_tiled", fake_tiled)
     spec = spec_dir / "tiny.yaml"
     text = spec.read_text().replace("repeat:\n  unit: [4, 4]\n", "")
     spec.write_text(text)
     assert _build(spec, tmp_path / "out") == 0
-    assert calls == [tuple(pipeline.AUTO_TILE)]
+    assert calls == [tuple(stages.AUTO_TILE)]
     notes = json.loads((tmp_path / "out" / "tiny" / "metrics.json").read_text())["notes"]
     assert "optimised in tiles of 128 x 128" in notes[0]
     spec.write_text(text.replace("effort: draft", "effort: draft\n  tile: [4, 4]"))
     assert _build(spec, tmp_path / "out2") == 0
     assert calls[-1] == (4, 4)
-    monkeypatch.setattr(pipeline, "AUTO_TILE_BARS", 10**9)
+    monkeypatch.setattr(stages, "AUTO_TILE_BARS", 10**9)
     assert _build(spec_dir / "tiny.yaml", tmp_path / "out3") == 0
     assert len(calls) == 3  # the explicit tile is used whatever the threshold
 
@@ -431,7 +431,7 @@ def test_large_grid_is_tiled_by_default(spec_dir: Path, tmp_path: Path, monkeypa
 def test_large_design_leaves_out_the_sweep_unless_asked(spec_dir: Path, tmp_path: Path,
                                                          fake_backends, monkeypatch) -> None:
     # TEST DOUBLES (fake_backends); SWEEP_MAX_BARS lowered so the 8 x 8 tiny spec counts
-    monkeypatch.setattr(pipeline, "SWEEP_MAX_BARS", 32)
+    monkeypatch.setattr(stages, "SWEEP_MAX_BARS", 32)
     text = TINY.replace("outputs: []", "outputs: [pov]")
     (spec_dir / "s.yaml").write_text(text)
     assert _build(spec_dir / "s.yaml", tmp_path / "a") == 0
@@ -441,7 +441,26 @@ def test_large_design_leaves_out_the_sweep_unless_asked(spec_dir: Path, tmp_path
     (spec_dir / "s.yaml").write_text(text + "validate: {sweep: true}\n")
     assert _build(spec_dir / "s.yaml", tmp_path / "b") == 0
     assert fake_backends.calls["validate"][-1]["sweep"] is True
-    monkeypatch.setattr(pipeline, "SWEEP_MAX_BARS", 10**9)
+    monkeypatch.setattr(stages, "SWEEP_MAX_BARS", 10**9)
     (spec_dir / "s.yaml").write_text(text)
     assert _build(spec_dir / "s.yaml", tmp_path / "c") == 0
     assert "sweep" not in fake_backends.calls["validate"][-1]  # validate's default (on)
+
+
+@pytest.mark.povray
+@pytest.mark.skipif(__import__("shutil").which("povray") is None, reason="POV-Ray not installed")
+def test_perfect_top_down_design_builds_with_one_psnr(tmp_path: Path) -> None:
+    """Regression (issue 12): a one-view, top-down, solid-colour design is reproduced exactly
+    (MSE 0).  Two PSNR definitions (a 1e-12 MSE floor in the pipeline, a 100 dB cap in
+    validation) used to disagree and the build failed with exit 1 ("psnr_exact 100.0 !=
+    120.0"); there is one psnr now, and both figures are its cap."""
+    spec = tmp_path / "top.yaml"
+    spec.write_text(TINY.replace("  - name: back\n    azimuth: 90\n    elevation: 45\n"
+                                 "    color: \"#000000\"\n", "")
+                    .replace("azimuth: 270\n    elevation: 45\n    image: img.png",
+                             "azimuth: 0\n    elevation: 90\n    color: \"#336699\"")
+                    .replace("outputs: []", "outputs: [pov]\nvalidate: {photo: false, sweep: false}"))
+    assert _build(spec, tmp_path / "out") == 0
+    views = json.loads((tmp_path / "out" / "tiny" / "metrics.json").read_text())["views"]
+    assert views["front"]["psnr_exact"] == 100.0
+    assert views["front"]["psnr_pov"] >= 50.0  # 8-bit rounding of #336699 only

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from test_mesh import independent_edge_check, random_design
 
+from compiler.color import hex_to_rgb
 from compiler.emit import EMITTERS, EmitContext, Skipped
 from compiler.emit.stl import read_stl
 from compiler.emit.threemf import BAMBU_CONFIG, PRUSA_CONFIG
@@ -29,7 +30,6 @@ from compiler.mesh import (
     build_mesh,
     check_mesh,
     design_volume,
-    hex_to_rgb,
     split_by_palette,
 )
 
@@ -245,7 +245,7 @@ def test_context_builds_and_caches_mesh(tmp_path):
 def test_too_large_is_skipped_with_option_named(tmp_path, fmt):
     d = random_design(np.random.default_rng(0), 4, 4)
     ctx = EmitContext(d, tmp_path, options={"mesh_max_bars": 15})
-    with pytest.raises(Skipped, match="4 x 4 = 16 bars exceeds mesh_max_bars = 15") as e:
+    with pytest.raises(Skipped, match="4 x 4 = 16 bars exceeds the limit of 15 bars") as e:
         EMITTERS[fmt](ctx)
     assert e.value.format == fmt
     assert list(tmp_path.iterdir()) == []
@@ -262,7 +262,7 @@ def test_stls_written_once_when_stl_is_an_output(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------
-# streamed writers (compiler.emit.meshio): above mesh_stream_bars nothing whole is built
+# streamed writers (compiler.mesh.stream): above mesh_stream_bars nothing whole is built
 
 STREAM = {"mesh_stream_bars": 0, "mesh_band_rows": 2}
 
@@ -362,13 +362,13 @@ def test_streamed_whole_mesh_is_meshed_once_and_replayed(tmp_path, monkeypatch, 
     replay the spool; the files equal those of emitters that each mesh afresh."""
     from dataclasses import replace
 
-    import compiler.mesh as mesh_mod
-    from compiler.design import ViewInfo
-    from compiler.emit.meshio import MeshSpool
+    import compiler.mesh.build as mesh_mod
+    from compiler.mesh.stream import MeshSpool
+    from compiler.problem import View
 
     d = random_design(np.random.default_rng(14), 9, 11, palette=palette, checker=True,
                       n_segments=15, name="sp")
-    d = replace(d, views=(ViewInfo("v", 30.0, 45.0),))  # the POV-Ray scene needs a view
+    d = replace(d, views=(View("v", 30.0, 45.0),))  # the POV-Ray scene needs a view
     calls = []
     real = mesh_mod.iter_field_chunks
 

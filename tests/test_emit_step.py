@@ -236,7 +236,7 @@ def test_units_header_and_byte_determinism(tmp_path: Path, writer: str) -> None:
 
 def test_too_many_solids_is_skipped(tmp_path: Path) -> None:
     d = make_design(6, segments=False)
-    with pytest.raises(Skipped, match=r"6 x 6 bars need 37 solids.*step_max_solids = 30") as e:
+    with pytest.raises(Skipped, match=r"6 x 6 bars need 37 solids, more than the STEP limit of 30") as e:
         write(d, tmp_path, step_max_solids=30)
     assert e.value.format == "step"
     assert not (tmp_path / "steptest.step").exists()
@@ -244,7 +244,7 @@ def test_too_many_solids_is_skipped(tmp_path: Path) -> None:
 
 
 def test_text_writer_template_equals_generic_path() -> None:
-    from compiler.emit.step_text import _Text
+    from compiler.emit.step.text import _Text
 
     generic, templated = _Text(100), _Text(100)
     generic.split_box("bar_1_2", 0.5, 1.0, 1.0, 1.5, [1.0, 2.25])
@@ -253,6 +253,6 @@ def test_text_writer_template_equals_generic_path() -> None:
 
 
 def test_no_ocp_import_at_module_level() -> None:
-    code = ("import sys, compiler.emit.step, compiler.emit.step_text; "
+    code = ("import sys, compiler.emit.step, compiler.emit.step.text; "
             "sys.exit(any(m.startswith('OCP') for m in sys.modules))")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from reference_render import render_reference
 
 from compiler.geometry import (
     FACE_NX,
@@ -35,6 +34,7 @@ from compiler.geometry import (
 )
 from compiler.render.exact import render_exact, trace_hits
 from compiler.render.rays import trace_view
+from compiler.render.reference import render_reference
 
 VIEWS = [(az, el) for az in (0.0, 37.0, 90.0, 160.0, 180.0, 225.0, 270.0, 300.0)
          for el in (10.0, 30.0, 60.0, 90.0)]

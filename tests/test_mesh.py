@@ -25,6 +25,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from compiler.color import hex_to_rgb
 from compiler.design import Design, Segment
 from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 from compiler.mesh import (
@@ -33,7 +34,6 @@ from compiler.mesh import (
     check_mesh,
     design_volume,
     edge_report,
-    hex_to_rgb,
     iter_mesh,
     split_by_palette,
 )
@@ -391,7 +391,7 @@ def test_stream_check_finds_defects():
 def test_band_memory_is_bounded_by_the_band():
     """Streaming keeps only one band's faces: a 4x taller grid streams in bands of the same
     size (the bar count per band depends on nx only)."""
-    from compiler.meshbuild import band_rows_for
+    from compiler.mesh.heightfield import band_rows_for
 
     assert band_rows_for(128) == 32 and band_rows_for(1024) == 4 and band_rows_for(10**5) == 4
     d = random_design(np.random.default_rng(23), 16, 64, levels=3)

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from compiler.geometry import Grid
-from compiler.objective import Objective, barrier, neighbour
 from compiler.optimize import optimize
 from compiler.optimize.anneal import anneal_heights
 from compiler.optimize.colors import best_colors, exact_mse
 from compiler.optimize.init import INITS, initial_heights, level_shapes
-from compiler.optimize.run import trace_all
+from compiler.optimize.objective import Objective, barrier, neighbour
+from compiler.optimize.schedule import trace_all
 from compiler.optimize.segments import fit_segments
 from compiler.problem import OptimizeConfig, Problem, ViewTarget
 from compiler.render.exact import render_exact
@@ -27,7 +27,7 @@ FD_RTOL = 1e-5
 def _problem(n=8, views=((0, 45), (180, 45)), seed=3, palette=None, repeat=None):
     rng = np.random.default_rng(seed)
     vts = tuple(
-        ViewTarget(f"v{i}", az, el, rng.random((n, n, 3)), np.ones((n, n)))
+        ViewTarget.of(f"v{i}", az, el, rng.random((n, n, 3)), np.ones((n, n)))
         for i, (az, el) in enumerate(views)
     )
     return Problem(Grid(n, n, n, n, 1.0), 0.1, 4.0, vts, palette=palette, repeat=repeat)
@@ -125,8 +125,8 @@ def test_optimiser_beats_a_flat_plate(kind):
     deterministic and with the stochastic Heavisides (common random numbers per solve)."""
     n = 8
     vts = (
-        ViewTarget("a", 0, 45, np.zeros((n, n, 3)), np.ones((n, n))),
-        ViewTarget("b", 180, 45, np.ones((n, n, 3)), np.ones((n, n))),
+        ViewTarget.of("a", 0, 45, np.zeros((n, n, 3)), np.ones((n, n))),
+        ViewTarget.of("b", 180, 45, np.ones((n, n, 3)), np.ones((n, n))),
     )
     p = Problem(Grid(n, n, n, n, 1.0), 0.1, 4.0, vts)
     out = optimize(p, OptimizeConfig(seed=0, effort="draft", options={"heaviside": kind, "segments": False}))
@@ -243,7 +243,7 @@ def test_transparent_target_pixels_with_segments():
     v0 = p.views[0]
     alpha = v0.alpha.copy()
     alpha[:2, :2] = 0.0
-    views = (ViewTarget(v0.name, v0.azimuth, v0.elevation, v0.rgb, alpha), *p.views[1:])
+    views = (ViewTarget.of(v0.name, v0.azimuth, v0.elevation, v0.rgb, alpha), *p.views[1:])
     p = Problem(p.grid, p.h_min, p.h_max, views)
     out = optimize(p, OptimizeConfig(seed=0, effort="draft", options={"segments": True}))
     assert np.all(np.isfinite(out.heights)) and out.segments
@@ -255,7 +255,7 @@ def test_dithering_only_kept_when_it_lowers_the_blurred_error():
     pal = np.array([[0.0, 0, 0], [1.0, 1, 1]])
     n = 8
     grey = np.full((n, n, 3), 0.5)
-    vts = (ViewTarget("top", 0, 90, grey, np.ones((n, n))),)
+    vts = (ViewTarget.of("top", 0, 90, grey, np.ones((n, n))),)
     p = Problem(Grid(n, n, n, n, 1.0), 0.1, 4.0, vts, palette=pal)
     h = np.full((n, n), 1.0)
     rays = trace_all(p, p.grid, 2, False)

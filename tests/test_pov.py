@@ -27,15 +27,17 @@ import time
 import numpy as np
 import pytest
 
-from compiler.design import Design, Segment, ViewInfo
+from compiler.design import Design, Segment
 from compiler.emit import EmitContext
 from compiler.emit.pov import camera_vectors, emit, render_scene, write_scene
 from compiler.errors import BuildError
 from compiler.geometry import FACE_PX, Grid, pixel_anchors, view_dir
-from compiler.problem import ViewTarget
-from compiler.render.exact import render_exact
+from compiler.metrics import agreement, weighted_mse
+from compiler.problem import View, ViewTarget
+from compiler.render.exact import render_exact, render_view
 from compiler.render.rays import trace_view
-from compiler.validate import PovRunner, agreement, box_average, sweep_path, validate
+from compiler.validate import DEFAULTS, PovRunner, box_average, sweep_path
+from compiler.validate import validate as validate_scene
 
 needs_povray = pytest.mark.skipif(shutil.which("povray") is None, reason="POV-Ray not installed")
 
@@ -56,15 +58,33 @@ def random_design(rng: np.random.Generator, nx: int = 8, ny: int = 6, n_seg: int
         z1 = float(h[r, c]) * rng.uniform(0.3, 1.0)
         segs.append(Segment(r, c, int(rng.integers(1, 5)), 0.1 * z1, z1,
                             tuple(float(t) for t in rng.uniform(0, 1, 3))))
-    vs = tuple(ViewInfo(f"v{k}", az, el) for k, (az, el) in enumerate(views or VIEWS))
+    vs = tuple(View(f"v{k}", az, el) for k, (az, el) in enumerate(views or VIEWS))
     return Design("rand", g, h, colors, views=vs, segments=tuple(segs),
                   base_color=(0.5, 0.5, 0.5))
+
+
+def validate(design: Design, targets: tuple[ViewTarget, ...], folder, options: dict) -> dict:
+    """Write the scene (unless ``folder`` has one), render the exact images at the options'
+    supersampling as the pipeline's exact-metrics stage does, and validate; each view's
+    figures gain ``mse_exact`` of that exact render."""
+    scene = folder / f"{design.name}.pov"
+    if not scene.exists():
+        write_scene(design, folder, geometry=str(options.get("pov_geometry", "mesh")))
+    s = int(options.get("supersample", DEFAULTS["supersample"]))
+    reach = float(design.heights.max())
+    exact = {t.name: render_view(design.heights, design.colors, design.grid, t.azimuth,
+                                 t.elevation, reach, *t.alpha.shape, s, design.segments)
+             for t in targets}
+    m = validate_scene(design, targets, scene, exact, options)
+    for t in targets:
+        m["views"][t.name]["mse_exact"] = weighted_mse(exact[t.name], t.rgb, t.alpha)
+    return m
 
 
 def targets_for(design: Design, rng: np.random.Generator, hw: tuple[int, int] | None = None
                 ) -> tuple[ViewTarget, ...]:
     hgt, wid = hw or design.grid.shape
-    return tuple(ViewTarget(v.name, v.azimuth, v.elevation, rng.uniform(0, 1, (hgt, wid, 3)),
+    return tuple(ViewTarget.of(v.name, v.azimuth, v.elevation, rng.uniform(0, 1, (hgt, wid, 3)),
                             np.ones((hgt, wid))) for v in design.views)
 
 
@@ -205,13 +225,13 @@ def test_segments_are_visible_in_povray(tmp_path):
     h = np.array([[1.0, 8.0, 1.0]])
     colors = np.full((1, 3, 3), 0.2)
     seg = Segment(0, 1, FACE_PX, 2.0, 6.0, (1.0, 0.0, 0.0))
-    d = Design("seg", g, h, colors, views=(ViewInfo("side", 0.0, 30.0),), segments=(seg,))
+    d = Design("seg", g, h, colors, views=(View("side", 0.0, 30.0),), segments=(seg,))
     hw = (4, 24)
     rays = trace_view(g, 0.0, 30.0, 8.0, height=hw[0], width=hw[1], s=3)
     with_seg = render_exact(h, colors, rays, d.segments)
     without = render_exact(h, colors, rays)
     assert np.abs(with_seg - without).max() > 0.5  # the segment shows in this view
-    t = ViewTarget("side", 0.0, 30.0, with_seg, np.ones(hw))
+    t = ViewTarget.of("side", 0.0, 30.0, with_seg, np.ones(hw))
     m = validate(d, (t,), tmp_path, {"photo": False, "sweep": False})
     assert m["views"]["side"]["agree_frac_2_255"] == 1.0
     assert m["views"]["side"]["psnr_pov"] > 45
@@ -226,8 +246,8 @@ def test_flat_plate_reproduces_target_from_every_view(tmp_path):
     g = Grid(40.0, 32.0, 10, 8, 2.0)
     img = rng.uniform(0, 1, (*g.shape, 3))
     d = Design("flat", g, np.full(g.shape, 1e-5), img,
-               views=tuple(ViewInfo(f"v{k}", az, el) for k, (az, el) in enumerate(VIEWS)))
-    tg = tuple(ViewTarget(v.name, v.azimuth, v.elevation, img, np.ones(g.shape))
+               views=tuple(View(f"v{k}", az, el) for k, (az, el) in enumerate(VIEWS)))
+    tg = tuple(ViewTarget.of(v.name, v.azimuth, v.elevation, img, np.ones(g.shape))
                for v in d.views)
     m = validate(d, tg, tmp_path, {"photo": False, "sweep": False, "supersample": 2})
     for name, v in m["views"].items():
@@ -247,7 +267,7 @@ def test_flat_top_shift_known_answer(tmp_path, az, shift):
     el, k = 40.0, 2
     colors = rng.uniform(0, 1, (*g.shape, 3))
     d = Design("shift", g, np.full(g.shape, k * g.w * math.tan(math.radians(el))), colors,
-               views=(ViewInfo("v", az, el),))
+               views=(View("v", az, el),))
     write_scene(d, tmp_path)
     with PovRunner(tmp_path / "shift.pov") as pov:
         img = box_average(pov.render("v.png", 24, 24, {"VIEW": 0, "MODE": 0}), 3)
@@ -283,8 +303,7 @@ def test_photo_and_sweep_switch_and_determinism(tmp_path):
         assert f.read_bytes() == (tmp_path / "a2" / "renders" / f.name).read_bytes(), f.name
     (tmp_path / "b").mkdir()
     validate(d, targets_for(d, rng), tmp_path / "b", {"photo": False, "sweep": False})
-    assert sorted(p.name for p in (tmp_path / "b" / "renders").iterdir()) == [
-        "v0-exact.png", "v0.png", "v1-exact.png", "v1.png"]
+    assert sorted(p.name for p in (tmp_path / "b" / "renders").iterdir()) == ["v0.png", "v1.png"]
 
 
 @pytest.mark.povray

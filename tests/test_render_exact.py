@@ -1,6 +1,6 @@
 """The exact (hard-visibility) renderer agrees with the slow reference renderer.
 
-Checks compiler/render/rays.py + exact.py against tests/reference_render.py (per-ray loop,
+Checks compiler/render/rays.py + exact.py against compiler/render/reference.py (per-ray loop,
 ray-box slab tests straight from geometry.md) on random small fields: per ray the bar, the
 face and the hit height, and the image; many azimuths (axis-aligned and arbitrary, none an
 odd multiple of 45 so that no sub-ray passes exactly through a grid corner), elevations
@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-from reference_render import RefHits, render_reference, render_reference_tile
 
 from compiler.geometry import Grid
 from compiler.render.exact import render_exact, trace_hits
 from compiler.render.rays import trace_view
+from compiler.render.reference import RefHits, render_reference, render_reference_tile
 from compiler.render.smooth import DETERMINISTIC, backtrace_fwd, cummax_fwd, render_smooth
 
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True,

@@ -26,9 +26,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from compiler.design import Design, ViewInfo
+from compiler.design import Design
 from compiler.geometry import Grid
-from compiler.problem import ViewTarget
+from compiler.problem import View, ViewTarget
 from compiler.report import curve_plot, height_image, write_report
 
 CHROMIUM = "/usr/bin/chromium"
@@ -37,16 +37,17 @@ CHROMIUM = "/usr/bin/chromium"
 def make_build(tmp: Path, photo: bool = True) -> tuple[Design, tuple, dict, list]:
     rng = np.random.default_rng(3)
     g = Grid(32.0, 24.0, 8, 6, 1.2)
-    views = (ViewInfo("front", 270.0, 45.0), ViewInfo("top", 0.0, 90.0),
-             ViewInfo("odd", 137.5, 25.0))
+    views = (View("front", 270.0, 45.0), View("top", 0.0, 90.0),
+             View("odd", 137.5, 25.0))
     d = Design("rep", g, rng.uniform(0.5, 6.0, g.shape), rng.uniform(0, 1, (*g.shape, 3)),
                views=views)
-    targets = tuple(ViewTarget(v.name, v.azimuth, v.elevation, rng.uniform(0, 1, (6, 8, 3)),
+    targets = tuple(ViewTarget.of(v.name, v.azimuth, v.elevation, rng.uniform(0, 1, (6, 8, 3)),
                                rng.uniform(0, 1, (6, 8))) for v in views)
     renders = tmp / "renders"
     renders.mkdir(parents=True)
     metrics: dict = {"views": {}, "povray": {"seconds": 1.25, "supersample": 4,
-                                             "version": "3.7.0.10"}}
+                                             "version": "3.7.0.10"},
+                     "mesh": {"triangles": 1234, "vertices": 620}}
     for v in views:
         for suffix in ("", "-exact") + (("-photo",) if photo else ()):
             a = rng.integers(0, 256, (6, 8, 3) if suffix != "-photo" else (48, 64, 3))

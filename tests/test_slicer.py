@@ -6,7 +6,7 @@ folder (nothing written to the real home):
 * a 16 x 16 full-colour design: ``--info`` reports a manifold model of the design's size
   and volume, and ``--export-gcode`` at 0.1 mm layers (bar heights are multiples of 0.1 mm)
   slices it without errors, with a layer at every bar-top height;
-* both from the lib3mf writer and from the streamed one (compiler.emit.meshio);
+* both from the lib3mf writer and from the streamed one (compiler.mesh.stream);
 * a 16 x 16 four-colour palette design as one multi-part object (one part per filament,
   extruder k + 1 from ``Metadata/Slic3r_PE_model.config``, as PrusaSlicer's own
   ``--export-3mf`` of it shows), sliced with a wipe tower and ``--use-relative-e-distances``:
@@ -28,10 +28,11 @@ import numpy as np
 import pytest
 from test_mesh import PALETTE
 
+from compiler.color import hex_to_rgb
 from compiler.design import Design
 from compiler.emit import EMITTERS, EmitContext
 from compiler.geometry import Grid
-from compiler.mesh import design_volume, hex_to_rgb
+from compiler.mesh import design_volume
 
 pytestmark = [
     pytest.mark.prusaslicer,

@@ -13,12 +13,12 @@ from conftest import TINY
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from compiler import spec as spec_mod
 from compiler.__main__ import main
 from compiler.errors import SpecError
-from compiler.images import box_resample, load_targets
 from compiler.pipeline import prepare
+from compiler.spec import language as spec_mod
 from compiler.spec import load_spec, parse_spec, to_problem
+from compiler.spec.images import box_resample, load_targets
 
 # (id, old text, new text, key path, line, message fragment); each changes TINY once
 BAD = [
@@ -219,7 +219,7 @@ def test_options_pass_through(spec_dir: Path) -> None:
 
 
 def test_tiling_tuning_keys_reach_the_tiles(spec_dir: Path) -> None:
-    from compiler.tilesolve import TILE_DEFAULTS, _tile_opts
+    from compiler.optimize.tiled.solve import TILE_DEFAULTS, TileOptions, tile_options
 
     assert set(spec_mod.TILE_TUNING) == set(TILE_DEFAULTS)
     text = TINY.replace("repeat:\n  unit: [4, 4]\n", "").replace(
@@ -230,14 +230,14 @@ def test_tiling_tuning_keys_reach_the_tiles(spec_dir: Path) -> None:
     _, cfg = to_problem(s, targets)
     want = {"tile_sweeps": 3, "tile_refine_phases": 0, "tile_anneal_sweeps": 5}
     assert {k: cfg.options[k] for k in want} == want
-    opts = _tile_opts(cfg)  # what every tile solve and the driver read
-    assert {k: opts[k] for k in want} == want
+    _, knobs = tile_options(cfg)  # what every tile solve and the driver read
+    assert knobs == TileOptions(sweeps=3, refine_phases=0, anneal_sweeps=5)
     assert s.to_dict()["optimize"]["tile_sweeps"] == 3
     # omitted keys take the tiling defaults
     (spec_dir / "d.yaml").write_text(TINY)
     _, cfg = to_problem(*prepare(spec_dir / "d.yaml", {"seed": None, "effort": None}))
     assert not set(TILE_DEFAULTS) & set(cfg.options)
-    assert {k: _tile_opts(cfg)[k] for k in TILE_DEFAULTS} == TILE_DEFAULTS
+    assert tile_options(cfg)[1] == TileOptions(*TILE_DEFAULTS.values())
 
 
 def test_schema_matches_the_loader() -> None:
@@ -258,7 +258,7 @@ def test_schema_matches_the_loader() -> None:
 
 
 def test_reference_documents_every_key() -> None:
-    doc = (Path(spec_mod.__file__).parent.parent / "docs" / "spec-reference.md").read_text()
+    doc = (Path(spec_mod.__file__).parents[2] / "docs" / "spec-reference.md").read_text()
     for section, keys in spec_mod.SECTIONS.items():
         for k in keys:
             full = k if not section else f"{section.replace('[]', '[]')}.{k}"

@@ -16,13 +16,15 @@ from typing import Any
 
 import numpy as np
 
-_NAME_RE = re.compile(r"[a-z0-9_-]+")
+from ..color import rgb8
+from ..spec.language import NAME_RE
+
 _MTL_RE = re.compile(r"[A-Za-z0-9_]+")
 
 
-def material_name(index: int, rgb8: np.ndarray, palette_index: int = -1) -> str:
+def material_name(index: int, color8: np.ndarray, palette_index: int = -1) -> str:
     """Safe material name for a colour (raises ValueError if it would not be)."""
-    hexc = "".join(f"{int(x):02x}" for x in rgb8)
+    hexc = "".join(f"{int(x):02x}" for x in color8)
     name = f"p{palette_index}_{hexc}" if palette_index >= 0 else f"c{index}_{hexc}"
     if not _MTL_RE.fullmatch(name):
         raise ValueError(f"unsafe material name {name!r}")
@@ -31,8 +33,8 @@ def material_name(index: int, rgb8: np.ndarray, palette_index: int = -1) -> str:
 
 def _material_table(ctx: Any) -> np.ndarray:
     """Distinct (r, g, b, palette index) rows of the faces (sorted), int64 (K, 4)."""
-    from ..mesh import design_field
-    from .meshio import streaming
+    from ..mesh.build import design_field
+    from ..mesh.stream import streaming
 
     if streaming(ctx):
         f = design_field(ctx.design)
@@ -40,8 +42,7 @@ def _material_table(ctx: Any) -> np.ndarray:
     else:
         m = ctx.mesh()
         cols, pal = m.face_colors, m.face_palette
-    rgb8 = np.clip(np.rint(np.asarray(cols) * 255.0), 0, 255).astype(np.int64)
-    return np.unique(np.column_stack([rgb8, np.asarray(pal, np.int64)]), axis=0)
+    return np.unique(np.column_stack([rgb8(cols).astype(np.int64), np.asarray(pal, np.int64)]), axis=0)
 
 
 def write_obj(ctx: Any, obj_path: Path, mtl_path: Path) -> None:
@@ -51,10 +52,10 @@ def write_obj(ctx: Any, obj_path: Path, mtl_path: Path) -> None:
     chunk the faces are grouped by material, so a whole (small) mesh has one ``usemtl``
     group per material and a streamed one a group per material and band.
     """
-    from .meshio import whole_chunks
+    from ..mesh.stream import whole_chunks
 
     name = ctx.design.name
-    if not _NAME_RE.fullmatch(name):
+    if not NAME_RE.fullmatch(name):
         raise ValueError(f"design name {name!r} does not match [a-z0-9_-]+")
     table = _material_table(ctx)
     names = [material_name(k, row[:3], int(row[3])) for k, row in enumerate(table)]
@@ -71,8 +72,7 @@ def write_obj(ctx: Any, obj_path: Path, mtl_path: Path) -> None:
         for ch in whole_chunks(ctx):
             fh.write("".join([v_fmt % tuple(v)
                               for v in np.asarray(ch.vertices, np.float64).tolist()]))
-            rgb8 = np.clip(np.rint(np.asarray(ch.colors) * 255.0), 0, 255).astype(np.int64)
-            keys = np.column_stack([rgb8, np.asarray(ch.palette, np.int64)])
+            keys = np.column_stack([rgb8(ch.colors).astype(np.int64), np.asarray(ch.palette, np.int64)])
             inv = np.searchsorted(code, keys @ np.array([1 << 26, 1 << 18, 1 << 10, 1]) + 1)
             order = np.argsort(inv, kind="stable")
             faces = np.asarray(ch.faces, np.int64)[order] + 1
@@ -92,7 +92,7 @@ def emit(ctx: Any) -> list[Path]:
     -------
     list of Path, [obj, mtl].
     """
-    from . import check_size
+    from .registry import check_size
 
     check_size(ctx, "obj")
     d = ctx.design

@@ -189,7 +189,7 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh",
                 else:
                     ctx["bars"].append({"lo": _v(lo), "hi": _v(hi), "t": tex(color)})
     elif geometry == "mesh" and stream:
-        from ..mesh import design_field
+        from ..mesh.build import design_field
 
         table = np.unique(np.round(np.asarray(design_field(design).colors), 9), axis=0)
         ctx["mesh_stream"] = True
@@ -197,7 +197,7 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh",
         ctx["mesh_texture"] = np.array([tex(col) for col in table], np.int64)
     elif geometry == "mesh":
         if mesh is None:
-            from ..mesh import build_mesh
+            from ..mesh.build import build_mesh
 
             mesh = build_mesh(design)
         fc = np.round(np.asarray(mesh.face_colors, np.float64), 9)
@@ -328,7 +328,7 @@ def emit(ctx: Any) -> list[Path]:
     -------
     list of Path: ``[out_dir/<name>.pov]``.
     """
-    from .meshio import streaming, whole_chunks
+    from ..mesh.stream import streaming, whole_chunks
 
     options = dict(getattr(ctx, "options", None) or {})
     geometry = str(options.get("pov_geometry", "mesh"))

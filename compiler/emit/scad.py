@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import re
 from pathlib import Path
 from typing import Any
 
@@ -25,12 +24,11 @@ import numpy as np
 
 from ..design import Design, Segment
 from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
+from ..spec.language import HEX_RE, NAME_RE
 
 #: part codes understood by the template (palette filaments are 0..P-1)
 PART_ALL, PART_BASE, PART_BARS = -1, -2, -3
 
-_NAME_RE = re.compile(r"[a-z0-9_-]+")
-_HEX_RE = re.compile(r"#[0-9a-fA-F]{6}")
 _TEMPLATE = Path(__file__).resolve().parents[2] / "templates" / "model.scad.tmpl"
 
 
@@ -62,7 +60,7 @@ def _ivec(v: Any) -> str:
 
 
 def _check_name(name: str) -> str:
-    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+    if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         raise ValueError(f"design name {name!r} must match [a-z0-9_-]+ to be written to OpenSCAD")
     return name
 
@@ -148,7 +146,7 @@ def bar_pieces(
 def _part_choices(palette: tuple[str, ...] | None) -> str:
     items = [f"{PART_ALL}:all", f"{PART_BASE}:base", f"{PART_BARS}:bars"]
     for k, hexcol in enumerate(palette or ()):
-        if not isinstance(hexcol, str) or not _HEX_RE.fullmatch(hexcol):
+        if not isinstance(hexcol, str) or not HEX_RE.fullmatch(hexcol):
             raise ValueError(f"palette[{k}] = {hexcol!r} is not a #rrggbb colour")
         items.append(f"{k}:filament_{k}_{hexcol[1:].lower()}")
     return ", ".join(items)

@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-_NAME_RE = re.compile(r"[a-z0-9_-]+")
+from ..spec.language import NAME_RE
+
 _HEX_RE = re.compile(r"#?[0-9a-fA-F]{6}")
 
 _STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
@@ -95,7 +96,7 @@ def read_stl(data: bytes) -> tuple[np.ndarray, np.ndarray]:
 
 def filament_stl_name(name: str, index: int, hex_colour: str) -> str:
     """``<name>-<k>-<rrggbb>.stl`` with the name and colour re-validated."""
-    if not _NAME_RE.fullmatch(name):
+    if not NAME_RE.fullmatch(name):
         raise ValueError(f"design name {name!r} does not match [a-z0-9_-]+")
     if not _HEX_RE.fullmatch(hex_colour):
         raise ValueError(f"palette colour {hex_colour!r} is not #rrggbb")
@@ -156,7 +157,7 @@ def write_stls(ctx: Any) -> list[Path]:
     -------
     list of Path written, whole mesh first, then filaments by palette index.
     """
-    from .meshio import part_streams, whole_chunks
+    from ..mesh.stream import part_streams, whole_chunks
 
     sink = StlSink(ctx)
     for ch in whole_chunks(ctx):
@@ -169,7 +170,7 @@ def write_stls(ctx: Any) -> list[Path]:
 
 def emit(ctx: Any) -> list[Path]:
     """Emitter entry point (``EMITTERS["stl"]``): see ``write_stls``."""
-    from . import check_size
+    from .registry import check_size
 
     check_size(ctx, "stl")
     return write_stls(ctx)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import io
-import re
 import shutil
 import tempfile
 import uuid
@@ -30,17 +29,12 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-_NAME_RE = re.compile(r"[a-z0-9_-]+")
-_HEX_RE = re.compile(r"#[0-9a-fA-F]{6}")
+from ..color import rgb8
+from ..spec.language import HEX_RE, NAME_RE
 
 #: names of the slicer metadata parts
 PRUSA_CONFIG = "Metadata/Slic3r_PE_model.config"
 BAMBU_CONFIG = "Metadata/model_settings.config"
-
-
-def _rgb8(rgb: np.ndarray) -> np.ndarray:
-    """sRGB floats (..., 3) in [0, 1] -> uint8 (..., 3)."""
-    return np.clip(np.rint(np.asarray(rgb, np.float64) * 255.0), 0, 255).astype(np.uint8)
 
 
 def _set_mesh(wrapper: Any, obj: Any, vertices: np.ndarray, faces: np.ndarray) -> None:
@@ -55,11 +49,11 @@ def _set_mesh(wrapper: Any, obj: Any, vertices: np.ndarray, faces: np.ndarray) -
         obj._handle, ctypes.c_uint64(len(v)), vbuf, ctypes.c_uint64(len(f)), fbuf))
 
 
-def _set_colours(wrapper: Any, model: Any, obj: Any, rgb8: np.ndarray) -> None:
+def _set_colours(wrapper: Any, model: Any, obj: Any, colors8: np.ndarray) -> None:
     """One colour group with the distinct colours; per-triangle properties point into it."""
     import lib3mf
 
-    table, inv = np.unique(rgb8.reshape(-1, 3), axis=0, return_inverse=True)
+    table, inv = np.unique(colors8.reshape(-1, 3), axis=0, return_inverse=True)
     group = model.AddColorGroup()
     ids = np.array([group.AddColor(wrapper.RGBAToColor(int(r), int(g), int(b), 255))
                     for r, g, b in table], dtype=np.uint32)
@@ -74,7 +68,7 @@ def _set_colours(wrapper: Any, model: Any, obj: Any, rgb8: np.ndarray) -> None:
 
 
 def _model_bytes(name: str, vertices: np.ndarray, faces: np.ndarray,
-                 rgb8: np.ndarray) -> tuple[bytes, int]:
+                 colors8: np.ndarray) -> tuple[bytes, int]:
     """lib3mf model with one coloured mesh object -> (3MF bytes, object resource id)."""
     import lib3mf
 
@@ -84,11 +78,11 @@ def _model_bytes(name: str, vertices: np.ndarray, faces: np.ndarray,
     obj = model.AddMeshObject()
     obj.SetName(name)
     _set_mesh(wrapper, obj, vertices, faces)
-    _set_colours(wrapper, model, obj, rgb8)
+    _set_colours(wrapper, model, obj, colors8)
     item = model.AddBuildItem(obj, wrapper.GetIdentityTransform())
     # lib3mf draws random production-extension UUIDs; derive them from the content instead
     digest = hashlib.sha256(name.encode() + np.ascontiguousarray(vertices).tobytes()
-                            + np.ascontiguousarray(faces).tobytes() + rgb8.tobytes()).hexdigest()
+                            + np.ascontiguousarray(faces).tobytes() + colors8.tobytes()).hexdigest()
     space = uuid.UUID(digest[:32])
     obj.SetUUID(str(uuid.uuid5(space, "object")))
     item.SetUUID(str(uuid.uuid5(space, "item")))
@@ -176,24 +170,24 @@ def threemf_bytes(design: Any, mesh: Any) -> bytes:
     design : Design; with a palette, the object is made of filament parts.
     mesh : Mesh of the design (compiler.mesh.build_mesh), used for full colour.
     """
-    from ..mesh import split_by_palette
+    from ..mesh.build import split_by_palette
 
     name = design.name
-    if not _NAME_RE.fullmatch(name):
+    if not NAME_RE.fullmatch(name):
         raise ValueError(f"design name {name!r} does not match [a-z0-9_-]+")
     parts = split_by_palette(mesh) if design.palette else []
     if not parts:
-        data, _ = _model_bytes(name, mesh.vertices, mesh.faces, _rgb8(mesh.face_colors))
+        data, _ = _model_bytes(name, mesh.vertices, mesh.faces, rgb8(mesh.face_colors))
         return rezip(data)
     for p in design.palette:
-        if not _HEX_RE.fullmatch(p):
+        if not HEX_RE.fullmatch(p):
             raise ValueError(f"palette colour {p!r} is not #rrggbb")
     verts, faces, cols, volumes = [], [], [], []
     nv = nf = 0
     for k, part in parts:
         verts.append(part.vertices)
         faces.append(part.faces + nv)
-        cols.append(_rgb8(part.face_colors))
+        cols.append(rgb8(part.face_colors))
         hexc = design.palette[k].lstrip("#").lower()
         volumes.append((nf, nf + part.n_triangles - 1, f"{name}-{k}-{hexc}", k + 1))
         nv += len(part.vertices)
@@ -260,17 +254,17 @@ def write_3mf_stream(ctx: Any, path: Path,
     if given, also gets every chunk (k = None for the whole mesh, else the filament), so
     the STLs can be written in the same pass (stl.StlSink).
     """
-    from .meshio import colour_ids, part_streams, rgb8, whole_chunks, whole_colour_table
+    from ..mesh.stream import colour_ids, part_streams, whole_chunks, whole_colour_table
 
     d = ctx.design
     name = d.name
-    if not _NAME_RE.fullmatch(name):
+    if not NAME_RE.fullmatch(name):
         raise ValueError(f"design name {name!r} does not match [a-z0-9_-]+")
     if d.palette:
         for p in d.palette:
-            if not _HEX_RE.fullmatch(p):
+            if not HEX_RE.fullmatch(p):
                 raise ValueError(f"palette colour {p!r} is not #rrggbb")
-        from ..mesh import hex_to_rgb
+        from ..color import hex_to_rgb
 
         table = np.unique(rgb8(np.array([hex_to_rgb(p) for p in d.palette])), axis=0)
         streams = list(part_streams(ctx))
@@ -330,8 +324,8 @@ def emit(ctx: Any) -> list[Path]:
     -------
     list of Path: ``<name>.3mf``, then the STLs.
     """
-    from . import check_size
-    from .meshio import streaming, whole_chunks
+    from ..mesh.stream import streaming, whole_chunks
+    from .registry import check_size
     from .stl import StlSink, write_stls
 
     check_size(ctx, "3mf")

@@ -82,6 +82,15 @@ class _ViewState:
         self.pix[upx] = new
 
 
+def _proposal(kind: int, old: float, u: float, step: float, h_min: float, h_max: float) -> float:
+    """RANDOM_NEIGHBOUR's new height: uniform (kind 0), a bound (1) or a Gaussian step (2)."""
+    if kind == 0:
+        return h_min + u * (h_max - h_min)
+    if kind == 1:
+        return h_min if u < 0.5 else h_max
+    return min(max(old + step, h_min), h_max)
+
+
 def anneal_heights(
     heights: np.ndarray,
     colors: np.ndarray,
@@ -137,13 +146,7 @@ def anneal_heights(
             for i in range(per_temp):
                 b = int(bars[i])
                 old = h_ext[b]
-                if kinds[i] == 0:
-                    new = h_min + u[i] * span
-                elif kinds[i] == 1:
-                    new = h_min if u[i] < 0.5 else h_max
-                else:
-                    new = min(max(old + g[i], h_min), h_max)
-                h_ext[b] = new
+                h_ext[b] = _proposal(int(kinds[i]), float(old), float(u[i]), float(g[i]), h_min, h_max)
                 changes = [s.delta(h_ext, c_flat, b) for s in states]
                 de = sum(ch[0] for ch in changes) * scale
                 proposals += 1

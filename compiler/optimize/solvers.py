@@ -9,11 +9,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+CONVERGED, BUDGET_USED, TIME_LIMIT, STOPPED = 0, 1, 2, 3
 STATUS = {
-    0: "converged",
-    1: "iteration budget used",
-    2: "time limit reached",
-    3: "stopped by callback",
+    CONVERGED: "converged",
+    BUDGET_USED: "iteration budget used",
+    TIME_LIMIT: "time limit reached",
+    STOPPED: "stopped by callback",
 }
 
 
@@ -31,7 +32,12 @@ class SolveResult:
     @property
     def success(self) -> bool:
         """True unless the time cap stopped it."""
-        return self.status in (0, 1)
+        return self.status in (CONVERGED, BUDGET_USED)
+
+    @property
+    def timed_out(self) -> bool:
+        """The safety cap (``deadline``) stopped it."""
+        return self.status == TIME_LIMIT
 
 
 class _Stop(Exception):
@@ -78,7 +84,7 @@ def solve(
     )
     f_best, x_best = state["best"]
     x = res.x if res.fun <= f_best else x_best
-    status = 2 if state["timed_out"] else (1 if res.nit >= maxiter else 0)
+    status = TIME_LIMIT if state["timed_out"] else (BUDGET_USED if res.nit >= maxiter else CONVERGED)
     return SolveResult(np.asarray(x), float(min(res.fun, f_best)), int(res.nit), int(res.nfev), status, STATUS[status])
 
 
@@ -92,7 +98,7 @@ def _adam(fun, x0, bounds, maxiter, deadline, callback, lr) -> SolveResult:
     v = np.zeros_like(x)
     b1, b2, eps = 0.9, 0.999, 1e-12
     best = (np.inf, x.copy())
-    status = 1
+    status = BUDGET_USED
     it = 0
     for it in range(1, maxiter + 1):
         f, g = fun(x)
@@ -106,7 +112,7 @@ def _adam(fun, x0, bounds, maxiter, deadline, callback, lr) -> SolveResult:
         if callback is not None:
             callback(it, f)
         if time.monotonic() > deadline:
-            status = 2
+            status = TIME_LIMIT
             break
     f, _ = fun(x)
     if f < best[0]:

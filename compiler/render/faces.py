@@ -21,8 +21,8 @@ import numpy as np
 from ..geometry import FACE_TOP
 from .rays import ViewRays
 from .smooth import (
-    _NEVER,
     DETERMINISTIC,
+    NEVER,
     backtrace_fwd,
     backtrace_vjp,
     cummax_fwd,
@@ -35,7 +35,7 @@ from .smooth import (
 
 def side_fwd(h_flat: np.ndarray, rays: ViewRays, k: float, kind: str) -> tuple[np.ndarray, Any]:
     """Side indicator s (N, K) = A(h[cell] - off_out) and its cache (dA)."""
-    h_ext = np.append(h_flat, _NEVER)
+    h_ext = np.append(h_flat, NEVER)
     x = h_ext[rays.cell] - np.minimum(rays.off_out, 1e30)
     s, ds = heaviside(x, k, kind)
     return s, ds

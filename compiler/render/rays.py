@@ -99,6 +99,44 @@ def _axis_crossings(p: np.ndarray, u: float, w: float, count: int) -> tuple[np.n
     return np.floor(p / w).astype(np.int64), np.empty((p.shape[0], 0)), 0
 
 
+def _slots(grid: Grid, px: np.ndarray, py: np.ndarray, ux: float, uy: float, reach: float
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The cells each ray from (px, py) crosses towards the viewer, anchor first.
+
+    Returns (row, col, s_in, s_out, exit_x), each (N, K): the cell of slot m, the horizontal
+    distances (mm) at which the ray enters and leaves it (slot 0, the anchor cell, is entered
+    at 0; the last slot may be left at inf), and whether it leaves through an x grid line.
+    """
+    n, w = px.size, grid.w
+    # rows grow towards -y, so in v = size_y - y the row step speed is -uy
+    vx, vv = ux, -uy
+    pv = grid.size_y - py
+    mx = math.floor(reach * abs(vx) / w) + 2 if vx != 0 and reach > 0 else 0
+    mv = math.floor(reach * abs(vv) / w) + 2 if vv != 0 and reach > 0 else 0
+    c0, sx, stepx = _axis_crossings(px, vx, w, mx)
+    r0, sv, stepv = _axis_crossings(pv, vv, w, mv)
+    dist = np.concatenate([sx, sv], axis=1)
+    is_x = np.concatenate([np.ones(sx.shape, bool), np.zeros(sv.shape, bool)], axis=1)
+    order = np.argsort(dist, axis=1, kind="stable")
+    dist = np.take_along_axis(dist, order, axis=1)
+    is_x = np.take_along_axis(is_x, order, axis=1)
+    # slot m >= 1 is entered at crossing m-1 and left at crossing m; slot 0 is the anchor cell
+    keep = int(np.count_nonzero((dist <= reach).any(axis=0))) if dist.size else 0
+    k = keep + 1
+    s_in = np.zeros((n, k))
+    s_in[:, 1:] = dist[:, :keep]
+    s_out = np.full((n, k), np.inf)
+    s_out[:, : min(k, dist.shape[1])] = dist[:, : min(k, dist.shape[1])]
+    nx_steps = np.zeros((n, k), np.int64)
+    nx_steps[:, 1:] = np.cumsum(is_x[:, :keep], axis=1)
+    nv_steps = np.arange(k)[None, :] - nx_steps
+    col = c0[:, None] + stepx * nx_steps
+    row = r0[:, None] + stepv * nv_steps
+    exit_x = np.zeros((n, k), bool)
+    exit_x[:, : min(k, is_x.shape[1])] = is_x[:, : min(k, is_x.shape[1])]
+    return row, col, s_in, s_out, exit_x
+
+
 def trace_view(
     grid: Grid,
     azimuth: float,
@@ -128,60 +166,32 @@ def trace_view(
     """
     height = grid.ny if height is None else height
     width = grid.nx if width is None else width
-    w = grid.w
     px, py = pixel_anchors(grid, height, width, s, shift, rows)
     if rows is not None:
         height = rows[1] - rows[0]
-    px, py = px.ravel(), py.ravel()
-    n = px.size
     tan_el = tan_elevation(elevation)
     ux, uy = horizontal_dir(azimuth)
-    # rows grow towards -y, so in v = size_y - y the row step speed is -uy
-    vx, vv = ux, -uy
-    pv = grid.size_y - py
     reach = 0.0 if math.isinf(tan_el) else h_max / tan_el
     # a ray cannot cross more than the footprint (or, wrapping, a few dozen units): at grazing
     # elevations h_max / tan(el) alone would allocate without bound
-    span = math.hypot(grid.size_x, grid.size_y) + 2 * w
+    span = math.hypot(grid.size_x, grid.size_y) + 2 * grid.w
     reach = min(reach, span * (64 if periodic else 1))
-    mx = math.floor(reach * abs(vx) / w) + 2 if vx != 0 and reach > 0 else 0
-    mv = math.floor(reach * abs(vv) / w) + 2 if vv != 0 and reach > 0 else 0
-    c0, sx, stepx = _axis_crossings(px, vx, w, mx)
-    r0, sv, stepv = _axis_crossings(pv, vv, w, mv)
-    dist = np.concatenate([sx, sv], axis=1)
-    is_x = np.concatenate([np.ones(sx.shape, bool), np.zeros(sv.shape, bool)], axis=1)
-    order = np.argsort(dist, axis=1, kind="stable")
-    dist = np.take_along_axis(dist, order, axis=1)
-    is_x = np.take_along_axis(is_x, order, axis=1)
-    # slot m >= 1 is entered at crossing m-1 and left at crossing m; slot 0 is the anchor cell
-    keep = int(np.count_nonzero((dist <= reach).any(axis=0))) if dist.size else 0
-    k = keep + 1
-    s_in = np.zeros((n, k))
-    s_in[:, 1:] = dist[:, :keep]
-    s_out = np.full((n, k), np.inf)
-    s_out[:, : min(k, dist.shape[1])] = dist[:, : min(k, dist.shape[1])]
-    nx_steps = np.zeros((n, k), np.int64)
-    nx_steps[:, 1:] = np.cumsum(is_x[:, :keep], axis=1)
-    nv_steps = np.arange(k)[None, :] - nx_steps
-    col = c0[:, None] + stepx * nx_steps
-    row = r0[:, None] + stepv * nv_steps
-    exit_x = np.zeros((n, k), bool)
-    exit_x[:, : min(k, is_x.shape[1])] = is_x[:, : min(k, is_x.shape[1])]
+    row, col, s_in, s_out, exit_x = _slots(grid, px.ravel(), py.ravel(), ux, uy, reach)
     face = np.where(
         exit_x, FACE_PX if ux > 0 else FACE_NX, FACE_PY if uy > 0 else FACE_NY
     ).astype(np.int8)
     if periodic:
         row, col = row % grid.ny, col % grid.nx
-        inside = np.ones((n, k), bool)
+        inside = np.ones(row.shape, bool)
     else:
         inside = (row >= 0) & (row < grid.ny) & (col >= 0) & (col < grid.nx)
-    valid = inside & (s_in <= reach) & ((s_out - s_in) > _ZERO_LEN * w)
+    valid = inside & (s_in <= reach) & ((s_out - s_in) > _ZERO_LEN * grid.w)
     valid[:, 0] |= inside[:, 0]
     sentinel = grid.nx * grid.ny
     cell = np.where(valid, row * grid.nx + col, sentinel).astype(np.int32)
     if math.isinf(tan_el):
-        off = np.zeros((n, k), dtype)
-        off_out = np.full((n, k), np.inf, dtype)
+        off = np.zeros(row.shape, dtype)
+        off_out = np.full(row.shape, np.inf, dtype)
         face[:] = FACE_TOP
     else:
         off = (s_in * tan_el).astype(dtype)

@@ -28,7 +28,8 @@ HEAVISIDES = ("tanh", "erfc", "circle", "circle-distance", "log")
 DETERMINISTIC = ("tanh", "erfc", "circle")
 _SQRT2 = np.sqrt(2.0)
 _SQRT_2PI = np.sqrt(2.0 * np.pi)
-_NEVER = -1e30
+#: height of the sentinel slot: it never blocks, and stays finite inside every Heaviside
+NEVER = -1e30
 #: blend_fwd switches to its sparse path below this fraction of non-zero weights
 _SPARSE_BELOW = 0.5
 
@@ -67,7 +68,7 @@ def heaviside(x: np.ndarray, k: float, kind: str) -> tuple[np.ndarray, np.ndarra
 def backtrace_fwd(h_flat: np.ndarray, rays: ViewRays) -> tuple[np.ndarray, Any]:
     """y = h[cell] - off, shape (N, K); invalid slots get -1e30 (they never block; finite so
     that every Heaviside, circle's x / sqrt(x^2 + k^2) included, stays finite)."""
-    h_ext = np.append(h_flat, _NEVER)
+    h_ext = np.append(h_flat, NEVER)
     return h_ext[rays.cell] - rays.off, rays
 
 

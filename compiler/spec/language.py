@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .errors import SpecError
-from .geometry import Grid
+from ..color import hex_to_rgb
+from ..errors import SpecError
+from ..geometry import Grid
 from .yamlnodes import HEX_RE as HEX_RE  # re-exported: part of this module's interface
 from .yamlnodes import NodeReader, fmt_num, read_document
 
@@ -97,7 +98,7 @@ class Printer:
 
 
 @dataclass(frozen=True)
-class View:
+class ViewSpec:
     """One entry of ``views:``; exactly one of ``image`` (resolved path) and ``color``."""
 
     name: str
@@ -140,7 +141,7 @@ class Spec:
     file: str
     name: str
     surface: Surface
-    views: tuple[View, ...]
+    views: tuple[ViewSpec, ...]
     printer: Printer = Printer()
     repeat: tuple[int, int] | None = None
     optimize: OptimizeSpec = OptimizeSpec()
@@ -162,7 +163,7 @@ class Spec:
         return SpecError(message, file=self.file, key_path=key_path, line=line, column=col,
                          hint=hint)
 
-    def view_shape(self, v: View) -> tuple[int, int]:
+    def view_shape(self, v: ViewSpec) -> tuple[int, int]:
         """(H, W) of a view's sample grid: ``resolution`` [W, H] or one pixel per bar."""
         if v.resolution is not None:
             return (v.resolution[1], v.resolution[0])
@@ -381,11 +382,11 @@ def _read_printer(rd: NodeReader, node: yaml.Node | None, surface: Surface) -> P
     return printer
 
 
-def _read_views(rd: NodeReader, node: yaml.Node, base_dir: Path) -> tuple[View, ...]:
+def _read_views(rd: NodeReader, node: yaml.Node, base_dir: Path) -> tuple[ViewSpec, ...]:
     nodes = rd.sequence(node, "views")
     if not nodes:
         raise rd.fail(node, "views", "needs at least one view")
-    views: list[View] = []
+    views: list[ViewSpec] = []
     names: dict[str, int] = {}
     for i, vn in enumerate(nodes):
         p = f"views[{i}]"
@@ -421,7 +422,7 @@ def _read_views(rd: NodeReader, node: yaml.Node, base_dir: Path) -> tuple[View, 
             res = rd.pair(m["resolution"], f"{p}.resolution",
                           lambda n, q: rd.integer(n, q, 1, MAX_RESOLUTION))
         mp = rd.number(m["min_psnr"], f"{p}.min_psnr") if "min_psnr" in m else None
-        views.append(View(name=name, azimuth=az, elevation=el, image=image,
+        views.append(ViewSpec(name=name, azimuth=az, elevation=el, image=image,
                           image_text=image_text, color=color, weight=weight, resolution=res,
                           min_psnr=mp))
     return tuple(views)
@@ -490,18 +491,13 @@ def _read_optimize(rd: NodeReader, node: yaml.Node | None) -> OptimizeSpec:
 # ----------------------------------------------------------------------------- to the optimiser
 
 
-def hex_to_rgb(c: str) -> tuple[float, float, float]:
-    """"#rrggbb" -> sRGB floats in [0, 1]."""
-    return (int(c[1:3], 16) / 255.0, int(c[3:5], 16) / 255.0, int(c[5:7], 16) / 255.0)
-
-
 def to_problem(spec: Spec, targets: tuple) -> tuple:
     """(Problem, OptimizeConfig) for the optimiser from a spec and its loaded targets.
 
     ``OptimizeConfig.options`` holds the spec's extra ``optimize:`` keys plus
     ``supersample`` (render.supersample) and ``base_color`` (sRGB triple).
     """
-    from .problem import OptimizeConfig, Problem
+    from ..problem import OptimizeConfig, Problem
 
     pal = spec.printer.palette
     problem = Problem(

@@ -15,7 +15,7 @@ the order of a hash map keyed by memory address, so several parts would give uns
 bytes.
 
 Two writers produce this content: `write_step` (default, ``step_writer="xcaf"``) through
-OCCT's STEPCAFControl_Writer, and `compiler.emit.step_text.write_step_text` (``step_writer="text"``), which writes
+OCCT's STEPCAFControl_Writer, and `compiler.emit.step.text.write_step_text` (``step_writer="text"``), which writes
 the same entities as text from a per-box template without OCCT, about 10 times faster at
 128 x 128; the tests read both back with OCCT.
 
@@ -27,27 +27,16 @@ from __future__ import annotations
 
 import itertools
 import os
-import re
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..design import Design, Segment
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, bar_rect
-
-#: default for ``options["step_max_solids"]``: about 110 KB of memory and 7 KB of file per
-#: solid were measured (OCCT writer), so 20000 solids is 2.2 GB and 140 MB; 128 x 128 fits.
-DEFAULT_MAX_SOLIDS = 20000
-TIMESTAMP = "1970-01-01T00:00:00"
-_NAME_RE = re.compile(r"[a-z0-9_-]+")
-
-
-def solid_count(design: Design) -> int:
-    """Number of solids the STEP file of ``design`` holds (bars + base)."""
-    ny, nx = design.grid.shape
-    return nx * ny + 1
+from ...design import Design, Segment
+from ...geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, bar_rect
+from ...spec.language import NAME_RE
+from .common import TIMESTAMP, segment_color
 
 
 def _silence() -> list[tuple[Any, Any]]:
@@ -124,15 +113,6 @@ def _face_side(face: Any, x0: float, y0: float, x1: float, y1: float) -> tuple[i
     if by1 - by0 < 10 * tol + 2e-6:
         return (FACE_PY if abs(0.5 * (by0 + by1) - y1) < abs(0.5 * (by0 + by1) - y0) else FACE_NY), zm
     return -1, zm
-
-
-def _segment_color(segs: list[Segment], face: int, z: float) -> tuple[float, float, float] | None:
-    """Colour of side ``face`` at height z (mm above the anchor plane); later segments win."""
-    found = None
-    for s in segs:
-        if s.face == face and s.z0 <= z <= s.z1:
-            found = tuple(s.color)
-    return found
 
 
 class _Doc:
@@ -238,7 +218,7 @@ def build_document(design: Design) -> Any:
         while ex.More():
             face = ex.Current()
             side, zm = _face_side(face, x0, y0, x1, y1)
-            rgb = _segment_color(segs, side, zm - base) if side >= 0 else None
+            rgb = segment_color(segs, side, zm - base) if side >= 0 else None
             if rgb is not None:
                 d.color(d.shapes.AddSubShape(part, face), rgb)
             ex.Next()
@@ -266,9 +246,9 @@ def write_step(design: Design, path: Path, stats: dict[str, float] | None = None
     from OCP.TCollection import TCollection_HAsciiString
     from OCP.XSControl import XSControl_WorkSession
 
-    from .. import __version__
+    from ... import __version__
 
-    if not _NAME_RE.fullmatch(design.name):
+    if not NAME_RE.fullmatch(design.name):
         raise ValueError(f"design name {design.name!r} must match [a-z0-9_-]+")
     stats = {} if stats is None else stats
     saved = _silence()
@@ -308,47 +288,3 @@ def write_step(design: Design, path: Path, stats: dict[str, float] | None = None
     finally:
         _restore(saved)
     return Path(path)
-
-
-def emit(ctx: Any) -> list[Path]:
-    """Write ``<name>.step`` into ``ctx.out_dir``, or skip a design that is too large.
-
-    Parameters
-    ----------
-    ctx : EmitContext, uses ``design``, ``out_dir``, ``options["step_max_solids"]``
-        (int, default `DEFAULT_MAX_SOLIDS`) and ``options["step_writer"]`` (``"xcaf"``,
-        the default: OCCT's STEPCAFControl_Writer; ``"text"``: `write_step_text`, the same
-        entities written by this module, about 10 times faster at 128 x 128).
-
-    Returns
-    -------
-    list of Path, the one file written.
-
-    Raises
-    ------
-    compiler.emit.Skipped
-        When the design needs more solids than ``step_max_solids``.
-    """
-    design: Design = ctx.design
-    options = ctx.options or {}
-    limit = int(options.get("step_max_solids", DEFAULT_MAX_SOLIDS))
-    writer = options.get("step_writer", "xcaf")
-    if writer not in ("xcaf", "text"):
-        raise ValueError(f"step_writer must be 'xcaf' or 'text', got {writer!r}")
-    n = solid_count(design)
-    if n > limit:
-        from . import Skipped
-
-        ny, nx = design.grid.shape
-        raise Skipped(
-            "step",
-            f"{nx} x {ny} bars need {n} solids, more than step_max_solids = {limit} "
-            f"(about 110 KB of memory and 7 KB of file per solid); raise the option "
-            f"step_max_solids to write it anyway",
-        )
-    path = Path(ctx.out_dir) / f"{design.name}.step"
-    if writer == "text":
-        from .step_text import write_step_text
-
-        return [write_step_text(design, path)]
-    return [write_step(design, path)]

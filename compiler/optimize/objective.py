@@ -19,11 +19,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import Grid
-from .problem import ViewTarget
-from .render.faces import render_faces, render_faces_vjp
-from .render.rays import ViewRays
-from .render.smooth import render_smooth, render_smooth_vjp
+from ..geometry import Grid
+from ..problem import ViewTarget
+from ..render.faces import render_faces, render_faces_vjp
+from ..render.rays import ViewRays
+from ..render.smooth import render_smooth, render_smooth_vjp
 
 
 def view_mse_fwd(img: np.ndarray, target: ViewTarget) -> tuple[float, np.ndarray]:

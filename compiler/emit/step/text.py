@@ -22,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from ..design import Design, Segment
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, bar_rect
-from .step import _NAME_RE, TIMESTAMP, _segment_color
+from ...design import Design, Segment
+from ...geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, bar_rect
+from ...spec.language import NAME_RE
+from .common import TIMESTAMP, segment_color
 
 _SIDE_NORMALS = ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (-1.0, 0.0, 0.0))
 _SIDE_FACES = (FACE_NY, FACE_PX, FACE_PY, FACE_NX)  # side j runs from corner j to j + 1
@@ -157,37 +158,18 @@ def _box_template() -> tuple[str, tuple[tuple[int, int], ...], int]:
     return template, tuple(slots), probe.next
 
 
-def write_step_text(design: Design, path: Path, stats: dict[str, float] | None = None) -> Path:
-    """Write the same STEP content as `write_step` as text, without OCCT (much faster).
-
-    Parameters
-    ----------
-    design : Design.
-    path : Path, the file to write (replaced if present).
-    stats : dict, optional; receives wall seconds ``write_s``.
-
-    Returns
-    -------
-    Path, ``path``.
-    """
-    from .. import __version__
-
-    if not _NAME_RE.fullmatch(design.name):
-        raise ValueError(f"design name {design.name!r} must match [a-z0-9_-]+")
-    t0 = time.perf_counter()
+def _solids(t: _Text, design: Design) -> tuple[list[tuple[int, Any]], list[tuple[int, int, Any]]]:
+    """The base and one box per bar (side faces split at segment heights) written into ``t``:
+    (solid id, colour) per solid, and (face id, solid index, colour) per segment face."""
     g = design.grid
     base = g.base
     heights = np.asarray(design.heights, dtype=np.float64)
     colors = np.asarray(design.colors, dtype=np.float64)
-    if not (np.all(np.isfinite(heights)) and np.all(np.isfinite(colors))):
-        raise ValueError("non-finite heights or colours cannot be written to STEP")
     segs_of: dict[tuple[int, int], list[Segment]] = {}
     for s in design.segments:
         segs_of.setdefault((s.r, s.c), []).append(s)
-
-    t = _Text(15)
-    solids: list[tuple[int, Any]] = []  # (solid id, colour)
-    face_colors: list[tuple[int, int, Any]] = []  # (face id, solid index, colour)
+    solids: list[tuple[int, Any]] = []
+    face_colors: list[tuple[int, int, Any]] = []
     solid_id, _ = t.split_box("base", 0.0, 0.0, g.size_x, g.size_y, [0.0, base])
     solids.append((solid_id, design.base_color))
     for r in range(g.ny):
@@ -204,11 +186,17 @@ def write_step_text(design: Design, path: Path, stats: dict[str, float] | None =
             zs = [base + z for i, z in enumerate(zs) if i == 0 or z - zs[i - 1] > 1e-9]
             solid_id, sides = t.split_box(f"bar_{r}_{c}", x0, y0, x1, y1, zs)
             for (j, i), fid in sides.items():
-                rgb = _segment_color(segs, _SIDE_FACES[j], 0.5 * (zs[i] + zs[i + 1]) - base)
+                rgb = segment_color(segs, _SIDE_FACES[j], 0.5 * (zs[i] + zs[i + 1]) - base)
                 if rgb is not None:
                     face_colors.append((fid, len(solids), rgb))
             solids.append((solid_id, colors[r, c]))
+    return solids, face_colors
 
+
+def _presentation(t: _Text, solids: list[tuple[int, Any]], face_colors: list[tuple[int, int, Any]]
+                  ) -> int:
+    """The units context and the colour presentation of every solid and segment face; returns
+    the id of the geometric representation context."""
     ctx = t.next
     t.add("( GEOMETRIC_REPRESENTATION_CONTEXT(3) \nGLOBAL_UNCERTAINTY_ASSIGNED_CONTEXT(("
           f"#{ctx + 4})) \nGLOBAL_UNIT_ASSIGNED_CONTEXT((#{ctx + 1},#{ctx + 2},#{ctx + 3})) \n"
@@ -239,7 +227,14 @@ def write_step_text(design: Design, path: Path, stats: dict[str, float] | None =
                     f"#{items[k]})") for fid, k, rgb in face_colors]
     t.lines[mdgpr_line] = (f"#{mdgpr} = MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION("
                            f"'',(\n    {_wrap(items)}),#{ctx});")
-    head = [
+    return ctx
+
+
+def _header(design: Design, solids: list[tuple[int, Any]], ctx: int) -> list[str]:
+    """The fixed header and the product entities #1..#14."""
+    from ... import __version__
+
+    return [
         "ISO-10303-21;", "HEADER;", "FILE_DESCRIPTION(('Parallax heightfield'),'2;1');",
         f"FILE_NAME('{design.name}','{TIMESTAMP}',(''),(''),'Parallax',\n"
         f"  'Parallax {__version__}','');",
@@ -260,7 +255,30 @@ def write_step_text(design: Design, path: Path, stats: dict[str, float] | None =
         "#13 = DIRECTION('',(0.,0.,1.));",
         "#14 = DIRECTION('',(1.,0.,0.));",
     ]
-    text = "\n".join(head + t.lines + ["ENDSEC;", "END-ISO-10303-21;", ""])
+
+
+def write_step_text(design: Design, path: Path, stats: dict[str, float] | None = None) -> Path:
+    """Write the same STEP content as `write_step` as text, without OCCT (much faster).
+
+    Parameters
+    ----------
+    design : Design.
+    path : Path, the file to write (replaced if present).
+    stats : dict, optional; receives wall seconds ``write_s``.
+
+    Returns
+    -------
+    Path, ``path``.
+    """
+    if not NAME_RE.fullmatch(design.name):
+        raise ValueError(f"design name {design.name!r} must match [a-z0-9_-]+")
+    t0 = time.perf_counter()
+    if not (np.all(np.isfinite(design.heights)) and np.all(np.isfinite(design.colors))):
+        raise ValueError("non-finite heights or colours cannot be written to STEP")
+    t = _Text(15)
+    solids, face_colors = _solids(t, design)
+    ctx = _presentation(t, solids, face_colors)
+    text = "\n".join(_header(design, solids, ctx) + t.lines + ["ENDSEC;", "END-ISO-10303-21;", ""])
     tmp = Path(path).with_name(f".{Path(path).name}.{os.getpid()}.tmp")
     try:
         tmp.write_bytes(text.encode("ascii"))

@@ -14,9 +14,10 @@ import warnings
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
-from .errors import SpecError
-from .problem import ViewTarget
-from .spec import Spec, View, hex_to_rgb
+from ..color import hex_to_rgb
+from ..errors import SpecError
+from ..problem import ViewTarget
+from .language import Spec, ViewSpec
 
 FORMATS = ("PNG", "JPEG")
 #: rows of the source converted to float at a time (bounds memory for large photos)
@@ -28,7 +29,7 @@ def load_targets(spec: Spec) -> tuple[ViewTarget, ...]:
     return tuple(load_target(spec, i, v) for i, v in enumerate(spec.views))
 
 
-def load_target(spec: Spec, index: int, view: View) -> ViewTarget:
+def load_target(spec: Spec, index: int, view: ViewSpec) -> ViewTarget:
     """The ViewTarget of ``spec.views[index]``: rgb (H, W, 3) and alpha (H, W), float64."""
     shape = spec.view_shape(view)
     if view.image is None:
@@ -41,7 +42,7 @@ def load_target(spec: Spec, index: int, view: View) -> ViewTarget:
         rgb, alpha = box_resample(src, shape, spec.grid.size_x / spec.grid.size_y)
         if not np.any(alpha > 0):
             raise spec.error(key, f"image {view.image_text!r} is fully transparent")
-    return ViewTarget(name=view.name, azimuth=view.azimuth, elevation=view.elevation,
+    return ViewTarget.of(name=view.name, azimuth=view.azimuth, elevation=view.elevation,
                       rgb=rgb, alpha=alpha, weight=view.weight)
 
 

@@ -30,7 +30,7 @@ def image(kind: str, n: int = 32) -> np.ndarray:
 def views_problem(views, n=32, w=1.0, h=(0.1, 4.0), base=1.0, repeat=None) -> Problem:
     """views: list of (azimuth, elevation, image kind)."""
     vts = tuple(
-        ViewTarget(f"v{i}", az, el, image(kind, n), np.ones((n, n)))
+        ViewTarget.of(f"v{i}", az, el, image(kind, n), np.ones((n, n)))
         for i, (az, el, kind) in enumerate(views)
     )
     return Problem(Grid(n * w, n * w, n, n, base), h[0], h[1], vts, repeat=repeat)
@@ -53,7 +53,7 @@ TABLE3 = [("black", "white"), ("random", "random2"), ("black", "random"), ("blac
           ("random", "stripes")]
 
 
-# --- added for docs/experiments.py: photo cases and a many-view case --------------------------
+# --- added for tools/experiments.py: photo cases and a many-view case --------------------------
 
 def photo(name: str, n: int = 32) -> tuple[np.ndarray, np.ndarray]:
     """specs/images/<name> centre-cropped to a square and box-averaged to n x n: (rgb, alpha)."""
@@ -61,7 +61,7 @@ def photo(name: str, n: int = 32) -> tuple[np.ndarray, np.ndarray]:
 
     from PIL import Image
 
-    from compiler.images import _to_rgba, box_resample
+    from compiler.spec.images import _to_rgba, box_resample
 
     path = Path(__file__).resolve().parent.parent / "specs" / "images" / name
     with Image.open(path) as im:
@@ -74,7 +74,7 @@ def photo_problem(views, n=32, size=32.0, h=(0.1, 4.0), base=1.0) -> Problem:
     vts = []
     for i, (az, el, name) in enumerate(views):
         rgb, alpha = photo(name, n)
-        vts.append(ViewTarget(f"v{i}", az, el, rgb, alpha))
+        vts.append(ViewTarget.of(f"v{i}", az, el, rgb, alpha))
     return Problem(Grid(size, size, n, n, base), h[0], h[1], tuple(vts))
 
 

@@ -15,19 +15,31 @@ from typing import Any
 
 import numpy as np
 
+from ..color import rgb8
+
 #: default of ``options["mesh_stream_bars"]``: designs with more bars are streamed
 MESH_STREAM_BARS = 256 * 256
+#: outputs written from the triangle mesh (pov only in its default ``mesh`` geometry)
+MESH_OUTPUTS = ("3mf", "stl", "obj")
+
+
+def streams(grid: Any, options: dict) -> bool:
+    """The one streaming policy: True when a design on ``grid`` is meshed band by band
+    instead of whole (more than ``options["mesh_stream_bars"]`` bars, default
+    MESH_STREAM_BARS)."""
+    limit = options.get("mesh_stream_bars")
+    return grid.nx * grid.ny > int(MESH_STREAM_BARS if limit is None else limit)
 
 
 def streaming(ctx: Any) -> bool:
-    """True when the design is meshed band by band instead of whole."""
-    ny, nx = ctx.design.grid.shape
-    return nx * ny > int(ctx.options.get("mesh_stream_bars", MESH_STREAM_BARS))
+    """``streams`` for an emitter's context."""
+    return streams(ctx.design.grid, ctx.options)
 
 
-def rgb8(rgb: np.ndarray) -> np.ndarray:
-    """sRGB floats (..., 3) in [0, 1] -> uint8 (..., 3)."""
-    return np.clip(np.rint(np.asarray(rgb, np.float64) * 255.0), 0, 255).astype(np.uint8)
+def needs_whole_mesh(outputs: tuple[str, ...], options: dict) -> bool:
+    """Whether any of ``outputs`` is written from the triangle mesh."""
+    pov_mesh = "pov" in outputs and options.get("pov_geometry", "mesh") == "mesh"
+    return pov_mesh or any(o in MESH_OUTPUTS for o in outputs)
 
 
 def whole_chunks(ctx: Any) -> Iterator[Any]:
@@ -38,7 +50,7 @@ def whole_chunks(ctx: Any) -> Iterator[Any]:
     ``ctx.stats["_spool"]``, which the pipeline shares between its emitters and closes after
     them); later passes (OBJ, POV-Ray after the 3MF) replay it instead of meshing again.
     """
-    from ..mesh import design_field, iter_field_chunks, mesh_chunk
+    from .build import design_field, iter_field_chunks, mesh_chunk
 
     if not streaming(ctx):
         yield mesh_chunk(ctx.mesh())
@@ -86,7 +98,7 @@ class MeshSpool:
         self.n += 1
 
     def replay(self) -> Iterator[Any]:
-        from ..meshbuild import MeshChunk
+        from .heightfield import MeshChunk
 
         self.fh.seek(0)
         prev_first, prev_v = 0, np.zeros((0, 3))
@@ -114,7 +126,7 @@ def part_streams(ctx: Any) -> list[tuple[int, Callable[[], Iterator[Any]]]]:
     out); streaming, each part is meshed band by band when its stream is consumed (an empty
     part yields no triangles).
     """
-    from ..mesh import iter_field_chunks, mesh_chunk, palette_fields, split_by_palette
+    from .build import iter_field_chunks, mesh_chunk, palette_fields, split_by_palette
 
     if not streaming(ctx):
         return [(k, lambda part=part: iter([mesh_chunk(part)]))
@@ -133,7 +145,7 @@ def _band_rows(ctx: Any) -> int | None:
 
 def whole_colour_table(ctx: Any) -> np.ndarray:
     """Every colour the whole mesh may use, as sorted distinct uint8 rows (K, 3)."""
-    from ..mesh import design_field
+    from .build import design_field
 
     if streaming(ctx):
         cols = design_field(ctx.design).colors
@@ -155,7 +167,7 @@ def colour_ids(table: np.ndarray, rgb: np.ndarray) -> np.ndarray:
 def _checked(ctx: Any, part: int | None, chunks: Iterator[Any]) -> Iterator[Any]:
     """Pass chunks through a StreamCheck; record its figures under ctx.stats["mesh"]
     (``part``: the filament solid's palette index, None for the whole mesh)."""
-    from ..mesh import StreamCheck
+    from .check import StreamCheck
 
     check = StreamCheck()
     for ch in chunks:

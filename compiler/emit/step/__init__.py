@@ -1,0 +1,57 @@
+"""STEP output, ``<name>.step``: coloured named solids (one ``bar_<r>_<c>`` box per bar, side
+faces split where segments colour them) written by OCCT's XCAF (``xcaf``, the default) or
+as the same entities in text (``text``, about 10 times faster at 128 x 128)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ...design import Design
+from .common import DEFAULT_MAX_SOLIDS, solid_count
+
+
+def emit(ctx: Any) -> list[Path]:
+    """Write ``<name>.step`` into ``ctx.out_dir``, or skip a design that is too large.
+
+    Parameters
+    ----------
+    ctx : EmitContext, uses ``design``, ``out_dir``, ``options["step_max_solids"]``
+        (int, default `DEFAULT_MAX_SOLIDS`) and ``options["step_writer"]`` (``"xcaf"``,
+        the default: OCCT's STEPCAFControl_Writer; ``"text"``: `write_step_text`, the same
+        entities written by this module, about 10 times faster at 128 x 128).
+
+    Returns
+    -------
+    list of Path, the one file written.
+
+    Raises
+    ------
+    compiler.emit.Skipped
+        When the design needs more solids than ``step_max_solids``.
+    """
+    design: Design = ctx.design
+    options = ctx.options or {}
+    limit = int(options.get("step_max_solids", DEFAULT_MAX_SOLIDS))
+    writer = options.get("step_writer", "xcaf")
+    if writer not in ("xcaf", "text"):
+        raise ValueError(f"step_writer must be 'xcaf' or 'text', got {writer!r}")
+    n = solid_count(design)
+    if n > limit:
+        from ..registry import Skipped
+
+        ny, nx = design.grid.shape
+        raise Skipped(
+            "step",
+            f"{nx} x {ny} bars need {n} solids, more than the STEP limit of {limit} "
+            f"(about 110 KB of memory and 7 KB of file per solid); use fewer bars or leave "
+            f"step out of outputs",
+        )
+    path = Path(ctx.out_dir) / f"{design.name}.step"
+    if writer == "text":
+        from .text import write_step_text
+
+        return [write_step_text(design, path)]
+    from .xcaf import write_step
+
+    return [write_step(design, path)]

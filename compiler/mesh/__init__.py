@@ -1,0 +1,24 @@
+"""Meshes of a design: the heightfield mesher (``heightfield``), whole meshes and filament
+solids (``build``), their checks (``check``) and the one streaming policy with its spool
+(``stream``)."""
+
+from .build import (
+    Mesh,
+    base_palette_index,
+    build_mesh,
+    design_field,
+    design_volume,
+    iter_field_chunks,
+    iter_mesh,
+    mesh_chunk,
+    palette_fields,
+    split_by_palette,
+)
+from .check import StreamCheck, check_mesh, edge_report
+from .heightfield import Z_EPS, Field, MeshChunk, band_rows_for
+
+__all__ = [
+    "Z_EPS", "Field", "Mesh", "MeshChunk", "StreamCheck", "band_rows_for", "base_palette_index",
+    "build_mesh", "check_mesh", "design_field", "design_volume", "edge_report", "iter_field_chunks",
+    "iter_mesh", "mesh_chunk", "palette_fields", "split_by_palette",
+]

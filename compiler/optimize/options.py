@@ -1,0 +1,90 @@
+"""The optimiser's options: a typed record made from defaults, the effort budget and the
+spec's ``optimize:`` keys (``resolve_options``)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+from ..problem import OptimizeConfig
+
+#: deterministic work budgets: solver iterations per sharpness phase, phases, annealing sweeps
+EFFORT: dict[str, dict[str, Any]] = {
+    "draft": {"iters": 15, "phases": 3, "anneal": False, "anneal_sweeps": 0},
+    "normal": {"iters": 20, "phases": 3, "anneal": False, "anneal_sweeps": 0},
+    "best": {"iters": 80, "phases": 5, "anneal": True, "anneal_sweeps": 4},
+}
+
+
+@dataclass(frozen=True)
+class Options:
+    """Every knob of ``compiler.optimize.optimize`` (defaults as here, then the effort's budget,
+    then the spec's explicit keys).
+
+    Schedule: ``coarse_to_fine`` over grids halving down to ``coarse`` bars; per level
+    ``phases`` sharpness phases of ``iters`` solver iterations (``solver``: "lbfgs" or
+    "adam" with step ``lr``), the Heaviside ``heaviside`` of width from ``k_start`` to
+    ``k_end`` (in units of a bar's offset span w tan(el)) or ending at ``k_mm`` mm; heights
+    and colours jointly or alternately (``block_coordinate``); ``color_step``: the exact
+    colour step after each phase; ``init``: the initial configuration; ``portfolio``: also a
+    direct descent on the final grid.  Rays per pixel side: ``supersample`` (final level),
+    ``coarse_supersample``, ``final_supersample`` (the exact losses that choose), and
+    ``segment_supersample`` (fitting side segments).
+    Then ``anneal`` (``anneal_sweeps`` sweeps under the exact loss), ``palette_phases``,
+    ``segments`` with ``segment_aware`` height phases (``segment_phases``), ``dither``.
+    Regularisers ``lam_barrier`` and ``lam_neighbour``; ``coarse_images``: box-average the targets on coarse levels.
+
+    ``extra`` keeps the keys the optimiser passes through (tiling, ``base_color``).
+    """
+
+    solver: str = "lbfgs"
+    heaviside: str = "tanh"
+    coarse_to_fine: bool = True
+    coarse: int = 8
+    block_coordinate: bool = False
+    init: str = "flat"
+    supersample: int = 2
+    coarse_supersample: int = 2
+    k_start: float = 0.5
+    k_end: float = 0.1
+    k_mm: float | None = None
+    lam_barrier: float = 0.0
+    lam_neighbour: float = 0.0
+    color_step: bool = True
+    lr: float = 0.02
+    segments: bool = True
+    segment_supersample: int = 4
+    final_supersample: int = 4
+    portfolio: bool = True
+    segment_aware: bool = True
+    segment_phases: int = 2
+    palette_phases: int = 2
+    dither: bool = False
+    coarse_images: bool = False
+    iters: int = 20
+    phases: int = 3
+    anneal: bool = False
+    anneal_sweeps: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Every option as a flat dict (the record kept in the optimiser's stats)."""
+        d = asdict(self)
+        return {**{k: v for k, v in d.items() if k != "extra"}, **self.extra}
+
+
+_FIELDS = frozenset(f.name for f in fields(Options)) - {"extra"}
+
+
+def resolve_options(cfg: OptimizeConfig) -> Options:
+    """Defaults < effort budget < explicit options (None means not given)."""
+    if cfg.effort not in EFFORT:
+        raise ValueError(f"unknown effort {cfg.effort!r}; expected one of {sorted(EFFORT)}")
+    given = {k: v for k, v in cfg.options.items() if v is not None}
+    known = {k: v for k, v in {**EFFORT[cfg.effort], **given}.items() if k in _FIELDS}
+    extra = {k: v for k, v in given.items() if k not in _FIELDS}
+    return replace(Options(), **known, extra=extra)
+
+
+#: the default options as a dict (documentation and tests)
+DEFAULTS: dict[str, Any] = Options().as_dict()

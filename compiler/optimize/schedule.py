@@ -1,0 +1,90 @@
+"""Building blocks of the optimisation schedule, shared by the whole-grid optimiser (``run``)
+and the tile solves (``tiled``): rays of every view, the sharpness schedule, repeating units,
+coarse targets, layer quantisation and the side segment length."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..problem import Problem, ViewTarget
+from ..render.rays import ViewRays, trace_view
+from .options import Options
+
+
+def reduce_repeat(problem: Problem) -> tuple[Problem, bool]:
+    """One repeating unit with periodic rays and tile-averaged targets (exact for the MSE of
+    a periodic render: the sum over tiles of |R - T_t|^2 is |tiles| |R - mean T|^2 + const)."""
+    if problem.repeat is None:
+        return problem, False
+    ux, uy = problem.repeat
+    g = problem.grid
+    tx, ty = g.nx // ux, g.ny // uy
+    unit = type(g)(g.size_x / tx, g.size_y / ty, ux, uy, g.base)
+    views = []
+    for v in problem.views:
+        h, w = v.alpha.shape
+        if h % ty or w % tx:
+            raise ValueError(f"view {v.name}: sample grid {w}x{h} does not tile by {tx}x{ty}")
+        a = v.alpha.reshape(ty, h // ty, tx, w // tx)
+        rgb = v.rgb.reshape(ty, h // ty, tx, w // tx, 3)
+        asum = a.sum(axis=(0, 2))
+        mean = (rgb * a[..., None]).sum(axis=(0, 2)) / np.maximum(asum, 1e-300)[..., None]
+        views.append(v.with_pixels(mean, asum / (tx * ty)))
+    sub = Problem(unit, problem.h_min, problem.h_max, tuple(views), problem.palette, None,
+                  problem.min_feature_mm, problem.layer_mm)
+    return sub, True
+
+
+def trace_all(problem: Problem, grid, s: int, periodic: bool, shift=None) -> list[ViewRays]:
+    """Rays of every view on a grid, at each target's sample grid."""
+    return [
+        trace_view(grid, v.azimuth, v.elevation, problem.h_max, v.rgb.shape[0], v.rgb.shape[1], s, periodic,
+                   shift=shift)
+        for v in problem.views
+    ]
+
+
+def k_schedule(opts: Options, problem: Problem, w: float) -> list[float]:
+    """Geometric Heaviside widths in mm, from ``k_start`` to ``k_end`` (both in units of the
+    bar's offset span w * tan(el)), or ending at ``k_mm`` millimetres when that is given."""
+    tan_max = max(math.tan(math.radians(min(v.elevation, 89.0))) for v in problem.views)
+    scale = w * max(tan_max, 0.05)
+    n = max(opts.phases, 1)
+    k0 = opts.k_start * scale
+    k1 = float(opts.k_mm) if opts.k_mm else opts.k_end * scale
+    k0 = max(k0, k1)
+    if n == 1:
+        return [k1]
+    r = (k1 / k0) ** (1.0 / (n - 1))
+    return [k0 * r**i for i in range(n)]
+
+
+def coarse_targets(targets: list[ViewTarget], f: int) -> list[ViewTarget]:
+    """Targets box-averaged by f x f (alpha-weighted), for cheap coarse levels."""
+    if f == 1:
+        return targets
+    out = []
+    for v in targets:
+        h, w = v.alpha.shape
+        a = v.alpha.reshape(h // f, f, w // f, f)
+        asum = a.sum(axis=(1, 3))
+        rgb = (v.rgb.reshape(h // f, f, w // f, f, 3) * a[..., None]).sum(axis=(1, 3))
+        rgb = rgb / np.maximum(asum, 1e-300)[..., None]
+        out.append(v.with_pixels(rgb, asum / (f * f)))
+    return out
+
+
+def segment_length(problem: Problem) -> float:
+    """Side segment length: the printer's resolution, rounded up to whole layers if given."""
+    if problem.layer_mm:
+        return problem.layer_mm * math.ceil(problem.min_feature_mm / problem.layer_mm - 1e-9)
+    return problem.min_feature_mm
+
+
+def quantize(h: np.ndarray, layer: float, h_min: float, h_max: float) -> np.ndarray:
+    """Heights rounded to multiples of the layer height, kept inside [h_min, h_max]."""
+    lo = math.ceil(h_min / layer - 1e-9) * layer
+    hi = math.floor(h_max / layer + 1e-9) * layer
+    return np.clip(np.round(h / layer) * layer, lo, hi)
