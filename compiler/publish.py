@@ -20,6 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .errors import SpecError
+from .outputs import make_escape, make_problem
 from .spec.language import Spec
 
 TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
@@ -45,16 +46,24 @@ def publish(tmp: Path, final: Path,
     ``exchange(a, b)`` swaps two folders atomically or returns False where it cannot
     (default ``exchange_dirs``).
     """
-    if not final.exists():
+    if not final.exists() and not final.is_symlink():
         os.rename(tmp, final)
         return
     if (exchange or exchange_dirs)(tmp, final):
-        shutil.rmtree(tmp, ignore_errors=True)  # tmp now holds the old build
+        remove(tmp)  # tmp now holds the old build (or the symlink that was final)
         return
     old = final.parent / f".old-{final.name}-{os.getpid()}-{secrets.token_hex(4)}"
     os.rename(final, old)
     os.rename(tmp, final)
-    shutil.rmtree(old, ignore_errors=True)
+    remove(old)
+
+
+def remove(p: Path) -> None:
+    """Remove a build folder, or the symlink (not its target) that stood in for one."""
+    if p.is_symlink() or (p.exists() and not p.is_dir()):
+        p.unlink(missing_ok=True)
+    else:
+        shutil.rmtree(p, ignore_errors=True)
 
 
 def recover(root: Path, name: str) -> None:
@@ -64,14 +73,19 @@ def recover(root: Path, name: str) -> None:
     for p in sorted(root.glob(f".old-{name}-*")):
         if _owner(p, ".old-", name) is None:
             continue
-        if not final.exists():
+        if not final.exists() and not final.is_symlink():
             os.rename(p, final)
         else:
-            shutil.rmtree(p, ignore_errors=True)
+            remove(p)
     for p in sorted(root.glob(f".tmp-{name}-*")):
         pid = _owner(p, ".tmp-", name)
         if pid is not None and not _alive(pid):
-            shutil.rmtree(p, ignore_errors=True)
+            remove(p)
+
+
+def own_workspaces(root: Path, name: str) -> list[Path]:
+    """This process's temporary folders for ``name`` in ``root``."""
+    return [p for p in sorted(root.glob(f".tmp-{name}-*")) if _owner(p, ".tmp-", name) == os.getpid()]
 
 
 def _owner(p: Path, prefix: str, name: str) -> int | None:
@@ -138,10 +152,21 @@ def dependencies(spec: Spec) -> tuple[Path, ...]:
 
 def write_depfile(depfile: str | Path, target: str, deps: tuple[Path, ...]) -> None:
     """gcc -MD -MP style make rule ``target: deps`` plus an empty rule per dependency
-    (a deleted image then triggers a rebuild instead of a make error)."""
-    names = [_make_escape(_rel(d)) for d in deps]
-    lines = [f"{_make_escape(target)}: \\"] + [f"  {n} \\" for n in names[:-1]] + [f"  {names[-1]}"]
-    text = "\n".join(lines) + "\n\n" + "".join(f"{n}:\n" for n in names)
+    (a deleted image then triggers a rebuild instead of a make error).
+
+    Every name is escaped for make (``outputs.make_escape``); a name make cannot read at all
+    (``outputs.make_problem``: newline, ';', ...) is a SpecError, and the spec loader refuses
+    such spec and image paths before anything is built.
+    """
+    rels = [_rel(d) for d in deps]
+    for name in (target, *rels):
+        problem = make_problem(name)
+        if problem:
+            raise SpecError(f"has {problem}, which make cannot read in a depfile", file=name,
+                            hint="rename it")
+    lines = [f"{make_escape(target, target=True)}: \\"] + \
+        [f"  {make_escape(n)} \\" for n in rels[:-1]] + [f"  {make_escape(rels[-1])}"]
+    text = "\n".join(lines) + "\n\n" + "".join(f"{make_escape(n, target=True)}:\n" for n in rels)
     _atomic_write(Path(depfile), text)
 
 
@@ -158,13 +183,16 @@ def _rel(p: Path) -> str:
     return r if not r.startswith("..") else os.path.abspath(p)
 
 
-def _make_escape(s: str) -> str:
-    return s.replace("$", "$$").replace("#", "\\#").replace(" ", "\\ ").replace(":", "\\:")
-
-
 def _atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file beside it (removed on failure)."""
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a directory", str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 

@@ -99,6 +99,41 @@ BAD = [
      "optimize.tile_anneal_sweeps", 23, "must be an integer"),
     ("tile-sweeps-bool", "effort: draft", "effort: draft\n  tile_sweeps: true", "optimize.tile_sweeps", 23,
      "must be an integer"),
+    ("cone-negative", "outputs: []\n", "outputs: []\nviewing: {cone_deg: -1}\n", "viewing.cone_deg", 24,
+     "[0, 30]"),
+    ("cone-too-wide", "outputs: []\n", "outputs: []\nviewing: {cone_deg: 45}\n", "viewing.cone_deg", 24,
+     "got 45"),
+    ("distance-zero", "outputs: []\n", "outputs: []\nviewing: {distance_mm: 0}\n", "viewing.distance_mm",
+     24, "> 0"),
+    ("distance-text", "outputs: []\n", "outputs: []\nviewing: {distance_mm: far}\n", "viewing.distance_mm",
+     24, "number"),
+    ("light-unknown", "outputs: []\n", "outputs: []\nviewing: {light: sunny}\n", "viewing.light", 24,
+     "overcast"),
+    ("viewing-unknown-key", "outputs: []\n", "outputs: []\nviewing: {fov: 30}\n", "viewing.fov", 24,
+     "unknown key"),
+    ("gate-figure-unknown", "outputs: []\n", "outputs: []\nquality: {min_psnr: 10, figure: best}\n",
+     "quality.figure", 24, "lit"),
+    # limits: one bad value per key (issue 18)
+    ("limits-spec-bytes-zero", "outputs: []\n", "outputs: []\nlimits: {spec_bytes: 0}\n",
+     "limits.spec_bytes", 24, "must be in [1, 16777216], got 0"),
+    ("limits-image-pixels-negative", "outputs: []\n", "outputs: []\nlimits: {image_pixels: -1}\n",
+     "limits.image_pixels", 24, "must be in [1, "),
+    ("limits-bars-float", "outputs: []\n", "outputs: []\nlimits: {bars: 1.5}\n", "limits.bars", 24,
+     "must be an integer"),
+    ("limits-ray-cells-text", "outputs: []\n", "outputs: []\nlimits: {ray_cells: many}\n",
+     "limits.ray_cells", 24, "must be an integer"),
+    ("limits-render-rays-zero", "outputs: []\n", "outputs: []\nlimits: {render_rays: 0}\n",
+     "limits.render_rays", 24, "must be in [1, "),
+    ("limits-workers-negative", "outputs: []\n", "outputs: []\nlimits: {workers: -1}\n",
+     "limits.workers", 24, "must be in [0, 4096]"),
+    ("limits-name-chars-too-many", "outputs: []\n", "outputs: []\nlimits: {name_chars: 201}\n",
+     "limits.name_chars", 24, "must be in [1, 200]"),
+    ("limits-unknown", "outputs: []\n", "outputs: []\nlimits: {memory_gb: 4}\n", "limits.memory_gb",
+     24, "unknown key"),
+    ("limits-not-mapping", "outputs: []\n", "outputs: []\nlimits: 5\n", "limits", 24,
+     "must be a mapping"),
+    ("allow-outside-text", "outputs: []\n", "outputs: []\nallow_outside: sure\n", "allow_outside",
+     24, "true or false"),
 ]
 
 
@@ -180,7 +215,7 @@ def test_valid_spec_resolves_defaults(spec_dir: Path) -> None:
     assert s.views[0].image == spec_dir / "img.png"
     assert s.views[1].color == "#000000"
     assert s.printer.palette is None and s.outputs == ()
-    assert s.render.supersample == 2 and s.render.metrics_supersample == 4
+    assert s.render.supersample == 2 and s.render.metrics_supersample == 8
     minimal = "surface: {size_mm: [4, 4], bars: [4, 4], height_mm: [0.1, 1], base_mm: 1}\n" \
               "views: [{azimuth: -30, elevation: 90, color: '#abc'}]\n"
     m = parse_spec(minimal, stem="m")
@@ -403,7 +438,8 @@ def test_default_time_limit_grows_with_the_grid(bars: int, given, want: float) -
     (at least 600 s), so a large tiled build is not cut short by default."""
     text = (f"surface: {{size_mm: [{bars}, {bars}], bars: [{bars}, {bars}], "
             f"height_mm: [0.1, 1], base_mm: 1}}\n"
-            "views: [{azimuth: 0, elevation: 45, color: '#abc'}]\n")
+            "views: [{azimuth: 0, elevation: 45, color: '#abc'}]\n"
+            "render: {metrics_supersample: 2}\n")  # 1200^2 x 4^2 rays: above limits.render_rays
     if given is not None:
         text += f"optimize: {{time_limit_s: {given}, effort: draft}}\n"
     elif bars == 512:
@@ -412,3 +448,16 @@ def test_default_time_limit_grows_with_the_grid(bars: int, given, want: float) -
     assert s.optimize.time_limit_s == pytest.approx(want)
     _, cfg = to_problem(s, ())  # what the optimiser gets
     assert cfg.time_limit_s == pytest.approx(want)
+
+
+@pytest.mark.parametrize(("text", "want"), [
+    ("", (5.0, 350.0, "overcast")),
+    ("viewing: {cone_deg: 0, distance_mm: inf, light: none}\n", (0.0, float("inf"), "none")),
+    ("viewing: {distance_mm: .inf}\n", (5.0, float("inf"), "overcast")),
+    ("viewing: {cone_deg: 2.5, distance_mm: 600}\n", (2.5, 600.0, "overcast")),
+])
+def test_viewing_defaults_and_values(spec_dir: Path, text: str, want: tuple) -> None:
+    (spec_dir / "v.yaml").write_text(TINY + text)
+    v = load_spec(spec_dir / "v.yaml").viewing
+    assert (v.cone_deg, v.distance_mm, v.light) == want
+    assert v.ideal == (want == (0.0, float("inf"), "none"))

@@ -5,6 +5,10 @@ footprint's aspect ratio and area-resampled by exact box averaging: every output
 the alpha-weighted mean of the source area it covers, fractional source pixels included,
 so a pixel half covered by transparent pixels keeps the colour of its opaque half and gets
 alpha 0.5 (premultiplied-safe).  Unreadable files are SpecErrors naming ``views[i].image``.
+
+Memory is bounded by ``limits.image_pixels``: the size is read from the file's header and
+checked before any pixel is decoded, and 8-bit images stay 8-bit until box_resample converts
+them a block of rows at a time (about 10 bytes per source pixel at the peak).
 """
 
 from __future__ import annotations
@@ -47,30 +51,55 @@ def load_target(spec: Spec, index: int, view: ViewSpec) -> ViewTarget:
 
 
 def read_rgba(spec: Spec, key: str) -> np.ndarray:
-    """The image at ``key`` as (h, w, 4) float32 straight (not premultiplied) RGBA in [0, 1]."""
+    """The image at ``key`` as (h, w, 4) straight (not premultiplied) RGBA: uint8 (0..255)
+    for 8-bit images, float32 in [0, 1] for 16-bit and float ones."""
     index = int(key.split("[")[1].split("]")[0])
     view = spec.views[index]
     path = view.image
     assert path is not None
+    cap = spec.limits.image_pixels
     try:
         with warnings.catch_warnings():
-            # an oversized photo is read anyway; Pillow's hard bomb limit still applies
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            with Image.open(path) as im:
-                fmt = im.format
-                if fmt not in FORMATS:
-                    raise spec.error(key, f"{view.image_text!r} is a {fmt} image; "
-                                     "expected PNG or JPEG")
+            # the size is checked against limits.image_pixels below, before decoding; Pillow's
+            # other warnings (corrupt EXIF, truncated metadata) are no message of ours
+            warnings.simplefilter("ignore")
+            with Image.open(path, formats=FORMATS) as im:
+                w, h = im.size
+                if w * h > cap:
+                    raise spec.error(key, f"{view.image_text!r} has {w} x {h} = {w * h} pixels, "
+                                     f"more than limits.image_pixels = {cap}",
+                                     "scale the image down (it is resampled to the view's "
+                                     "grid anyway), or raise limits.image_pixels (about 10 "
+                                     "bytes of memory per pixel)")
                 im.load()
                 im = ImageOps.exif_transpose(im)
                 return _to_rgba(im)
     except SpecError:
         raise
-    except (UnidentifiedImageError, Image.DecompressionBombError) as e:
-        raise spec.error(key, f"{view.image_text!r} is not a readable PNG or JPEG image "
-                         f"({type(e).__name__})") from None
-    except (OSError, ValueError, SyntaxError, EOFError) as e:
-        raise spec.error(key, f"cannot read image {view.image_text!r}: {e}") from None
+    except UnidentifiedImageError:
+        other = _other_format(path)
+        if other:
+            raise spec.error(key, f"{view.image_text!r} is a {other} image; expected PNG or JPEG",
+                             "convert it to PNG") from None
+        raise spec.error(key, f"{view.image_text!r} is not a readable PNG or JPEG image",
+                         "save it as PNG or JPEG") from None
+    except Image.DecompressionBombError as e:
+        raise spec.error(key, f"{view.image_text!r} is too large to decode: {e}",
+                         "scale the image down") from None
+    except (OSError, ValueError, SyntaxError, EOFError, MemoryError) as e:
+        raise spec.error(key, f"cannot read image {view.image_text!r}: {e}",
+                         "the file may be truncated or damaged; export it again as PNG") from None
+
+
+def _other_format(path: object) -> str | None:
+    """The format Pillow sees in a file that is not PNG or JPEG (only its header is read)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            with Image.open(path) as im:  # type: ignore[arg-type]
+                return str(im.format)
+        except Exception:
+            return None
 
 
 def _to_rgba(im: Image.Image) -> np.ndarray:
@@ -83,7 +112,7 @@ def _to_rgba(im: Image.Image) -> np.ndarray:
         return np.stack([grey, grey, grey, np.ones_like(grey)], axis=-1)
     if im.mode != "RGBA":
         im = im.convert("RGBA")
-    return np.asarray(im, dtype=np.uint8).astype(np.float32) / 255.0
+    return np.asarray(im, dtype=np.uint8)
 
 
 def crop_box(h: int, w: int, aspect: float) -> tuple[float, float, float, float]:
@@ -109,7 +138,7 @@ def box_resample(rgba: np.ndarray, shape: tuple[int, int],
 
     Parameters
     ----------
-    rgba : ndarray of shape (h, w, 4), straight RGBA in [0, 1].
+    rgba : ndarray of shape (h, w, 4), straight RGBA: float in [0, 1], or uint8 (0..255).
     shape : (H, W) of the sample grid.
     aspect : float, size_x / size_y of the footprint.
 
@@ -124,8 +153,9 @@ def box_resample(rgba: np.ndarray, shape: tuple[int, int],
     ay = overlap_matrix(H, y0, y1, h)
     ax = overlap_matrix(W, x0, x1, w)
     acc = np.zeros((H, w, 4))
+    scale = 1.0 / 255.0 if rgba.dtype == np.uint8 else 1.0
     for r in range(0, h, _CHUNK):
-        block = rgba[r:r + _CHUNK].astype(np.float64)
+        block = rgba[r:r + _CHUNK].astype(np.float64) * scale
         premult = np.concatenate([block[..., :3] * block[..., 3:], block[..., 3:]], axis=-1)
         acc += np.einsum("ik,kjc->ijc", ay[:, r:r + _CHUNK], premult)
     out = np.einsum("ijc,lj->ilc", acc, ax)
