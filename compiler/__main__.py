@@ -1,30 +1,71 @@
 """Command line: ``python -m compiler build|check|info``.
 
 Exit status: 0 ok, 1 a build or a quality gate failed, 2 bad input (one line on stderr,
-never a traceback).  The only place that prints, and the only place that catches SpecError.
+never a traceback), 130 / 143 interrupted by SIGINT / SIGTERM.  The only place that prints,
+and the only place that catches SpecError; every line printed has its terminal control
+characters escaped (``errors.printable``).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import logging
-import signal
-import sys
-import traceback
-from pathlib import Path
-from typing import Any
+import os
+import platform
 
-from . import __version__
-from .errors import BuildError, SpecError
+
+def _pin_blas_kernel() -> None:
+    """Set OPENBLAS_CORETYPE, unless the user did, before NumPy loads OpenBLAS.
+
+    OpenBLAS picks its kernels by CPU at load time, and kernels for different CPUs round
+    differently (FMA or not, other blockings), so the optimiser's designs differed in the
+    last bits between CI runners (issue 18: 4.6e-8 mm).  design.json is quantised to what a
+    printer can make (design.quantize), which hides such differences unless a value sits on a
+    rounding boundary; pinning one conservative kernel per architecture removes them: every
+    x86-64 machine with AVX2 and FMA (nearly every runner) computes with the Haswell kernels
+    (AVX-512 machines included), older ones with Sandybridge (AVX) or Nehalem (SSE4.2), which
+    this OpenBLAS (scipy-openblas, DYNAMIC_ARCH) accepts; aarch64 machines with ARMV8.
+    """
+    if "OPENBLAS_CORETYPE" in os.environ:
+        return
+    machine = platform.machine().lower()
+    core = None
+    if machine in ("x86_64", "amd64"):
+        flags: set[str] = set()
+        try:
+            with open("/proc/cpuinfo", encoding="ascii", errors="replace") as f:
+                for line in f:
+                    if line.startswith("flags"):
+                        flags = set(line.split(":", 1)[1].split())
+                        break
+        except OSError:
+            return
+        core = ("Haswell" if {"avx2", "fma"} <= flags else "Sandybridge" if "avx" in flags
+                else "Nehalem" if "sse4_2" in flags else None)
+    elif machine in ("aarch64", "arm64"):
+        core = "ARMV8"
+    if core:
+        os.environ["OPENBLAS_CORETYPE"] = core
+
+
+_pin_blas_kernel()
+
+import argparse  # noqa: E402  (after the kernel is pinned: numpy may come with any import)
+import logging  # noqa: E402
+import signal  # noqa: E402
+import sys  # noqa: E402
+import traceback  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+from . import __version__  # noqa: E402
+from .errors import BuildError, SpecError, on_signal, printable, reset_interrupts  # noqa: E402
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.print_usage(sys.stderr)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        # one line: what is wrong and where the usage is
+        _err(f"{self.prog}: error: {message} (see {self.prog} --help)")
         sys.exit(EXIT_BAD_INPUT)
 
 
@@ -38,6 +79,8 @@ def _parser() -> argparse.ArgumentParser:
     g = common.add_mutually_exclusive_group()
     g.add_argument("-q", "--quiet", action="store_true", help="only errors")
     g.add_argument("-v", "--verbose", action="store_true", help="stage-by-stage log, tracebacks")
+    common.add_argument("--allow-outside", action="store_true",
+                        help="read images outside each spec's folder (as allow_outside: true)")
 
     b = sub.add_parser("build", parents=[common], help="compile specs into DIR/<name>/")
     b.add_argument("specs", nargs="+", metavar="SPEC", help="spec YAML file(s)")
@@ -58,6 +101,8 @@ def _parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("info", parents=[common], help="summary of a compiled design")
     i.add_argument("design_dir", metavar="DESIGN_DIR", help="an out/<name>/ folder")
+    i.add_argument("--max-mb", type=_positive_int, default=None, metavar="N",
+                   help="read design.json up to N MB (default 256)")
     return p
 
 
@@ -79,26 +124,88 @@ def _seed(text: str) -> int:
     return v
 
 
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 1 <= v <= 1 << 20:
+        raise argparse.ArgumentTypeError(f"must be in [1, {1 << 20}], got {v}")
+    return v
+
+
 def _say(args: argparse.Namespace, text: str) -> None:
     if not args.quiet:
-        print(text)
+        print(printable(text))
 
 
 def _err(text: str) -> None:
-    print(text, file=sys.stderr)
+    print(printable(text), file=sys.stderr)
+
+
+def _usage_problem(args: argparse.Namespace) -> str | None:
+    """A mistake in build's options that would only show after the build (exit 2 first)."""
+    if (args.depfile or args.stamp) and len(args.specs) != 1:
+        return "build: --depfile and --stamp need exactly one SPEC"
+    if not args.out.strip():
+        return "build: --out is empty (name the output folder, e.g. --out out)"
+    from .outputs import make_problem
+
+    for flag, value in (("--depfile", args.depfile), ("--stamp", args.stamp)):
+        if value is None:
+            continue
+        if not value.strip():
+            return f"build: {flag} is empty (name a file, e.g. out/.deps/x.mk)"
+        if Path(value).is_dir():
+            return f"build: {flag} {value!r} is a directory (name a file inside it)"
+    # the depfile's target: the stamp, or DIR/<name>/design.json
+    target = args.stamp or (args.out if args.depfile else None)
+    problem = make_problem(target) if target else None
+    if problem:
+        return (f"build: {'--stamp' if args.stamp else '--out'} {target!r} has {problem}, "
+                "which make cannot read in a depfile (rename it)")
+    return None
+
+
+def _twins(specs: list[str]) -> dict[str, SpecError]:
+    """spec -> the error of a spec whose design name an earlier spec of the run has (both
+    would build into one folder; check says the same)."""
+    from .spec.language import load_spec
+
+    first: dict[str, str] = {}
+    twins: dict[str, SpecError] = {}
+    for spec in specs:
+        try:
+            s = load_spec(spec)
+        except SpecError:
+            continue  # the build of this spec reports it
+        if s.name in first:
+            twins[spec] = _twin_error(s, first[s.name])
+        else:
+            first[s.name] = spec
+    return twins
+
+
+def _twin_error(s: Any, other: str) -> SpecError:
+    return s.error("name", f"design name '{s.name}' is also the name of {other}: both would "
+                   "build into the same folder", "give one of them another name")
 
 
 def cmd_build(args: argparse.Namespace) -> int:
     from .pipeline import compile_spec, touch_stamp, write_depfile
 
-    if (args.depfile or args.stamp) and len(args.specs) != 1:
-        _err("build: --depfile and --stamp need exactly one SPEC")
+    problem = _usage_problem(args)
+    if problem:
+        _err(problem)
         return EXIT_BAD_INPUT
     worst = EXIT_OK
     overrides = {"seed": args.seed, "effort": args.effort, "workers": args.workers,
                  "scheduler": args.scheduler}
+    twins = _twins(args.specs) if len(args.specs) > 1 else {}
     for spec in args.specs:
         try:
+            if spec in twins:
+                raise twins[spec]
             res = compile_spec(spec, Path(args.out), quiet=args.quiet, overrides=overrides)
         except SpecError as e:
             _err(f"error: {e}")
@@ -110,21 +217,30 @@ def cmd_build(args: argparse.Namespace) -> int:
                 traceback.print_exception(e.__cause__ or e, file=sys.stderr)
             worst = max(worst, EXIT_FAILED)
             continue
-        views = ", ".join(f"{n} {m['psnr_exact']:.1f} dB" for n, m in res.metrics["views"].items())
+        views = ", ".join(f"{n} ideal {m['psnr_ideal']:.1f} / lit {m['psnr_lit']:.1f} dB"
+                          for n, m in res.metrics["views"].items())
         _say(args, f"built {res.out_dir} ({views})")
         if args.verbose:
             for stage, t in res.timings.items():
                 _say(args, f"  {stage:<32} {t:8.2f} s")
-        try:
-            if args.depfile:
-                write_depfile(args.depfile, args.stamp or str(res.out_dir / "design.json"),
-                              res.deps)
-            if args.stamp:
-                touch_stamp(args.stamp)
-        except OSError as e:
-            _err(f"build failed: cannot write {e.filename}: {e.strerror}")
-            worst = max(worst, EXIT_FAILED)
+        worst = max(worst, _make_files(args, res, write_depfile, touch_stamp))
     return worst
+
+
+def _make_files(args: argparse.Namespace, res: Any, write_depfile: Any, touch_stamp: Any) -> int:
+    """Write the depfile and touch the stamp of a finished build; exit status."""
+    try:
+        if args.depfile:
+            write_depfile(args.depfile, args.stamp or str(res.out_dir / "design.json"), res.deps)
+        if args.stamp:
+            touch_stamp(args.stamp)
+    except SpecError as e:
+        _err(f"error: {e}")
+        return EXIT_BAD_INPUT
+    except OSError as e:
+        _err(f"build failed: cannot write {e.filename or args.depfile}: {e.strerror}")
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -136,8 +252,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         try:
             s, targets = prepare(spec)
             if s.name in names:
-                raise s.error("name", f"design name '{s.name}' is also the name of "
-                              f"{names[s.name]}: both would build into the same folder")
+                raise _twin_error(s, names[s.name])
         except SpecError as e:
             _err(f"error: {e}")
             worst = EXIT_BAD_INPUT
@@ -150,35 +265,17 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    d = Path(args.design_dir)
+    from .spec.designcheck import MAX_DESIGN_BYTES, read_design, summary
+
+    cap = args.max_mb << 20 if args.max_mb else MAX_DESIGN_BYTES
     try:
-        data: dict[str, Any] = json.loads((d / "design.json").read_text(encoding="utf-8"))
-        grid = (data["bars"], data["bar_width_mm"], data["size_mm"])
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        _err(f"error: {d}: not a compiled design folder ({type(e).__name__}: {e})")
+        data = read_design(args.design_dir, cap)
+    except SpecError as e:
+        _err(f"error: {e}")
         return EXIT_BAD_INPUT
-    metrics = data.get("metrics", {})
-    heights = [h for row in data.get("heights_mm", []) for h in row]
-    print(f"{data['name']}: {grid[0][0]}x{grid[0][1]} bars of {grid[1]:g} mm on a "
-          f"{grid[2][0]:g} x {grid[2][1]:g} mm plate, base {data.get('base_mm', 0):g} mm")
-    if heights:
-        print(f"  heights {min(heights):.3f} .. {max(heights):.3f} mm above the base")
-    pal = data.get("palette")
-    print(f"  colours: {'palette ' + ' '.join(pal) if pal else 'full colour'}; "
-          f"{len(data.get('segments', []))} side segments; seed {data.get('seed')}")
-    for v in data.get("views", []):
-        m = metrics.get("views", {}).get(v["name"], {})
-        extra = "".join(f", {k} {m[k]:.2f} dB" for k in ("psnr_exact", "psnr_pov")
-                        if isinstance(m.get(k), int | float))
-        print(f"  view {v['name']}: azimuth {v['azimuth']:g}, elevation {v['elevation']:g}{extra}")
-    files = sorted(str(p.relative_to(d)) for p in d.rglob("*") if p.is_file())
-    print(f"  files: {' '.join(files)}")
+    for line in summary(data, args.design_dir):
+        print(printable(line))
     return EXIT_OK
-
-
-def _on_sigterm(signum: int, frame: Any) -> None:
-    # turn SIGTERM into an exception so a build removes its temporary folder
-    raise SystemExit(128 + signum)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -194,14 +291,49 @@ def main(argv: list[str] | None = None) -> int:
     log.addHandler(handler)
     log.setLevel(level)
     log.propagate = False
-    if hasattr(signal, "SIGTERM"):
-        signal.signal(signal.SIGTERM, _on_sigterm)
     commands = {"build": cmd_build, "check": cmd_check, "info": cmd_info}
+    from .spec.language import ALLOW_OUTSIDE
+
+    token = ALLOW_OUTSIDE.set(bool(args.allow_outside))
+    reset_interrupts()
+    old = _install_signals()
+    hook, sys.unraisablehook = sys.unraisablehook, _unraisable
     try:
         return commands[args.command](args)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:  # errors.Interrupted carries the signal
         _err("interrupted")
-        return 130
+        return int(getattr(e, "status", 128 + signal.SIGINT))
+    finally:
+        sys.unraisablehook = hook
+        _restore_signals(old)
+        ALLOW_OUTSIDE.reset(token)
+        log.removeHandler(handler)
+
+
+def _unraisable(u: Any) -> None:
+    """An interrupt raised where Python can only print it (a ctypes callback inside numba's
+    compiler, a __del__) is not printed: on_signal recorded it and the stage raises it."""
+    if isinstance(u.exc_value, KeyboardInterrupt):
+        return
+    sys.__unraisablehook__(u)
+
+
+def _install_signals() -> dict[int, Any]:
+    """SIGINT and SIGTERM raise errors.Interrupted (main thread only); the old handlers."""
+    old: dict[int, Any] = {}
+    for sig in (signal.SIGINT, getattr(signal, "SIGTERM", None)):
+        if sig is None:
+            continue
+        try:
+            old[sig] = signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread
+            pass
+    return old
+
+
+def _restore_signals(old: dict[int, Any]) -> None:
+    for sig, h in old.items():
+        signal.signal(sig, h)
 
 
 if __name__ == "__main__":

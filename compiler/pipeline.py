@@ -14,17 +14,18 @@ of the same name).  The library never prints: stage messages go to the ``paralla
 
 from __future__ import annotations
 
+import contextlib
 import logging
-import shutil
+import signal
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from . import publish as _publish
 from . import stages
-from .errors import BuildError, SpecError
+from .errors import BuildError, SpecError, interrupted
 from .problem import ViewTarget
 from .publish import TEMPLATES as TEMPLATES  # re-exported (X as X): __main__ and tests use them
 from .publish import dependencies
@@ -123,19 +124,26 @@ def run_stage(b: Build, stage: Stage) -> Build:
     """One step of the fold: run the stage on its inputs, record its output and wall time.
 
     Raises SpecError and BuildError (QualityError) as they are; any other failure becomes a
-    BuildError naming the stage.
+    BuildError naming the stage.  After a SIGINT or SIGTERM (``errors.on_signal``) every
+    outcome of the stage, whatever a library made of the signal, is ``errors.Interrupted``.
     """
     where = b.request.spec_path
     t0 = time.perf_counter()
     log.debug("%s: %s", where, stage.name)
     try:
         value = stage.fn(*(getattr(b, name) for name in stage.inputs))
-    except (SpecError, BuildError):
-        raise
-    except AssertionError as e:
-        raise BuildError(f"{where}: stage '{stage.name}' produced an invalid result: {e}") from e
     except Exception as e:
+        stop = interrupted()
+        if stop is not None:
+            raise stop from e
+        if isinstance(e, SpecError | BuildError):
+            raise
+        if isinstance(e, AssertionError):
+            raise BuildError(f"{where}: stage '{stage.name}' produced an invalid result: {e}") from e
         raise BuildError(f"{where}: stage '{stage.name}' failed: {type(e).__name__}: {e}") from e
+    stop = interrupted()
+    if stop is not None:
+        raise stop
     seconds = time.perf_counter() - t0
     log.debug("%s: %s done in %.2f s", where, stage.name, seconds)
     changes: dict[str, Any] = {"timings": {**b.timings, stage.name: seconds}}
@@ -161,10 +169,11 @@ def compile_spec(spec_path: str | Path, out_root: str | Path, *, quiet: bool = T
         for stage in STAGES:
             b = run_stage(b, stage)
     finally:
-        if hasattr(progress, "close"):
-            progress.close()
-        if b.tmp is not None and b.published is None:
-            shutil.rmtree(b.tmp, ignore_errors=True)
+        with _signals_held():  # a second Ctrl-C must not cut the clean-up short
+            if hasattr(progress, "close"):
+                progress.close()
+            if b.published is None:
+                _clean_up(b)
     assert b.spec is not None and b.reported is not None
     out_dir = Path(out_root) / b.spec.name
     return BuildResult(name=b.spec.name, spec_file=str(spec_path), out_dir=out_dir,
@@ -173,6 +182,35 @@ def compile_spec(spec_path: str | Path, out_root: str | Path, *, quiet: bool = T
                                           if p.is_file())),
                        metrics=b.reported.metrics,
                        timings={**b.timings, **(b.validation.timings if b.validation else {})})
+
+
+def _clean_up(b: Build) -> None:
+    """Remove what an unfinished build wrote: its temporary folder (also one the workspace
+    stage made but did not return, when a signal cut it short), and restore a folder that an
+    interrupted two-rename publish moved aside."""
+    if b.tmp is not None:
+        _publish.remove(b.tmp)
+    if b.spec is not None:
+        root = b.request.out_root
+        for p in _publish.own_workspaces(root, b.spec.name):
+            _publish.remove(p)
+        if root.is_dir():
+            _publish.recover(root, b.spec.name)
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM (delivered on exit) while the block runs."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    except (AttributeError, OSError, ValueError):
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def publish(tmp: Path, final: Path) -> None:

@@ -64,8 +64,10 @@ def test_build_real_optimiser_no_outputs(spec_dir: Path, tmp_path: Path) -> None
     metrics = json.loads((d / "metrics.json").read_text())
     assert set(metrics["views"]) == {"front", "back"}
     for m in metrics["views"].values():
-        assert 0 <= m["mse_exact"] <= 1 and m["psnr_exact"] > 0
-    assert (d / "renders" / "front-exact.png").is_file()
+        assert 0 <= m["mse_ideal"] <= 1 and m["psnr_ideal"] > 0 and m["psnr_lit"] > 0
+        assert {"psnr_cone", "psnr_cone_worst", "psnr_persp", "psnr_floor_ideal", "psnr_floor_lit"} <= set(m)
+    for figure in ("ideal", "persp", "lit", "cone"):
+        assert (d / "renders" / f"front-{figure}.png").is_file()
     timings = json.loads((d / "timings.json").read_text())
     assert "optimise" in timings["stages_s"] and timings["total_s"] > 0
     assert timings["memory"]["peak_rss_mb"] > 10  # this process, resident MB
@@ -78,7 +80,7 @@ def test_info_and_check(spec_dir: Path, tmp_path: Path, capsys) -> None:
     capsys.readouterr()
     assert main(["info", str(out / "tiny")]) == 0
     text = capsys.readouterr().out
-    assert "tiny: 8x8 bars of 1 mm" in text and "view front" in text and "psnr_exact" in text
+    assert "tiny: 8x8 bars of 1 mm" in text and "view front" in text and "psnr_ideal" in text
     assert main(["info", str(tmp_path)]) == 2
     assert main(["check", str(spec_dir / "tiny.yaml")]) == 0
     assert "ok" in capsys.readouterr().out
@@ -462,5 +464,146 @@ def test_perfect_top_down_design_builds_with_one_psnr(tmp_path: Path) -> None:
                     .replace("outputs: []", "outputs: [pov]\nvalidate: {photo: false, sweep: false}"))
     assert _build(spec, tmp_path / "out") == 0
     views = json.loads((tmp_path / "out" / "tiny" / "metrics.json").read_text())["views"]
-    assert views["front"]["psnr_exact"] == 100.0
+    assert views["front"]["psnr_ideal"] == 100.0
     assert views["front"]["psnr_pov"] >= 50.0  # 8-bit rounding of #336699 only
+
+
+# ----------------------------------------------------------------------------- issue 18
+
+# imported before any test replaces compiler.mesh with the fake_backends namespace: the
+# mesh stage imports compiler.mesh.stream, which then resolves from sys.modules
+import compiler.mesh.stream  # noqa: E402, F401
+
+
+def test_empty_out_is_exit_2(spec_dir: Path, tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["build", str(spec_dir / "tiny.yaml"), "--out", "", "-q"]) == 2
+    assert "--out is empty" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["specs"], "nothing built in the cwd"
+
+
+def test_two_specs_one_name_in_one_build(spec_dir: Path, tmp_path: Path, fake_backends,
+                                         capsys) -> None:
+    # TEST DOUBLE optimiser; check says 2 for the twin, and so does build, building only one
+    twin = spec_dir / "twin.yaml"
+    twin.write_text(TINY.replace("seed: 0", "seed: 5"))
+    code = main(["build", str(spec_dir / "tiny.yaml"), str(twin), "--out", str(tmp_path / "o"), "-q"])
+    err = capsys.readouterr().err
+    assert code == 2 and f"{twin}:1:7: name: design name 'tiny' is also the name of" in err
+    assert len(fake_backends.calls["optimize"]) == 1
+    assert json.loads((tmp_path / "o" / "tiny" / "design.json").read_text())["seed"] == 0
+
+
+def test_depfile_naming_a_directory_is_exit_2_before_building(spec_dir: Path, tmp_path: Path,
+                                                              fake_backends, capsys) -> None:
+    # TEST DOUBLE optimiser (never called)
+    (tmp_path / "deps").mkdir()
+    code = main(["build", str(spec_dir / "tiny.yaml"), "--out", str(tmp_path / "o"), "-q",
+                 "--depfile", str(tmp_path / "deps")])
+    err = capsys.readouterr().err
+    assert code == 2 and "is a directory" in err and ".tmp" not in err
+    assert not (tmp_path / "o").exists() and fake_backends.calls["optimize"] == []
+    assert [p.name for p in (tmp_path / "deps").iterdir()] == []
+
+
+def test_symlinked_output_folder_leaves_no_temporary(spec_dir: Path, tmp_path: Path,
+                                                     fake_backends) -> None:
+    # TEST DOUBLE optimiser.  out/<name> a symlink: the exchange puts the symlink where the
+    # temporary folder was; it is removed (not its target), now and when a dead build left one
+    out, elsewhere = tmp_path / "out", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "keep").write_text("x")
+    out.mkdir()
+    (out / "tiny").symlink_to(elsewhere, target_is_directory=True)
+    assert _build(spec_dir / "tiny.yaml", out) == 0
+    assert [p.name for p in out.iterdir()] == ["tiny"]
+    assert (out / "tiny").is_dir() and not (out / "tiny").is_symlink()
+    assert (elsewhere / "keep").read_text() == "x", "the symlink's target is left alone"
+    dead = 2**22 + 12345
+    (out / f".tmp-tiny-{dead}-abcd1234").symlink_to(elsewhere, target_is_directory=True)
+    assert _build(spec_dir / "tiny.yaml", out) == 0
+    assert [p.name for p in out.iterdir()] == ["tiny"] and (elsewhere / "keep").exists()
+
+
+def test_interrupt_during_a_stage_is_not_a_stage_failure(spec_dir: Path, tmp_path: Path,
+                                                        fake_backends, monkeypatch, capsys) -> None:
+    """A signal that a library turned into another exception (Ctrl-C inside a C extension's
+    import gives "ImportError: initialization failed") is still an interrupt: exit 130, the
+    temporary folder removed, the earlier output left as it was.  TEST DOUBLE optimiser, which
+    receives the signal itself."""
+    from compiler import errors
+
+    out = tmp_path / "out"
+    assert _build(spec_dir / "tiny.yaml", out) == 0
+    before = tree_hashes(out)
+
+    def interrupted_import(problem, cfg, progress=None):
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)
+        except KeyboardInterrupt:
+            raise ImportError("initialization failed") from None
+        raise AssertionError("the signal did not arrive")
+
+    monkeypatch.setattr(fake_backends.modules["compiler.optimize"], "optimize", interrupted_import)
+    assert _build(spec_dir / "tiny.yaml", out, "--seed", "4") == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "interrupted"
+    assert tree_hashes(out) == before and sorted(p.name for p in out.iterdir()) == ["tiny"]
+    errors.reset_interrupts()
+
+
+def _stage_signal(f: Path, out: Path, stage: str, delay: float, sig: int) -> tuple[int, str]:
+    """Start a build, wait for its log line of ``stage`` and ``delay`` s more, stop it
+    (SIGSTOP: the moment does not depend on how fast this machine reads the pipe), send
+    ``sig`` and let it go on."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    p = subprocess.Popen([sys.executable, "-m", "compiler", "build", str(f), "--out", str(out),
+                          "-v", "--seed", "3"], env=env, stderr=subprocess.PIPE,
+                         stdout=subprocess.DEVNULL, text=True)
+    assert p.stderr is not None
+    seen = []
+    while True:
+        line = p.stderr.readline()
+        assert line, f"the build ended before stage {stage!r}: {seen}"
+        seen.append(line.strip())
+        if line.rstrip("\n").endswith(f": {stage}"):
+            break
+    if delay:
+        time.sleep(delay)
+    p.send_signal(signal.SIGSTOP)
+    assert p.poll() is None, "the build must still be running"
+    p.send_signal(sig)
+    p.send_signal(signal.SIGCONT)
+    _, rest = p.communicate(timeout=120)
+    return p.returncode, "\n".join(seen) + "\n" + rest
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signals_at_every_stage_keep_previous_output(spec_dir: Path, tmp_path: Path, sig) -> None:
+    """SIGINT / SIGTERM at the start of each stage and inside the optimiser and the emitters
+    (their heavy imports, issue 18: exit 1 "ImportError: initialization failed") give exit
+    130 / 143 and "interrupted", remove the temporary folder and leave the earlier output
+    (during publish: the earlier or the new output, whole)."""
+    out = tmp_path / "out"
+    f = _slow_spec(spec_dir)
+    f.write_text(f.read_text().replace("outputs: []", "outputs: [scad, 3mf, stl, obj]")
+                 .replace("effort: best", "effort: draft"))
+    r = run_cli("build", str(f), "--out", str(out), "-q")
+    assert r.returncode == 0, r.stderr
+    before = tree_hashes(out / "slowpoke")
+    for stage, delay in (("workspace", 0.0), ("optimise", 0.0), ("optimise", 1.0), ("design", 0.0),
+                         ("exact metrics", 0.0), ("mesh", 0.0), ("emit", 0.0), ("emit", 0.05),
+                         ("emit", 0.15), ("validate", 0.0), ("report", 0.0), ("publish", 0.0)):
+        code, log = _stage_signal(f, out, stage, delay, sig)
+        assert code == 128 + sig, (stage, delay, log)
+        assert log.strip().splitlines()[-1] == "interrupted", (stage, log)
+        assert "Traceback" not in log and "failed" not in log, log
+        assert sorted(p.name for p in out.iterdir()) == ["slowpoke"], (stage, delay)
+        now = tree_hashes(out / "slowpoke")
+        if stage == "publish" and now != before:
+            assert now.keys() == before.keys(), "the new output, whole"
+            run_cli("build", str(f), "--out", str(out), "-q")  # the earlier output again
+            before = tree_hashes(out / "slowpoke")
+            continue
+        assert now == before, (stage, delay)
