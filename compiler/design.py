@@ -7,7 +7,8 @@ timestamps) so that the same spec and seed give byte-identical ``design.json``.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -76,6 +77,10 @@ class Design:
     def w(self) -> float:
         """Bar width in mm."""
         return self.grid.w
+
+    def quantized(self, h_min: float, h_max: float, layer_mm: float | None = None) -> Design:
+        """This design kept to what a printer can make (``quantize``)."""
+        return quantize(self, h_min, h_max, layer_mm)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (floats rounded to 1e-9 so the text is stable)."""
@@ -176,3 +181,49 @@ def check_design(d: Design, h_min: float | None = None, h_max: float | None = No
         assert d.heights.min() >= h_min - 1e-9, f"min height {d.heights.min()} < {h_min}"
     if h_max is not None:
         assert d.heights.max() <= h_max + 1e-9, f"max height {d.heights.max()} > {h_max}"
+
+
+#: heights and segment bounds are kept to this grid (mm) when the printer has no layer height:
+#: a tenth of a micron, far below any printer, far above the optimiser's rounding noise
+HEIGHT_QUANTUM_MM = 1e-4
+
+
+def quantize(d: Design, h_min: float, h_max: float, layer_mm: float | None = None) -> Design:
+    """``d`` kept to what a printer can make, so that equal designs have equal bytes.
+
+    Heights and segment bounds go to multiples of ``layer_mm`` (when given, and when a layer
+    lies in [h_min, h_max]) or of HEIGHT_QUANTUM_MM, then into [h_min, h_max]; colours go to
+    8-bit sRGB (round(c * 255) / 255, which leaves palette colours, themselves k / 255, as
+    they are).  The optimiser's last-bit differences between BLAS kernels (issue 18) vanish
+    unless a value sits on a rounding boundary.  Segments that would become empty are dropped.
+
+    Parameters
+    ----------
+    d : Design.
+    h_min, h_max : float, mm, the spec's height range (heights stay inside it).
+    layer_mm : float or None, the printer's layer height.
+    """
+    q = HEIGHT_QUANTUM_MM
+    lo, hi = h_min, h_max
+    if layer_mm:
+        k0, k1 = math.ceil(h_min / layer_mm - 1e-9), math.floor(h_max / layer_mm + 1e-9)
+        if k0 <= k1:
+            q, lo, hi = layer_mm, k0 * layer_mm, k1 * layer_mm
+
+    def grid(z: np.ndarray) -> np.ndarray:
+        return np.round(np.asarray(z, np.float64) / q) * q
+
+    heights = np.clip(grid(d.heights), lo, hi)
+    segments = []
+    for s in d.segments:
+        top = float(heights[s.r, s.c])
+        z0, z1 = (min(float(v), top) for v in grid(np.array([s.z0, s.z1])))
+        if z1 > z0:
+            segments.append(replace(s, z0=max(z0, 0.0), z1=z1, color=_rgb8(s.color)))
+    return replace(d, heights=heights, colors=np.round(np.asarray(d.colors) * 255.0) / 255.0,
+                   segments=tuple(segments))
+
+
+def _rgb8(c: tuple[float, float, float]) -> tuple[float, float, float]:
+    r, g, b = (round(float(v) * 255.0) / 255.0 for v in c)
+    return (r, g, b)
