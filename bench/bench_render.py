@@ -1,9 +1,12 @@
 """Benchmark of the smooth renderer + hand-written adjoint against a JAX autograd version.
 
-``make bench`` runs ``bench_render.py --out bench/results.json``; see bench/README.md for
-what is measured and how.  Every measurement runs in its own subprocess (pinned with
-taskset, thread counts set through the environment) so that peak memory and thread limits
-do not leak from one configuration to the next.
+Three implementations of the same model: parallax (the NumPy reference, PARALLAX_KERNEL=numpy),
+numba (the compiled kernel of compiler/render/smooth_nb.py, what render_smooth runs by
+default) and jax (bench/jax_model.py).  ``make bench`` runs ``bench_render.py --out
+bench/results.json``; see bench/README.md for what is measured and how.  Every measurement
+runs in its own subprocess (pinned with taskset, thread counts set through the environment)
+so that peak memory, thread limits and numba's cache do not leak from one configuration to
+the next.
 """
 
 from __future__ import annotations
@@ -12,9 +15,11 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -22,7 +27,9 @@ GRIDS = (32, 64, 128, 256)
 VIEWS = (2, 4)
 ELEVATIONS = (30.0, 60.0)
 THREADS = (1, 2)
-IMPLS = ("parallax", "jax")
+IMPLS = ("parallax", "numba", "jax")
+#: the configuration of the issue's targets (grid, views, elevation)
+TARGET = (128, 4, 30.0)
 S = 2
 K_MM = 0.05
 #: view azimuths (degrees): spread around the plate, none axis-aligned
@@ -113,15 +120,31 @@ def worker(cfg: dict) -> dict:
         img, cache = render_smooth(heights, colors, rays[v], K_MM, "tanh")
         return img, render_smooth_vjp(cache, adjoint[v])
 
-    if cfg["impl"] == "parallax":
+    first_call_s = None
+    if cfg["impl"] in ("parallax", "numba"):
         # NumPy runs on one core whatever the thread count; a thread pool over views was
         # measured slower (the GIL is held in bincount and between ufunc calls), so with two
-        # cores parallax simply has the second one free
+        # cores parallax simply has the second one free.  The numba kernel runs its rays on
+        # numba.get_num_threads() threads.
         forward = px_forward
 
         def forward_adjoint():
             out = [px_one(v) for v in range(n_views)]
             return sum(o[1][0] for o in out), sum(o[1][1] for o in out)
+
+        if cfg["impl"] == "numba":
+            import numba
+
+            numba.set_num_threads(threads)
+            t0 = time.perf_counter()
+            got = forward_adjoint()  # the first call compiles or loads the cached kernels
+            first_call_s = time.perf_counter() - t0
+            if n <= 64:  # same model: compare with the NumPy reference once
+                os.environ["PARALLAX_KERNEL"] = "numpy"
+                want = forward_adjoint()
+                os.environ["PARALLAX_KERNEL"] = "numba"
+                for g, w_ in zip(got, want, strict=True):
+                    np.testing.assert_allclose(g, w_, rtol=1e-9, atol=1e-9 * np.abs(w_).max())
     else:
         import jax
 
@@ -184,17 +207,50 @@ def worker(cfg: dict) -> dict:
         "crossings": crossings,
         "repeats": repeats,
         "peak_exact": exact_peak,
+        "first_call_s": first_call_s,
     }
+
+
+def compile_probe() -> dict:
+    """Times of import and first calls of the compiled kernels in a fresh process (run twice
+    on one NUMBA_CACHE_DIR: the first compiles, the second loads the cache)."""
+    import numpy as np
+
+    t0 = time.perf_counter()
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from compiler.geometry import Grid
+    from compiler.render.faces import render_faces, render_faces_vjp
+    from compiler.render.rays import trace_view
+    from compiler.render.smooth import render_smooth, render_smooth_vjp
+    from compiler.render.smooth_nb import smooth_fwd  # noqa: F401  (imports numba)
+
+    t_import = time.perf_counter() - t0
+    rng = np.random.default_rng(0)
+    out: dict = {"impl": "numba-first-call", "import_s": t_import}
+    # 8 x 8 bars run the serial drivers, 64 x 64 (180 k slots) the parallel ones
+    for n, key in ((8, "serial"), (64, "parallel")):
+        grid = Grid(float(n), float(n), n, n)
+        heights = rng.uniform(*H_RANGE, grid.shape)
+        rays = trace_view(grid, 250.0, 30.0, H_RANGE[1], s=S)
+        d_img = rng.normal(size=(rays.height, rays.width, 3))
+        t0 = time.perf_counter()
+        render_smooth_vjp(render_smooth(heights, rng.random((n, n, 3)), rays, K_MM)[1], d_img)
+        out[f"smooth_{key}_first_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        render_faces_vjp(render_faces(heights, rng.random((n, n, 5, 3)), rays, K_MM)[1], d_img)
+        out[f"faces_{key}_first_s"] = time.perf_counter() - t0
+    return out
 
 
 # --- driver ---------------------------------------------------------------------------------
 
 
-def _env(threads: int) -> dict:
+def _env(threads: int, impl: str = "parallax") -> dict:
     env = dict(os.environ)
     t = str(threads)
-    env.update(OMP_NUM_THREADS=t, OPENBLAS_NUM_THREADS=t, MKL_NUM_THREADS=t,
-               JAX_PLATFORMS="cpu", TF_CPP_MIN_LOG_LEVEL="2")
+    env.update(OMP_NUM_THREADS=t, OPENBLAS_NUM_THREADS=t, MKL_NUM_THREADS=t, NUMBA_NUM_THREADS=t,
+               JAX_PLATFORMS="cpu", TF_CPP_MIN_LOG_LEVEL="2",
+               PARALLAX_KERNEL="numba" if impl == "numba" else "numpy")
     if threads == 1:
         env["XLA_FLAGS"] = ("--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1 "
                             "--xla_force_host_platform_device_count=1")
@@ -203,10 +259,13 @@ def _env(threads: int) -> dict:
     return env
 
 
-def run_one(cfg: dict) -> dict:
+def run_one(cfg: dict, cache_dir: str | None = None) -> dict:
     cores = ",".join(str(i) for i in range(cfg["threads"]))
     cmd = ["taskset", "-c", cores, sys.executable, __file__, "--worker", json.dumps(cfg)]
-    out = subprocess.run(cmd, env=_env(cfg["threads"]), capture_output=True, text=True,
+    env = _env(cfg["threads"], cfg.get("impl", "parallax"))
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True,
                          check=False, cwd=Path(__file__).parent, timeout=600)
     if out.returncode != 0:
         raise RuntimeError(f"worker failed for {cfg}:\n{out.stderr[-3000:]}")
@@ -218,10 +277,12 @@ def _fmt_ms(x: float) -> str:
 
 
 def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
-    by = {(r["impl"], r["grid"], r["views"], r["elevation"], r["threads"]): r for r in records}
-    loads = [r["load_avg_1min"] for r in records]
+    runs = [r for r in records if "grid" in r]  # the first-call probes have no configuration
+    by = {(r["impl"], r["grid"], r["views"], r["elevation"], r["threads"]): r for r in runs}
+    loads = [r["load_avg_1min"] for r in runs]
     lines = [
-        "# Smooth renderer benchmark: parallax (NumPy, hand-written adjoint) vs JAX (jit, autograd)",
+        "# Smooth renderer benchmark: parallax (NumPy, hand-written adjoint), its compiled kernel "
+        "(numba) and JAX (jit, autograd)",
         "",
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}; float64; s = {S}; heights uniform in "
@@ -293,7 +354,81 @@ def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
                         f"{spread_min:.2f}; CPU time: {' / '.join(f'{x:.0f}' for x in ns_cpu)}, "
                         f"{spread_cpu:.2f}; target <= 1.5: "
                         f"{'met' if spread <= 1.5 else 'MISSED'})")
+    lines += numba_section(records, by)
     path.write_text("\n".join(lines) + "\n")
+
+
+def numba_section(records: list[dict], by: dict) -> list[str]:
+    """The compiled kernel's rows, first-call times and targets (markdown lines)."""
+    probes = [r for r in records if r["impl"] == "numba-first-call"]
+    lines = ["", "## Compiled kernel (numba, compiler/render/smooth_nb.py)", ""]
+    if len(probes) == 2:
+        cold, warm = probes
+
+        def firsts(r: dict, fmt: str) -> str:
+            return "; ".join(
+                f"{name} {r[f'{key}_serial_first_s']:{fmt}} s (serial) + "
+                f"{r[f'{key}_parallel_first_s']:{fmt}} s (parallel)"
+                for name, key in (("render_smooth + vjp", "smooth"), ("render_faces + vjp", "faces")))
+
+        lines += [
+            "First calls in a fresh process (an 8 x 8 problem for the serial drivers, then "
+            "64 x 64 for the parallel ones: nearly all compile or cache load).", "",
+            f"- empty cache (NUMBA_CACHE_DIR a new temporary folder): import "
+            f"{cold['import_s']:.1f} s; {firsts(cold, '.1f')}",
+            f"- that cache filled: import {warm['import_s']:.1f} s; {firsts(warm, '.2f')}",
+        ]
+    lines += [
+        "",
+        "Same problems and timing as above; numba.set_num_threads(thr). ns/x: forward+adjoint ns "
+        "per crossing from the median wall time; (min): from the fastest run; CPU: from the "
+        "median process CPU time (all threads summed, so at 2 threads it is the total work, not "
+        "a wall time). vs: f+a time of NumPy (parallax) or JAX over the kernel's, medians and "
+        "(of mins).",
+        "",
+        "| grid | views | el | thr | fwd | f+a | ns/x | (min) | ns/x CPU | peak MB | vs NumPy "
+        "| vs JAX | (of mins) |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for thr in THREADS:
+        for views in VIEWS:
+            for el in ELEVATIONS:
+                for n in GRIDS:
+                    nb_, p, j = (by.get((impl, n, views, el, thr)) for impl in ("numba", "parallax", "jax"))
+                    if nb_ is None:
+                        continue
+                    vs_np = f"{p['forward_adjoint_s'] / nb_['forward_adjoint_s']:.1f}" if p else "-"
+                    vs_j = f"{j['forward_adjoint_s'] / nb_['forward_adjoint_s']:.1f}" if j else "-"
+                    vs_jm = (f"{j['forward_adjoint_min_s'] / nb_['forward_adjoint_min_s']:.1f}"
+                             if j else "-")
+                    lines.append(
+                        f"| {n} | {views} | {el:g} | {thr} | {_fmt_ms(nb_['forward_s'])} | "
+                        f"{_fmt_ms(nb_['forward_adjoint_s'])} | {nb_['ns_per_crossing']:.1f} | "
+                        f"{nb_['ns_per_crossing_min']:.1f} | {nb_['ns_per_crossing_cpu']:.1f} | "
+                        f"{nb_['peak_mb']:.1f} | {vs_np} | {vs_j} | {vs_jm} |")
+    lines += ["", "### Targets (numba)", ""]
+    n, views, el = TARGET
+    for thr in THREADS:
+        nb_, j = by.get(("numba", n, views, el, thr)), by.get(("jax", n, views, el, thr))
+        if nb_ is None:
+            continue
+        ns = nb_["ns_per_crossing"]
+        line = (f"- {n}x{n} x {views} views, el {el:g}, {thr} thread(s): f+a "
+                f"{_fmt_ms(nb_['forward_adjoint_s'])} ms = {ns:.1f} ns/crossing wall (fastest run "
+                f"{nb_['ns_per_crossing_min']:.1f}, CPU {nb_['ns_per_crossing_cpu']:.1f}); target "
+                f"<= 10: {'met' if ns <= 10 else 'MISSED'}")
+        if j:
+            ratio = j["forward_adjoint_s"] / nb_["forward_adjoint_s"]
+            ratio_min = j["forward_adjoint_min_s"] / nb_["forward_adjoint_min_s"]
+            line += f"; jax/numba {ratio:.1f} (of minima {ratio_min:.1f})"
+            if thr == max(THREADS):
+                line += f", target >= 10 with both cores: {'met' if ratio >= 10 else 'MISSED'}"
+            line += f"; peak {nb_['peak_mb']:.1f} MB vs jax {j['peak_mb']:.0f} MB"
+        lines.append(line)
+    loads = [r["load_avg_1min"] for r in records if r["impl"] == "numba"]
+    if loads:
+        lines.append(f"- 1-min load average during the numba runs: {min(loads):.1f} .. {max(loads):.1f}")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -304,10 +439,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="one config per grid, 1 thread")
     args = ap.parse_args(argv)
     if args.worker:
-        print(json.dumps(worker(json.loads(args.worker))))
+        cfg = json.loads(args.worker)
+        print(json.dumps(compile_probe() if cfg.get("probe") else worker(cfg)))
         return 0
     t0 = time.perf_counter()
-    records = []
+    cache_dir = tempfile.mkdtemp(prefix="parallax-numba-")  # empty: the first probe compiles
+    probe = {"probe": "compile", "impl": "numba", "threads": max(THREADS)}
+    records = [run_one(probe, cache_dir) for _ in range(2)]
+    for label, r in zip(("compile", "cached"), records, strict=True):
+        print(f"numba first calls ({label}): " + ", ".join(
+            f"{k[:-8]} {v:.2f} s" for k, v in r.items() if k.endswith("_first_s")), flush=True)
     threads = (1,) if args.quick else THREADS
     views_list = (4,) if args.quick else VIEWS
     els = (30.0,) if args.quick else ELEVATIONS
@@ -318,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
                     for impl in IMPLS:
                         cfg = {"impl": impl, "grid": n, "views": views, "elevation": el,
                                "threads": thr, "repeats": 7 if n <= 64 else 5}
-                        rec = run_one(cfg)
+                        rec = run_one(cfg, cache_dir if impl == "numba" else None)
                         records.append(rec)
                         print(f"{impl:8s} n={n:3d} v={views} el={el:g} thr={thr}: "
                               f"fwd {rec['forward_s'] * 1e3:8.1f} ms  f+a "
@@ -326,6 +467,7 @@ def main(argv: list[str] | None = None) -> int:
                               f"{rec['peak_mb']:7.1f} MB  {rec['ns_per_crossing']:6.0f} ns/x",
                               flush=True)
     wall = time.perf_counter() - t0
+    shutil.rmtree(cache_dir, ignore_errors=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(records, indent=1) + "\n")
     write_markdown(records, args.out.with_suffix(".md"), wall)

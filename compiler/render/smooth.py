@@ -17,12 +17,16 @@ Each primitive is a forward returning ``(out, cache)`` next to its VJP ``(cache,
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.special import erfc
 
+from .kernel import compiled
 from .rays import ViewRays
+
+if TYPE_CHECKING:
+    from .smooth_nb import SmoothKernelCache
 
 HEAVISIDES = ("tanh", "erfc", "circle", "circle-distance", "log")
 DETERMINISTIC = ("tanh", "erfc", "circle")
@@ -223,6 +227,7 @@ class SmoothCache:
     arg: np.ndarray
     da: np.ndarray
     blend: Any
+    gain: np.ndarray | None = None
 
 
 def render_smooth(
@@ -232,7 +237,8 @@ def render_smooth(
     k: float,
     kind: str = "tanh",
     rng: np.random.Generator | None = None,
-) -> tuple[np.ndarray, SmoothCache]:
+    gain: np.ndarray | None = None,
+) -> tuple[np.ndarray, SmoothCache | SmoothKernelCache]:
     """Smooth image of one view.
 
     Parameters
@@ -242,12 +248,21 @@ def render_smooth(
     rays : ViewRays.
     k : float, mm, width of the smooth Heaviside (k -> 0 gives the exact image).
     kind : one of HEAVISIDES; the stochastic ones need ``rng``.
+    gain : ndarray of shape (N, K) or None, a factor on each slot's colour (the overcast
+        sky's brightness where that slot would be seen, held fixed: optimize/lighting.py).
 
     Returns
     -------
     image : ndarray of shape (rays.height, rays.width, 3).
-    cache : SmoothCache for render_smooth_vjp.
+    cache : SmoothCache (or, from the compiled kernel, SmoothKernelCache) for render_smooth_vjp.
+
+    The deterministic kinds run the compiled kernel (smooth_nb.py) unless PARALLAX_KERNEL=numpy
+    (kernel.py); the code below is the NumPy reference it is tested against.
     """
+    if kind in DETERMINISTIC and compiled():
+        from .smooth_nb import smooth_fwd  # numba loads only when a kernel runs
+
+        return smooth_fwd(heights, colors, rays, k, kind, gain)
     y, bt = backtrace_fwd(np.asarray(heights).ravel(), rays)
     m, arg = cummax_fwd(y)
     if kind in DETERMINISTIC:
@@ -258,13 +273,20 @@ def render_smooth(
         wgt, da = sample_weights(m, k, kind, rng)
     else:
         raise ValueError(f"unknown heaviside {kind!r}; expected one of {HEAVISIDES}")
-    img, bl = blend_fwd(wgt, np.asarray(colors).reshape(-1, 3), rays)
-    return img, SmoothCache(rays=bt, arg=arg, da=da, blend=bl)
+    img, bl = blend_fwd(wgt if gain is None else wgt * gain, np.asarray(colors).reshape(-1, 3), rays)
+    return img, SmoothCache(rays=bt, arg=arg, da=da, blend=bl, gain=gain)
 
 
-def render_smooth_vjp(cache: SmoothCache, d_image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def render_smooth_vjp(cache: SmoothCache | SmoothKernelCache, d_image: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Gradients (d_heights (ny, nx), d_colors (ny, nx, 3)) of <d_image, image>."""
+    if not isinstance(cache, SmoothCache):  # the compiled kernel's forward made it
+        from .smooth_nb import smooth_vjp
+
+        return smooth_vjp(cache, d_image)
     d_w, d_c = blend_vjp(cache.blend, d_image)
+    if cache.gain is not None:
+        d_w *= cache.gain
     d_m = weights_vjp(cache.da, d_w)
     d_y = cummax_vjp(cache.arg, d_m)
     d_h = backtrace_vjp(cache.rays, d_y)
