@@ -229,17 +229,21 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def _make_files(args: argparse.Namespace, res: Any, write_depfile: Any, touch_stamp: Any) -> int:
     """Write the depfile and touch the stamp of a finished build; exit status."""
-    try:
-        if args.depfile:
-            write_depfile(args.depfile, args.stamp or str(res.out_dir / "design.json"), res.deps)
-        if args.stamp:
-            touch_stamp(args.stamp)
-    except SpecError as e:
-        _err(f"error: {e}")
-        return EXIT_BAD_INPUT
-    except OSError as e:
-        _err(f"build failed: cannot write {e.filename or args.depfile}: {e.strerror}")
-        return EXIT_FAILED
+    jobs = []
+    if args.depfile:
+        target = args.stamp or str(res.out_dir / "design.json")
+        jobs.append((args.depfile, lambda: write_depfile(args.depfile, target, res.deps)))
+    if args.stamp:
+        jobs.append((args.stamp, lambda: touch_stamp(args.stamp)))
+    for path, job in jobs:
+        try:
+            job()
+        except SpecError as e:
+            _err(f"error: {e}")
+            return EXIT_BAD_INPUT
+        except OSError as e:  # named by the file asked for, not by a temporary one
+            _err(f"build failed: cannot write {path}: {e.strerror}")
+            return EXIT_FAILED
     return EXIT_OK
 
 
@@ -287,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     level = logging.WARNING if args.quiet else (logging.DEBUG if args.verbose else logging.INFO)
     log = logging.getLogger("parallax")
     handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.setFormatter(_PrintableFormatter("%(message)s"))
     log.addHandler(handler)
     log.setLevel(level)
     log.propagate = False
@@ -308,6 +312,13 @@ def main(argv: list[str] | None = None) -> int:
         _restore_signals(old)
         ALLOW_OUTSIDE.reset(token)
         log.removeHandler(handler)
+
+
+class _PrintableFormatter(logging.Formatter):
+    """Log lines with terminal control characters escaped (tracebacks of -v stay as they are)."""
+
+    def formatMessage(self, record: logging.LogRecord) -> str:
+        return printable(super().formatMessage(record))
 
 
 def _unraisable(u: Any) -> None:

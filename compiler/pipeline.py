@@ -25,7 +25,7 @@ from typing import Any
 
 from . import publish as _publish
 from . import stages
-from .errors import BuildError, SpecError, interrupted
+from .errors import BuildError, SpecError, interrupted, printable
 from .problem import ViewTarget
 from .publish import TEMPLATES as TEMPLATES  # re-exported (X as X): __main__ and tests use them
 from .publish import dependencies
@@ -162,7 +162,7 @@ def compile_spec(spec_path: str | Path, out_root: str | Path, *, quiet: bool = T
     from .progress import Progress
 
     if progress is None:
-        progress = Progress(Path(spec_path).stem, enabled=False if quiet else None)
+        progress = Progress(printable(Path(spec_path).stem), enabled=False if quiet else None)
     b = Build(stages.Request(Path(spec_path), Path(out_root), dict(overrides or {}), progress),
               time.perf_counter())
     try:

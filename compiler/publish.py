@@ -30,7 +30,8 @@ def make_workspace(root: Path, name: str) -> Path:
     """A fresh temporary folder for a build of ``name`` beside ``root/<name>`` (``root`` is
     created; stale folders of crashed builds of ``name`` are removed first)."""
     if root.exists() and not root.is_dir():
-        raise SpecError("--out must be a directory", file=str(root))
+        raise SpecError("--out must be a directory, not a file", file=str(root),
+                        hint="name a folder, e.g. --out out")
     root.mkdir(parents=True, exist_ok=True)
     recover(root, name)
     tmp = root / f".tmp-{name}-{os.getpid()}-{secrets.token_hex(4)}"

@@ -495,3 +495,27 @@ def test_two_blas_kernels_same_bytes(tmp_path: Path) -> None:
                      for n in ("design.json", "metrics.json", "paper-bw.scad")}
     for n in got["Haswell"]:
         assert got["Haswell"][n] == got["Sandybridge"][n], n
+
+
+def test_blas_kernel_is_pinned_before_numpy_loads() -> None:
+    """python -m compiler sets OPENBLAS_CORETYPE (unless the user did) before NumPy loads
+    OpenBLAS, and OpenBLAS runs that kernel; a user's choice is left alone."""
+    import platform
+
+    if platform.machine().lower() not in ("x86_64", "amd64", "aarch64", "arm64"):
+        pytest.skip("no pinned kernel for this architecture")
+    code = ("import compiler.__main__, os, numpy, scipy.linalg\n"
+            "from threadpoolctl import threadpool_info\n"
+            "print(os.environ.get('OPENBLAS_CORETYPE'), sorted({i.get('architecture') for i in "
+            "threadpool_info() if i.get('internal_api') == 'openblas'}))\n")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+    env["PYTHONPATH"] = str(REPO)
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       check=False)
+    assert r.returncode == 0, r.stderr
+    core, arch = r.stdout.split(" ", 1)
+    assert core in ("Haswell", "Sandybridge", "Nehalem", "ARMV8"), r.stdout
+    assert core.lower() in arch.lower(), r.stdout
+    r = subprocess.run([sys.executable, "-c", code], env={**env, "OPENBLAS_CORETYPE": "Nehalem"},
+                       capture_output=True, text=True, check=False)
+    assert r.stdout.startswith("Nehalem") and "nehalem" in r.stdout.lower(), r.stdout

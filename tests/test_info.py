@@ -200,7 +200,7 @@ def mutated_design(draw: st.DrawFn, good: dict) -> str:
         path = draw(st.sampled_from(paths))
         try:
             data = _set(data, path, DELETE if kind == "delete" else draw(_JSON))
-        except (KeyError, IndexError, TypeError):
+        except (KeyError, IndexError, TypeError, ValueError):  # an earlier mutation moved it
             continue
     text = json.dumps(data)
     if draw(st.booleans()):

@@ -161,6 +161,7 @@ def test_bad_spec_exit_2(spec_dir: Path, tmp_path: Path, capsys: pytest.CaptureF
     assert err.startswith(f"error: {f}:{line}:"), err
     assert f": {key}: " in err, err
     assert fragment in err, err
+    assert err.endswith(")"), f"a suggestion in parentheses: {err}"
     assert "Traceback" not in err
     assert not out.exists(), "nothing may be written for bad input"
 

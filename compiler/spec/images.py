@@ -45,7 +45,8 @@ def load_target(spec: Spec, index: int, view: ViewSpec) -> ViewTarget:
         src = read_rgba(spec, key)
         rgb, alpha = box_resample(src, shape, spec.grid.size_x / spec.grid.size_y)
         if not np.any(alpha > 0):
-            raise spec.error(key, f"image {view.image_text!r} is fully transparent")
+            raise spec.error(key, f"image {view.image_text!r} is fully transparent",
+                             "alpha 0 pixels do not count; give the view an opaque image or a color:")
     return ViewTarget.of(name=view.name, azimuth=view.azimuth, elevation=view.elevation,
                       rgb=rgb, alpha=alpha, weight=view.weight)
 

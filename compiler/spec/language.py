@@ -548,7 +548,8 @@ def _read_viewing(rd: NodeReader, node: yaml.Node | None) -> Viewing:
         cone = rd.number(m["cone_deg"], "viewing.cone_deg")
         if not 0 <= cone <= MAX_CONE_DEG:
             raise rd.fail(m["cone_deg"], "viewing.cone_deg",
-                          f"must be in [0, {fmt_num(MAX_CONE_DEG)}] degrees, got {fmt_num(cone)}")
+                          f"must be in [0, {fmt_num(MAX_CONE_DEG)}] degrees, got {fmt_num(cone)}",
+                          "a few degrees: a viewer a little off the view; 0 for none")
     dist = DEFAULT_DISTANCE_MM
     if "distance_mm" in m:
         dnode = m["distance_mm"]
