@@ -291,6 +291,21 @@ def test_image_under_the_pixel_cap_is_read_within_the_cap(spec_dir: Path) -> Non
     assert r.returncode == 0, r.stderr
 
 
+@pytest.mark.slow
+def test_build_within_the_ray_limit_fits_its_memory(spec_dir: Path, tmp_path: Path) -> None:
+    """A build at half of limits.ray_cells (two 160 x 160 views on 8 x 8 bars, about 1 M ray
+    cells) runs inside a 2.6 GB address space (about 1.2 GB resident)."""
+    text = (TINY.replace("image: img.png", "image: img.png\n    resolution: [160, 160]")
+            .replace('color: "#000000"', 'color: "#000000"\n    resolution: [160, 160]')
+            .replace("repeat:\n  unit: [4, 4]\n", ""))
+    f = spec_dir / "half.yaml"
+    f.write_text(text)
+    cells = ray_counts(load_spec(f))[0]
+    assert 0.4 * 2**21 < cells <= 0.6 * 2**21, cells
+    r = _capped(2600, "build", str(f), "--out", str(tmp_path / "out"), "-q")
+    assert r.returncode == 0, r.stderr
+
+
 def test_limits_raise_the_bounds(spec_dir: Path, capsys) -> None:
     """Each limit is overridable where a user may need more."""
     big = TINY.replace("image: img.png", "image: img.png\n    resolution: [2048, 2048]")

@@ -127,8 +127,8 @@ class Limits:
     spec_bytes: int = 1 << 20
     image_pixels: int = 50_000_000
     bars: int = 1 << 22
-    ray_cells: int = 1 << 22
-    render_rays: int = 1 << 24
+    ray_cells: int = 1 << 21
+    render_rays: int = 1 << 23
     workers: int | None = None
     name_chars: int = 64
     given: tuple[str, ...] = ()
@@ -890,7 +890,7 @@ def _check_rays(spec: Spec) -> None:
                          f"pixels x render.supersample^2 = {spec.render.supersample}^2 x the bars "
                          f"each ray crosses), more than limits.ray_cells = {lim.ray_cells}",
                          "lower render.supersample or views[].resolution, tile the grid "
-                         "(optimize.tile), or raise limits.ray_cells (about 0.5 KB per ray cell)")
+                         "(optimize.tile), or raise limits.ray_cells (about 1 KB of memory per ray cell)")
     at_ms = "render.metrics_supersample" if "render.metrics_supersample" in spec.locs else \
         "limits.render_rays" if "limits.render_rays" in spec.locs else "views"
     if renders > lim.render_rays:
@@ -898,7 +898,7 @@ def _check_rays(spec: Spec) -> None:
                          f"render.metrics_supersample^2 = {spec.render.metrics_supersample}^2), "
                          f"more than limits.render_rays = {lim.render_rays}",
                          "lower render.metrics_supersample or views[].resolution, or raise "
-                         "limits.render_rays (about 100 bytes per ray)")
+                         "limits.render_rays (about 150 bytes of memory per ray)")
 
 
 def check_workers(spec: Spec, key: str | None = None) -> None:
