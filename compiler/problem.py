@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .geometry import Grid
+from .viewing import IDEAL, Viewing
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,8 @@ class Problem:
     repeat : (ux, uy) bars of one repeating unit (nx % ux == 0, ny % uy == 0), or None.
     min_feature_mm : float, smallest printable feature (25.4 / dpi).
     layer_mm : float or None, heights are multiples of it when given.
+    viewing : viewing.Viewing the design is optimised for (default the paper's ideal viewer;
+        a spec's default is the person of ../shared/viewing.md).
     """
 
     grid: Grid
@@ -96,6 +99,7 @@ class Problem:
     repeat: tuple[int, int] | None = None
     min_feature_mm: float = 25.4 / 300
     layer_mm: float | None = None
+    viewing: Viewing = IDEAL
 
 
 @dataclass(frozen=True)

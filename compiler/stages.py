@@ -26,7 +26,7 @@ from . import publish as _publish
 from .color import hex_to_rgb
 from .design import Design, Segment, canonical_json, check_design
 from .errors import BuildError
-from .metrics import deterministic, is_timing, json_number, psnr, weighted_mse
+from .metrics import FIGURE_SAMPLES, deterministic, figures_of, floor_colors, gated_psnr, is_timing, json_number
 from .pngio import save_png
 from .problem import View, ViewTarget
 from .spec.language import AUTO_TILE, AUTO_TILE_BARS, Spec, load_spec, to_problem
@@ -68,23 +68,28 @@ class Optimised:
 class ExactMetrics:
     """Exact renders of every view (written as ``renders/<view>-exact.png``) and their figures.
 
-    images : view name -> ndarray (H, W, 3) sRGB, at ``render.metrics_supersample``.
-    views : view name -> {"mse_exact", "psnr_exact"}.
-    mse : weighted mean of the views' MSE.
+    images : view name -> {"ideal", "persp", "lit", "cone" (its worst direction)} -> ndarray
+        (H, W, 3) sRGB.
+    views : view name -> {"mse_<figure>", "psnr_<figure>", "mse_cone_worst", ...,
+        "psnr_floor_<figure>", ...} (metrics.figures_of).
+    mse : figure -> weighted mean of the views' MSE.
     layers : {"layer_mm", "quantized"} when the printer has a layer height, else None.
     """
 
-    images: Mapping[str, np.ndarray]
+    images: Mapping[str, Mapping[str, np.ndarray]]
     views: Mapping[str, Mapping[str, float]]
-    mse: float
+    mse: Mapping[str, float]
     layers: Mapping[str, Any] | None
+    viewing: Mapping[str, Any]
 
 
 @dataclass(frozen=True)
 class Gate:
-    """The quality gate passed: the min_psnr required of each view (None = no gate)."""
+    """The quality gate passed: the min_psnr required of each view (None = no gate) in the
+    gated figure."""
 
     min_psnr: Mapping[str, float | None]
+    figure: str = "lit"
 
 
 @dataclass(frozen=True)
@@ -173,9 +178,13 @@ def optimise(request: Request, spec: Spec, targets: tuple[ViewTarget, ...]) -> O
     progress = request.progress
     if tile:
         from .optimize.tiled import driver
+        from .viewing import IDEAL
 
+        if problem.viewing != IDEAL:
+            notes += ("tiled optimisation designs for the ideal viewer of geometry.md; the "
+                      "figures of viewing.md are measured as for every design",)
         outcome = driver.optimize_tiled(
-            problem, cfg, tile=tuple(tile), workers=cfg.options.get("workers"),
+            replace(problem, viewing=IDEAL), cfg, tile=tuple(tile), workers=cfg.options.get("workers"),
             scheduler=cfg.options.get("scheduler"),
             checkpoint_dir=request.out_root / f".ckpt-{spec.name}", progress=progress)
     else:
@@ -211,6 +220,7 @@ def make_design(spec: Spec, optimised: Optimised) -> Design:
         base_color=hex_to_rgb(spec.base_color), spec=spec.to_dict(),
         seed=spec.optimize.seed, metrics={},
     )
+    design = design.quantized(*spec.surface.height_mm, spec.printer.layer_mm)
     check_design(design, *spec.surface.height_mm)
     if pidx is not None:
         assert spec.printer.palette is not None and pidx.shape == g.shape
@@ -225,26 +235,32 @@ def make_design(spec: Spec, optimised: Optimised) -> Design:
 
 def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
                   tmp: Path) -> ExactMetrics:
-    """-> exact renders (render.metrics_supersample rays per pixel side) and their MSE / PSNR."""
-    from .render.exact import render_view
+    """-> the figures of ../shared/viewing.md of every view (ideal, cone, persp, lit, and the
+    floor's), exact renders jittered with a seed the optimiser never used, and the renders
+    (``renders/<view>-ideal.png``, ``-persp.png``, ``-lit.png``, ``-cone.png``: the cone's worst)."""
+    from .render.figures import Surface
 
     (tmp / "renders").mkdir(exist_ok=True)
-    s = spec.render.metrics_supersample
-    reach = max(spec.surface.height_mm[1], float(design.heights.max()))
-    images: dict[str, np.ndarray] = {}
+    viewing = spec.viewing
+    surface = Surface(design.grid, design.heights, design.colors, design.segments)
+    g = design.grid
+    floor = Surface(g, np.full(g.shape, spec.surface.height_mm[0]), floor_colors(targets, g))
+    images: dict[str, dict[str, np.ndarray]] = {}
     views: dict[str, dict[str, float]] = {}
-    total = wsum = 0.0
-    for t in targets:
-        h, w = t.alpha.shape
-        # in blocks of rows: a large design's whole view at s x s rays would not fit in memory
-        image = render_view(design.heights, design.colors, design.grid, t.azimuth, t.elevation,
-                            reach, h, w, s, design.segments)
-        save_png(tmp / "renders" / f"{t.name}-exact.png", image)
-        mse = weighted_mse(image, t.rgb, t.alpha)
-        assert math.isfinite(mse) and 0 <= mse <= 1, (t.name, mse)
-        images[t.name] = image
-        views[t.name] = {"mse_exact": json_number(mse), "psnr_exact": json_number(psnr(mse))}
-        total += t.weight * mse
+    total = {f: 0.0 for f in FIGURE_SAMPLES}
+    wsum = 0.0
+    for k, t in enumerate(targets):
+        figs, ims = figures_of(surface, t, viewing, spec.optimize.seed, k)
+        low, _ = figures_of(floor, t, viewing, spec.optimize.seed, k)
+        for f in FIGURE_SAMPLES:
+            assert math.isfinite(figs[f"mse_{f}"]) and 0 <= figs[f"mse_{f}"] <= 1, (t.name, f, figs)
+            total[f] += t.weight * figs[f"mse_{f}"]
+        for name, im in ims.items():
+            save_png(tmp / "renders" / f"{t.name}-{name}.png", im)
+        images[t.name] = ims
+        views[t.name] = {k2: json_number(v) for k2, v in figs.items()}
+        views[t.name].update({f"{k2.split('_', 1)[0]}_floor_{k2.split('_', 1)[1]}": json_number(v)
+                              for k2, v in low.items()})
         wsum += t.weight
     layers = None
     layer = spec.printer.layer_mm
@@ -255,22 +271,25 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
         if not ok:
             log.warning("%s: bar heights are not multiples of printer.layer_mm = %g mm "
                         "(the optimiser did not quantise them)", spec.name, layer)
-    return ExactMetrics(images, views, total / wsum, layers)
+    return ExactMetrics(images, views, {f: v / wsum for f, v in total.items()}, layers,
+                        viewing.to_dict())
 
 
 def quality_gate(spec: Spec, exact: ExactMetrics) -> Gate:
-    """-> the gate of every view; raises QualityError naming every view below its min_psnr."""
+    """-> the gate of every view; raises QualityError naming every view below its min_psnr in
+    the gated figure (quality.figure, default lit)."""
     missed, need_of = [], {}
+    fig = spec.gate_figure
     for v in spec.views:
         need = v.min_psnr if v.min_psnr is not None else spec.min_psnr
-        got = exact.views[v.name]["psnr_exact"]
+        got = gated_psnr(exact.views[v.name], fig)
         need_of[v.name] = need
         if need is not None and got < need:
-            missed.append(f"view '{v.name}' PSNR {got:.2f} dB < required {need:g} dB "
+            missed.append(f"view '{v.name}' {fig} PSNR {got:.2f} dB < required {need:g} dB "
                           f"(missed by {need - got:.2f} dB)")
     if missed:
         raise QualityError(f"{spec.file}: quality gate failed: " + "; ".join(missed))
-    return Gate(need_of)
+    return Gate(need_of, fig)
 
 
 def mesh_stage(spec: Spec, design: Design) -> MeshStage:
@@ -371,13 +390,16 @@ def validate(spec: Spec, design: Design, targets: tuple[ViewTarget, ...], exact:
 def assemble_metrics(optimised: Optimised, exact: ExactMetrics, gate: Gate, mesh: MeshStage,
                      emitted: Emitted, validation: Validation) -> dict[str, Any]:
     """metrics.json: the figures of every stage in one canonical dict."""
-    views = {name: {**m, "min_psnr": gate.min_psnr[name], **validation.views.get(name, {})}
+    views = {name: {**m, "min_psnr": gate.min_psnr[name], "gate_figure": gate.figure,
+                    **validation.views.get(name, {})}
              for name, m in exact.views.items()}
     out = optimised.outcome
     stopped = bool(getattr(out, "stopped_by_time", False))
     metrics: dict[str, Any] = {
         "views": views,
-        "mse_exact": json_number(exact.mse),
+        "mse": {f: json_number(v) for f, v in exact.mse.items()},
+        "viewing": {**exact.viewing, "samples": dict(FIGURE_SAMPLES),
+                    "sampling": "stratified, jittered by a seed the optimiser never used"},
         "stopped_by_time": stopped,
         "optimizer": deterministic(getattr(out, "stats", {}) or {}),
         "skipped": {**emitted.skipped, **(validation.skipped or {})},

@@ -56,6 +56,12 @@ read+write = .
 """
 
 #: defaults of the ``options`` dict (spec ``validate:`` section or pipeline options)
+#: POV-Ray anti-aliasing switches: none (validation: one ray per pixel centre of a supersampled
+#: render), adaptive (photos)
+_AA = {False: "-A", True: "+A0.3 +R2"}
+#: the validation lattice's offset from the pixel-centre lattice, in POV-Ray pixels (x, rows)
+LATTICE_SHIFT = (0.317, 0.211)
+
 DEFAULTS: dict[str, Any] = {
     "supersample": 3,
     "timeout_s": 300.0,
@@ -175,8 +181,8 @@ class PovRunner:
         self.close()
 
     def render(
-        self, out_rel: str, width: int, height: int, declares: dict[str, float], aa: bool = False,
-        raw: bool = False,
+        self, out_rel: str, width: int, height: int, declares: dict[str, float],
+        aa: bool = False, raw: bool = False,
     ) -> np.ndarray:
         """Render the scene with POV-Ray.
 
@@ -185,7 +191,8 @@ class PovRunner:
         out_rel : str, output PNG path relative to the scene's folder.
         width, height : int, image size in pixels.
         declares : dict of identifier -> number, passed as ``Declare=K=V`` (numbers only).
-        aa : bool, adaptive anti-aliasing (photos); validation renders use none.
+        aa : False (one ray per pixel centre: validation) or True (adaptive anti-aliasing:
+            photos).
         raw : return the 8-bit values (uint8) instead of floats (an 8th of the memory for the
             large supersampled validation renders; ``box_average`` takes either).
 
@@ -198,7 +205,7 @@ class PovRunner:
 
         args = [
             self.exe, "-D", "-V", "-GA", "+FN8", f"+W{int(width)}", f"+H{int(height)}",
-            f"+I{self.scene.name}", f"+O{out_rel}", "+A0.3 +R2" if aa else "-A",
+            f"+I{self.scene.name}", f"+O{out_rel}", _AA[aa],
         ]
         args = [a for part in args for a in part.split(" ")]
         if self.threads > 0:
@@ -301,59 +308,69 @@ def sweep_path(views: list[tuple[float, float]], frames: int) -> list[tuple[floa
     return out
 
 
-def validate(design: Design, targets: tuple, scene: Path, exact_images: Mapping[str, np.ndarray],
-             options: dict | None = None) -> dict:
-    """Render every view of the scene with POV-Ray; compare with the exact renders and targets.
+def validate(design: Design, targets: tuple, scene: Path,
+             exact_images: Mapping[str, Mapping[str, np.ndarray]], options: dict | None = None) -> dict:
+    """Render every view of the scene with POV-Ray, densely area-sampled and independently of
+    the exact renderer, in the ideal and the lit figure (viewing.md); compare with the targets
+    and with the exact renders of those figures.
 
     Parameters
     ----------
     design : Design the scene was emitted from (its views index the scene's cameras).
-    targets : tuple of compiler.problem.ViewTarget (rgb (H, W, 3), alpha (H, W)).
+    targets : tuple of compiler.problem.ViewTarget (rgb (H, W, 3), alpha (H, W)), in the
+        order of design.views.
     scene : Path of ``<name>.pov`` (emit/pov.py); renders go to ``renders/`` beside it.
-    exact_images : view name -> the exact render (H, W, 3) at ``options["supersample"]``
-        rays per pixel side (the pipeline's exact-metrics stage).
-    options : dict, see ``DEFAULTS`` (``supersample``, ``timeout_s``, ``photo``, ``sweep``,
-        sizes, ``sweep_frames``, ``threads``, ``streamed``: the design's mesh is streamed).
+    exact_images : view name -> {"ideal": ..., "lit": ...} exact renders (H, W, 3) of those
+        figures (the pipeline's exact-metrics stage).
+    options : dict, see ``DEFAULTS`` (``supersample``: POV-Ray rays per target pixel side
+        for the ideal figure, half as many for lit; ``timeout_s``, ``photo``, ``sweep``, sizes,
+        ``sweep_frames``, ``threads``, ``streamed``: the design's mesh is streamed).
 
     Returns
     -------
     dict
-        ``{"views": {name: {mse_pov, psnr_pov, agree_mad, agree_frac_2_255, agree_max, width,
-        height, supersample, pov_seconds}}, "povray": {"seconds", "supersample", "version",
-        "photo_seconds", "sweep_seconds"}}``.  Writes ``renders/<view>.png`` (POV-Ray),
-        ``renders/<view>-photo.png`` and ``renders/sweep.gif`` (when enabled).
+        ``{"views": {name: {mse_pov, psnr_pov, mse_pov_lit, psnr_pov_lit, agree_psnr,
+        agree_mad, agree_frac_4_255, agree_max, agree_psnr_lit, ..., width, height,
+        supersample, pov_seconds}}, "povray": {"seconds", "supersample", "version",
+        "photo_seconds", "sweep_seconds"}}``.  Writes ``renders/<view>.png`` (POV-Ray, ideal),
+        ``renders/<view>-pov-lit.png``, ``renders/<view>-photo.png`` and
+        ``renders/sweep.gif`` (when enabled).
     """
     opt = {**DEFAULTS, **(options or {})}
     scene = Path(scene)
-    out_dir = scene.parent
-    renders = out_dir / "renders"
+    renders = scene.parent / "renders"
     renders.mkdir(exist_ok=True)
     s = int(opt["supersample"])
     if s < 1:
         raise BuildError(f"validate: supersample must be >= 1, got {s}")
-    index = {v.name: k for k, v in enumerate(design.views)}
-    result: dict[str, Any] = {"views": {}, "povray": {"supersample": s}}
+    names = [v.name for v in design.views]
+    if [t.name for t in targets] != names:
+        raise BuildError(f"validate: targets {[t.name for t in targets]} are not the design's views {names}")
+    s_lit = max(1, s // 2)
+    result: dict[str, Any] = {"views": {}, "povray": {"supersample": s, "supersample_lit": s_lit,
+                                                      "lattice_shift": list(LATTICE_SHIFT)}}
     with PovRunner(scene, float(opt["timeout_s"]), int(opt["threads"])) as pov:
         result["povray"]["version"] = pov.version()
-        for t in targets:
-            if t.name not in index:
-                raise BuildError(f"validate: view {t.name!r} is not a view of the design")
+        for k, t in enumerate(targets):
             hgt, wid = t.rgb.shape[:2]
             t0 = pov.seconds
-            dx, dy = sample_shift(design.grid, hgt, wid, s)
-            big = pov.render_temp(wid * s, hgt * s,
-                                  {"VIEW": index[t.name], "MODE": 0, "SHIFT_X": dx, "SHIFT_Y": dy},
-                                  raw=True)
-            img_pov = box_average(big, s)
-            del big
-            save_png(renders / f"{t.name}.png", img_pov)
-            mse_p = weighted_mse(img_pov, t.rgb, t.alpha)
-            result["views"][t.name] = {
-                "mse_pov": mse_p, "psnr_pov": psnr(mse_p),
-                **agreement(exact_images[t.name], img_pov),
-                "width": wid, "height": hgt, "supersample": s,
-                "pov_seconds": pov.seconds - t0,
-            }
+            m: dict[str, Any] = {"width": wid, "height": hgt, "supersample": s}
+            for figure, mode, ss, suffix in (("ideal", 0, s, ""), ("lit", 3, s_lit, "_lit")):
+                # a regular lattice of ss x ss rays per pixel, moved off ours by a fixed
+                # fraction of a POV-Ray pixel (not POV-Ray's anti-aliasing: its averages are
+                # not area averages, measured in docs/validation.md)
+                shift = {"SHIFT_X": LATTICE_SHIFT[0] * design.grid.size_x / (wid * ss),
+                         "SHIFT_Y": -LATTICE_SHIFT[1] * design.grid.size_y / (hgt * ss)}
+                big = pov.render_temp(wid * ss, hgt * ss, {"VIEW": k, "MODE": mode, **shift}, raw=True)
+                img = box_average(big, ss)
+                del big
+                save_png(renders / (f"{t.name}.png" if figure == "ideal" else f"{t.name}-pov-lit.png"), img)
+                mse = weighted_mse(img, t.rgb, t.alpha)
+                m[f"mse_pov{suffix}"], m[f"psnr_pov{suffix}"] = mse, psnr(mse)
+                m.update({f"{key}{suffix}": val
+                          for key, val in agreement(exact_images[t.name][figure], img).items()})
+            m["pov_seconds"] = pov.seconds - t0
+            result["views"][t.name] = m
         result["povray"]["seconds"] = pov.seconds
     if opt["photo"] or opt["sweep"]:
         result["povray"].update(_people_renders(design, scene, opt))

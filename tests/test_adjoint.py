@@ -337,3 +337,34 @@ def test_heaviside_leaves_input_and_takes_scalars(kind):
     np.testing.assert_array_equal(x, keep)
     a0, da0 = smooth.heaviside(0.7, 0.3, kind)
     assert float(a0) == pytest.approx(float(a[2])) and float(da0) == pytest.approx(float(da[2]))
+
+
+# --- per-slot gains (the overcast sky's brightness, held fixed) --------------------------------
+
+
+@pytest.mark.parametrize("kind", DETERMINISTIC)
+def test_gained_image_gradient_all_heights_and_colors(kind):
+    """With a fixed gain on every slot's colour, every height and colour coordinate."""
+    cfg = CONFIGS["image"]
+    heights, colors, rays, rng = tiny_view(300.0, 35.0, n=4, s=2, seed=cfg.seed + 5)
+    gain = rng.uniform(0.3, 1.0, rays.cell.shape)
+    d_img = rng.normal(size=(rays.height, rays.width, 3))
+
+    def f(h, c):
+        return float(np.sum(render_smooth(h, c, rays, cfg.k, kind, gain=gain)[0] * d_img))
+
+    g_h, g_c = render_smooth_vjp(render_smooth(heights, colors, rays, cfg.k, kind, gain=gain)[1], d_img)
+    ok, err = grad_ok(lambda h: f(h, colors), g_h, heights.copy(), cfg)
+    assert ok, err
+    ok, err = grad_ok(lambda c: f(heights, c), g_c, colors.copy(), cfg)
+    assert ok, err
+    # the gain really acts: without it the gradient is another one (negative control)
+    g_h0, _ = render_smooth_vjp(render_smooth(heights, colors, rays, cfg.k, kind)[1], d_img)
+    assert not grad_ok(lambda h: f(h, colors), g_h0, heights.copy(), cfg)[0]
+
+
+def test_unit_gain_is_no_gain():
+    heights, colors, rays, _ = tiny_view(20.0, 55.0, n=4, s=2)
+    a = render_smooth(heights, colors, rays, 0.3, "tanh")[0]
+    b = render_smooth(heights, colors, rays, 0.3, "tanh", gain=np.ones(rays.cell.shape))[0]
+    np.testing.assert_array_equal(a, b)

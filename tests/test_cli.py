@@ -127,7 +127,7 @@ def test_quality_gate(spec_dir: Path, tmp_path: Path, fake_backends, capsys) -> 
     out = tmp_path / "out"
     assert _build(spec_dir / "q.yaml", out) == 1
     err = capsys.readouterr().err
-    assert "quality gate failed: view 'front' PSNR" in err and "missed by" in err
+    assert "quality gate failed: view 'front' lit PSNR" in err and "missed by" in err
     assert "'back'" not in err, "back's own min_psnr (0.5 dB) overrides the global one"
     assert not (out / "tiny").exists()
 
@@ -144,7 +144,7 @@ def test_stage_wiring_with_test_doubles(spec_dir: Path, tmp_path: Path, fake_bac
     assert not (d / "tiny.step").exists()
     assert fake_backends.calls["emit"] == ["scad", "step", "3mf", "pov"]
     assert fake_backends.calls["mesh"] == ["tiny"], "mesh built once, shared by emitters"
-    assert fake_backends.calls["validate"][0]["supersample"] == 4
+    assert fake_backends.calls["validate"][0]["supersample"] == 8
     m = json.loads((d / "metrics.json").read_text())
     assert m["skipped"] == {"step": "too many faces for the test"}
     assert m["views"]["front"]["psnr_pov"] == 20.0
@@ -461,7 +461,8 @@ def test_perfect_top_down_design_builds_with_one_psnr(tmp_path: Path) -> None:
                                  "    color: \"#000000\"\n", "")
                     .replace("azimuth: 270\n    elevation: 45\n    image: img.png",
                              "azimuth: 0\n    elevation: 90\n    color: \"#336699\"")
-                    .replace("outputs: []", "outputs: [pov]\nvalidate: {photo: false, sweep: false}"))
+                    .replace("outputs: []", "outputs: [pov]\nvalidate: {photo: false, sweep: false}\n"
+                             "viewing: {cone_deg: 0, distance_mm: inf, light: none}"))
     assert _build(spec, tmp_path / "out") == 0
     views = json.loads((tmp_path / "out" / "tiny" / "metrics.json").read_text())["views"]
     assert views["front"]["psnr_ideal"] == 100.0

@@ -90,3 +90,21 @@ def test_tiny_k_matches_exact_with_face_segments(az, el):
     exact = render_exact(h, f[:, :, 0, :], rays, segs)
     smooth = render_faces(h, f, rays, 1e-7)[0]
     assert np.mean(np.abs(exact - smooth) > 1e-3) < 0.02
+
+
+@pytest.mark.parametrize("kind", ["tanh", "erfc", "circle"])
+def test_gained_whole_image_directional_derivative(kind):
+    """Fixed gains on each slot's top and side colour (the sky's brightness): dot-product test,
+    and the gradient without the gains does not pass it (negative control)."""
+    rays, h, f, rng = _setup(4)
+    g_top, g_side = rng.uniform(0.4, 1.0, rays.cell.shape), rng.uniform(0.2, 0.6, rays.cell.shape)
+    img, cache = render_faces(h, f, rays, K, kind, g_top, g_side)
+    w = rng.standard_normal(img.shape)
+    dh, df = render_faces_vjp(cache, w)
+    vh, vf = rng.standard_normal(h.shape), rng.standard_normal(f.shape)
+    plus = render_faces(h + EPS * vh, f + EPS * vf, rays, K, kind, g_top, g_side)[0]
+    minus = render_faces(h - EPS * vh, f - EPS * vf, rays, K, kind, g_top, g_side)[0]
+    lhs = ((plus - minus) / (2 * EPS) * w).sum()
+    assert np.isclose(lhs, (dh * vh).sum() + (df * vf).sum(), rtol=RTOL, atol=1e-10)
+    dh0, df0 = render_faces_vjp(render_faces(h, f, rays, K, kind)[1], w)
+    assert not np.isclose(lhs, (dh0 * vh).sum() + (df0 * vf).sum(), rtol=RTOL, atol=1e-10)

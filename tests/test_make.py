@@ -145,17 +145,18 @@ def test_aruco_markers_readable_from_both_sides(tmp_path: Path) -> None:
     import cv2
 
     src = (REPO / "specs" / "aruco-markers.yaml").read_text()
-    text = src.replace("images/", str(REPO / "specs" / "images") + "/")
-    text = re.sub(r"^outputs:.*$", "outputs: []", text, flags=re.M)
+    shutil.copytree(REPO / "specs" / "images", tmp_path / "images")
+    text = re.sub(r"^outputs:.*$", "outputs: []", src, flags=re.M)
     (tmp_path / "aruco-markers.yaml").write_text(text)
     r = run_cli("build", str(tmp_path / "aruco-markers.yaml"), "--out", str(tmp_path / "out"),
                 "-q")
     assert r.returncode == 0, r.stderr
     detector = cv2.aruco.ArucoDetector(
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50))
-    for view, want in (("id7", 7), ("id23", 23)):
-        img = Image.open(tmp_path / "out" / "aruco-markers" / "renders" / f"{view}-exact.png")
+    for view, want, figure in (("id7", 7, "ideal"), ("id23", 23, "ideal"), ("id7", 7, "lit"),
+                               ("id23", 23, "lit")):
+        img = Image.open(tmp_path / "out" / "aruco-markers" / "renders" / f"{view}-{figure}.png")
         big = np.asarray(img.convert("L").resize((320, 320), Image.Resampling.NEAREST))
         big = np.pad(big, 40, constant_values=255)
         _, ids, _ = detector.detectMarkers(big)
-        assert ids is not None and want in ids.ravel().tolist(), (view, ids)
+        assert ids is not None and want in ids.ravel().tolist(), (view, figure, ids)

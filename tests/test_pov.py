@@ -34,7 +34,7 @@ from compiler.errors import BuildError
 from compiler.geometry import FACE_PX, Grid, pixel_anchors, view_dir
 from compiler.metrics import agreement, weighted_mse
 from compiler.problem import View, ViewTarget
-from compiler.render.exact import render_exact, render_view
+from compiler.render.exact import render_exact
 from compiler.render.rays import trace_view
 from compiler.validate import DEFAULTS, PovRunner, box_average, sweep_path
 from compiler.validate import validate as validate_scene
@@ -64,20 +64,26 @@ def random_design(rng: np.random.Generator, nx: int = 8, ny: int = 6, n_seg: int
 
 
 def validate(design: Design, targets: tuple[ViewTarget, ...], folder, options: dict) -> dict:
-    """Write the scene (unless ``folder`` has one), render the exact images at the options'
-    supersampling as the pipeline's exact-metrics stage does, and validate; each view's
-    figures gain ``mse_exact`` of that exact render."""
+    """Write the scene (unless ``folder`` has one), render the exact images of the ideal and
+    lit figures on POV-Ray's validation lattice (the same rays, so the two must agree to 8-bit
+    rounding), and validate; each view's figures gain ``mse_exact`` of that exact render."""
+    from compiler.render.figures import Surface, render_rays
+    from compiler.validate import LATTICE_SHIFT
+
     scene = folder / f"{design.name}.pov"
     if not scene.exists():
         write_scene(design, folder, geometry=str(options.get("pov_geometry", "mesh")))
     s = int(options.get("supersample", DEFAULTS["supersample"]))
-    reach = float(design.heights.max())
-    exact = {t.name: render_view(design.heights, design.colors, design.grid, t.azimuth,
-                                 t.elevation, reach, *t.alpha.shape, s, design.segments)
+    dist = float((design.spec or {}).get("viewing", {}).get("distance_mm", 350.0))
+    surf = Surface(design.grid, design.heights, design.colors, design.segments)
+    exact = {t.name: {"ideal": render_rays(surf, t.azimuth, t.elevation, *t.alpha.shape, s,
+                                           shift=LATTICE_SHIFT),
+                      "lit": render_rays(surf, t.azimuth, t.elevation, *t.alpha.shape, max(1, s // 2),
+                                         dist, lit=True, shift=LATTICE_SHIFT)}
              for t in targets}
     m = validate_scene(design, targets, scene, exact, options)
     for t in targets:
-        m["views"][t.name]["mse_exact"] = weighted_mse(exact[t.name], t.rgb, t.alpha)
+        m["views"][t.name]["mse_exact"] = weighted_mse(exact[t.name]["ideal"], t.rgb, t.alpha)
     return m
 
 
@@ -100,7 +106,7 @@ def test_scene_is_numbers_only_and_deterministic(geometry):
         assert banned not in text
     # every string literal would be a way in: there are none
     assert '"' not in text
-    assert text.count("camera {") == len(d.views) + 1  # + the photo camera
+    assert text.count("camera {") == len(d.views) + 2  # + the photo and the person cameras
     if geometry == "boxes":
         assert text.count("object { box") == len(d.segments)
     else:
@@ -231,8 +237,13 @@ def test_segments_are_visible_in_povray(tmp_path):
     with_seg = render_exact(h, colors, rays, d.segments)
     without = render_exact(h, colors, rays)
     assert np.abs(with_seg - without).max() > 0.5  # the segment shows in this view
-    t = ViewTarget.of("side", 0.0, 30.0, with_seg, np.ones(hw))
-    m = validate(d, (t,), tmp_path, {"photo": False, "sweep": False})
+    from compiler.render.figures import Surface, render_rays
+    from compiler.validate import LATTICE_SHIFT
+
+    # the target: the exact render on POV-Ray's validation lattice (3 x 3, shifted)
+    same = render_rays(Surface(g, h, colors, d.segments), 0.0, 30.0, *hw, 3, shift=LATTICE_SHIFT)
+    t = ViewTarget.of("side", 0.0, 30.0, same, np.ones(hw))
+    m = validate(d, (t,), tmp_path, {"photo": False, "sweep": False, "supersample": 3})
     assert m["views"]["side"]["agree_frac_2_255"] == 1.0
     assert m["views"]["side"]["psnr_pov"] > 45
 
@@ -303,7 +314,8 @@ def test_photo_and_sweep_switch_and_determinism(tmp_path):
         assert f.read_bytes() == (tmp_path / "a2" / "renders" / f.name).read_bytes(), f.name
     (tmp_path / "b").mkdir()
     validate(d, targets_for(d, rng), tmp_path / "b", {"photo": False, "sweep": False})
-    assert sorted(p.name for p in (tmp_path / "b" / "renders").iterdir()) == ["v0.png", "v1.png"]
+    assert sorted(p.name for p in (tmp_path / "b" / "renders").iterdir()) == [
+        "v0-pov-lit.png", "v0.png", "v1-pov-lit.png", "v1.png"]
 
 
 @pytest.mark.povray
@@ -344,16 +356,44 @@ def test_diagonal_views_agree_with_the_shifted_lattice(tmp_path):
         assert v["agree_frac_2_255"] == 1.0, (name, v)
 
 
+def dense_disagreements(design: Design, targets, views: dict, seed: int = 4242, s: int = 24) -> list:
+    """Figures of metrics.json (``views``) that an independent dense estimate (s x s jittered
+    rays per pixel, another seed) does not reproduce within 0.3 dB: [(view, figure, got, dense)]."""
+    from compiler.metrics import psnr as psnr_of
+    from compiler.render.figures import Surface, figure_images
+    from compiler.viewing import Viewing
+
+    surf = Surface(design.grid, design.heights, design.colors, design.segments)
+    vw = (design.spec or {}).get("viewing") or {}
+    viewing = Viewing(float(vw.get("cone_deg", 5.0)),
+                      math.inf if vw.get("distance_mm") == "inf" else float(vw.get("distance_mm", 350.0)),
+                      str(vw.get("light", "overcast")))
+    bad = []
+    for k, t in enumerate(targets):
+        for figure in ("ideal", "cone", "persp", "lit"):
+            ss = s if figure in ("ideal", "persp") else s // 2
+            ims = figure_images(surf, t.azimuth, t.elevation, *t.alpha.shape, ss, figure, viewing,
+                                np.random.default_rng([seed, k]))
+            dense = psnr_of(float(np.mean([weighted_mse(im, t.rgb, t.alpha) for im in ims])))
+            got = views[t.name][f"psnr_{figure}"]
+            if abs(got - dense) > 0.3:
+                bad.append((t.name, figure, got, dense))
+    return bad
+
+
 @pytest.mark.slow
 @pytest.mark.povray
 @needs_povray
 def test_every_example_spec_agrees(tmp_path):
-    """Every specs/*.yaml, built at draft effort without photos: POV-Ray and the exact
-    renderer agree on >= 99% of pixels of every view (metrics.json), nothing excluded."""
+    """Every specs/*.yaml, built at draft effort without photos: every figure metrics.json
+    reports (ideal, cone, persp, lit) is reproduced within 0.3 dB by an independent dense
+    estimate; POV-Ray's area-sampled renders of the emitted scene (another lattice) are within
+    0.5 dB of the exact ideal and lit figures, nothing excluded."""
     import json
     from pathlib import Path
 
     from compiler.pipeline import QualityError, compile_spec
+    from compiler.spec import load_spec, load_targets
 
     src = Path(__file__).resolve().parents[1] / "specs"
     work = tmp_path / "specs"
@@ -361,8 +401,6 @@ def test_every_example_spec_agrees(tmp_path):
     built = 0
     for spec in sorted(work.glob("*.yaml")):
         text = spec.read_text()
-        if "pov" not in text.split("outputs:")[-1] and "outputs:" in text:
-            continue  # the spec does not ask for a POV-Ray scene
         if "\nvalidate:" not in text:
             spec.write_text(text + "\nvalidate: {photo: false, sweep: false}\n")
         try:
@@ -370,10 +408,36 @@ def test_every_example_spec_agrees(tmp_path):
         except QualityError:
             continue  # a time-limited draft optimisation on a busy machine missed min_psnr
         metrics = json.loads((res.out_dir / "metrics.json").read_text())
-        for name, v in metrics["views"].items():
-            assert v["agree_frac_2_255"] >= 0.99, (spec.name, name, v)
+        design = Design.from_json((res.out_dir / "design.json").read_text())
+        assert dense_disagreements(design, load_targets(load_spec(spec)), metrics["views"]) == []
+        if "agree_psnr" in next(iter(metrics["views"].values())):
+            for name, v in metrics["views"].items():
+                assert abs(v["psnr_pov"] - v["psnr_ideal"]) <= 0.5, (spec.name, name, v)
+                assert abs(v["psnr_pov_lit"] - v["psnr_lit"]) <= 0.5, (spec.name, name, v)
         built += 1
     assert built >= 3
+
+
+def test_the_dense_check_catches_a_lattice_overfit():
+    """Negative control: figures taken at the fixed 4 x 4 lattice a design was fitted to (as
+    metrics.json reported them before issue 13) are not reproduced by the dense estimate."""
+    from compiler.optimize.segments import fit_segments
+    from compiler.render.exact import render_view
+
+    rng = np.random.default_rng(31)
+    g = Grid(10.0, 10.0, 8, 8, 1.0)
+    h = rng.uniform(2.0, 5.0, g.shape)
+    t = ViewTarget.of("v", 270.0, 40.0, rng.uniform(0, 1, (8, 8, 3)), np.ones((8, 8)))
+    top, segs, _ = fit_segments(h, rng.uniform(0, 1, (8, 8, 3)), [trace_view(g, 270.0, 40.0, 5.0, 8, 8, 4)],
+                                [t], np.ones(1), 0.05)
+    d = Design("over", g, h, top, views=(t.view,), segments=segs)
+    lattice = render_view(h, top, g, 270.0, 40.0, 5.0, 8, 8, 4, segs)
+    from compiler.metrics import psnr as psnr_of
+
+    claimed = psnr_of(weighted_mse(lattice, t.rgb, t.alpha))
+    views = {"v": {f"psnr_{f}": claimed for f in ("ideal", "cone", "persp", "lit")}}
+    bad = dense_disagreements(d, (t,), views)
+    assert ("v", "ideal") in {(b[0], b[1]) for b in bad}
 
 
 # ---------------------------------------------------------------- streamed mesh scenes
@@ -458,3 +522,32 @@ def test_check_scene_comments(tmp_path, tail, refused):
             check_scene(scene)
     else:
         check_scene(scene)
+
+
+# ---------------------------------------------------------------- the person's figures
+
+
+@pytest.mark.povray
+@needs_povray
+@pytest.mark.parametrize("geometry", ["boxes", "mesh"])
+@pytest.mark.parametrize("mode", [2, 3])
+def test_povray_persp_and_lit_agree_with_the_exact_renderer(tmp_path, geometry, mode):
+    """viewing.md's persp (MODE 2) and lit (MODE 3: 48 parallel lights with shadows, diffuse
+    1, ambient 0, linear light) rendered by POV-Ray from the scene, against the exact renderer
+    with the same rays (one per POV-Ray pixel centre): 99% of pixels within 4/255."""
+    from dataclasses import replace as dc_replace
+
+    from compiler.render.figures import Surface, render_rays
+
+    rng = np.random.default_rng(21)
+    d = random_design(rng, nx=7, ny=6, n_seg=8, views=[(270.0, 40.0), (33.0, 55.0), (150.0, 30.0)])
+    d = dc_replace(d, spec={"viewing": {"distance_mm": 120.0, "cone_deg": 5.0, "light": "overcast"}})
+    write_scene(d, tmp_path, geometry=geometry)
+    surf = Surface(d.grid, d.heights, d.colors, d.segments)
+    hgt, wid = 18, 21
+    with PovRunner(tmp_path / "rand.pov") as pov:
+        for k, v in enumerate(d.views):
+            img = pov.render_temp(wid, hgt, {"VIEW": k, "MODE": mode})
+            mine = render_rays(surf, v.azimuth, v.elevation, hgt, wid, 1, 120.0, lit=mode == 3)
+            worst = np.abs(img - mine).max(axis=2)
+            assert np.mean(worst <= 4 / 255 + 1e-9) >= 0.99, (v.name, float(np.mean(worst <= 4 / 255)))

@@ -33,7 +33,7 @@ def test_tiled_spec_builds_and_cleans_its_checkpoints(tmp_path):
     assert design["spec"]["optimize"]["tile"] == [8, 8]
     assert not (out / ".ckpt-tiny").exists()
     metrics = json.loads((out / "tiny" / "metrics.json").read_text())
-    assert all(v["mse_exact"] < 0.25 for v in metrics["views"].values())
+    assert all(v["mse_ideal"] < 0.25 for v in metrics["views"].values())
 
 
 @pytest.mark.parametrize(("patch", "key", "needle"), [

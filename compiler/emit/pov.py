@@ -84,6 +84,27 @@ def camera_vectors(design: Design, azimuth: float, elevation: float) -> dict[str
     }
 
 
+def person_setup(design: Design) -> dict[str, Any]:
+    """The viewing model's numbers (viewing.md, the design's ``viewing:``): eye distance, the
+    anchor-plane centre, the plate-spanning right/up vectors, and the sky's parallel lights."""
+    from ..render.sky import sky_directions
+    from ..viewing import Viewing
+
+    g = design.grid
+    spec_viewing = (design.spec or {}).get("viewing") or {}
+    dist = spec_viewing.get("distance_mm", Viewing().distance_mm)
+    dist = math.inf if dist == "inf" else float(dist)
+    centre = np.array([g.size_x / 2, g.size_y / 2, g.base])
+    dirs, wts = sky_directions()
+    far = 10.0 * (g.size_x + g.size_y + float(np.max(design.heights)) + 100.0)
+    return {
+        # an eye at infinity is not a POV-Ray camera: a million plate sizes away is
+        "dist": _f(dist if math.isfinite(dist) else 1e6 * max(g.size_x, g.size_y)),
+        "centre": _v(centre), "right": _v([g.size_x, 0.0, 0.0]), "up": _v([0.0, g.size_y, 0.0]),
+        "sky": [{"at": _v(centre + far * u), "w": _f(w)} for u, w in zip(dirs, wts, strict=True)],
+    }
+
+
 def photo_setup(design: Design) -> dict[str, Any]:
     """Perspective photo numbers: look-at centre, distance, field of view, lights (mm)."""
     g = design.grid
@@ -162,6 +183,7 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh",
     ctx: dict[str, Any] = {
         "nx": g.nx, "ny": g.ny, "size_x": _f(g.size_x), "size_y": _f(g.size_y),
         "base": _f(g.base), "views": views, "photo": photo_setup(design),
+        "person": person_setup(design),
         "boxes": geometry == "boxes", "base_texture": base_t, "bars": [], "segmented": [],
         "triangles": [], "vertices": [], "seg_eps": _f(_SEG_EPS * g.w), "geometry": geometry,
         "mesh_stream": False,

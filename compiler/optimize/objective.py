@@ -23,7 +23,7 @@ from ..geometry import Grid
 from ..problem import ViewTarget
 from ..render.faces import render_faces, render_faces_vjp
 from ..render.rays import ViewRays
-from ..render.smooth import render_smooth, render_smooth_vjp
+from ..render.smooth import DETERMINISTIC, render_smooth, render_smooth_vjp
 
 
 def view_mse_fwd(img: np.ndarray, target: ViewTarget) -> tuple[float, np.ndarray]:
@@ -89,6 +89,8 @@ class Objective:
         from a Generator made anew from it (common random numbers), so that within one solve
         the objective is a deterministic function of x and L-BFGS-B's line search holds.
     faces : colours are per face, shape (ny, nx, 5, 3) (render/faces.py), not per bar.
+    gains : per entry of ``rays``, None (unlit) or the slot gains (top, side, seen) of
+        optimize.lighting.slot_gains, each (N, K): the overcast sky's brightness, held fixed.
     """
 
     grid: Grid
@@ -107,6 +109,7 @@ class Objective:
     rng: np.random.Generator | None = None
     faces: bool = False
     sample_seed: int | None = None
+    gains: list | None = None
     nfev: int = 0
     last: dict = field(default_factory=dict)
 
@@ -147,15 +150,24 @@ class Objective:
         d_h = np.zeros(self.grid.shape)
         d_c = np.zeros(self.color_shape)
         mse = 0.0
-        for rays, target, wv in zip(self.rays, self.targets, self.weights, strict=True):
-            if self.faces:
-                img, fcache = render_faces(h, c, rays, self.k, self.kind)
+        gains = self.gains if self.gains is not None else [None] * len(self.rays)
+        for rays, target, wv, g in zip(self.rays, self.targets, self.weights, gains, strict=True):
+            # a lit term with bar colours renders as faces that all share their bar's colour,
+            # so the gradient sees a bar's side turn into its (brighter) top as it moves
+            as_faces = self.faces or (g is not None and self.kind in DETERMINISTIC)
+            if as_faces:
+                cf = c if self.faces else np.repeat(c[:, :, None, :], 5, axis=2)
+                img, fcache = render_faces(h, cf, rays, self.k, self.kind,
+                                           *((None, None) if g is None else g[:2]))
             else:
-                img, cache = render_smooth(h, c, rays, self.k, self.kind, rng)
+                img, cache = render_smooth(h, c, rays, self.k, self.kind, rng,
+                                           None if g is None else g[2])
             val, d_img = view_mse_fwd(img, target)
             mse += wv * val
-            if self.faces:
+            if as_faces:
                 gh, gc = render_faces_vjp(fcache, wv * d_img)
+                if not self.faces:
+                    gc = gc.sum(axis=2)
             else:
                 gh, gc = render_smooth_vjp(cache, wv * d_img)
             d_h += gh

@@ -29,7 +29,7 @@ class Options:
     colour step after each phase; ``init``: the initial configuration; ``portfolio``: also a
     direct descent on the final grid.  Rays per pixel side: ``supersample`` (final level),
     ``coarse_supersample``, ``final_supersample`` (the exact losses that choose), and
-    ``segment_supersample`` (fitting side segments).
+    ``segment_supersample`` (fitting side segments of ``segment_mm``, schedule.segment_length).
     Then ``anneal`` (``anneal_sweeps`` sweeps under the exact loss), ``palette_phases``,
     ``segments`` with ``segment_aware`` height phases (``segment_phases``), ``dither``.
     Regularisers ``lam_barrier`` and ``lam_neighbour``; ``coarse_images``: box-average the targets on coarse levels.
@@ -53,6 +53,7 @@ class Options:
     color_step: bool = True
     lr: float = 0.02
     segments: bool = True
+    segment_mm: float | None = None
     segment_supersample: int = 4
     final_supersample: int = 4
     portfolio: bool = True
@@ -65,6 +66,7 @@ class Options:
     phases: int = 3
     anneal: bool = False
     anneal_sweeps: int = 0
+    light_refresh: int | None = 5
     extra: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:

@@ -1,11 +1,15 @@
 """The optimisation schedule: levels (coarse to fine) x sharpness phases x solver steps.
 
-Per level: trace the rays of every view on the level's grid (the targets keep their sample
-grid), then for each Heaviside width k of a geometric schedule run the solver (jointly on
-heights and colours, or alternating heights-only and colours-only blocks), each phase ending
-with the exact colour step; optionally anneal heights under the exact loss; then split every
-bar into 2 x 2 and go on.  Everything is a deterministic function of the problem, the options
-and ``rng``; the only wall-clock input is the safety cap.
+The loss is the expected loss over the viewing model of ../shared/viewing.md (terms.py): every
+view contributes orthographic, cone and lit terms whose sample rays are jittered anew in every
+phase, and the lit terms carry the overcast sky's brightness, held fixed within a phase
+(lighting.py).  Per level and per Heaviside width k of a geometric schedule, the solver moves
+heights and colours (jointly, or in alternating blocks) on that phase's terms, and the exact
+colour step (fit.py) ends the phase; then every bar splits into 2 x 2 and the next level goes
+on.  Candidates (the portfolio's descents, annealing, segment-aware and palette phases) are
+kept only when the exact loss on one fixed, independently jittered scoring set improves.  Side
+segments are fitted last on a dense jittered set.  Everything is a deterministic function of
+the problem, the options and the seed; the only wall-clock input is the safety cap.
 """
 
 from __future__ import annotations
@@ -18,16 +22,18 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..design import Segment
+from ..geometry import Grid
 from ..problem import OptimizeConfig, Problem
-from ..render.rays import ViewRays
 from .anneal import anneal_heights
-from .colors import best_colors, blur_mse, color_step, dither_palette, exact_mse
+from .colors import blur_mse, dither_palette
+from .fit import exact_loss, fit_colors, look
 from .init import initial_heights, level_shapes, upsample
+from .lighting import LightTable, slot_gains
 from .objective import Objective
 from .options import Options, resolve_options
-from .schedule import coarse_targets, k_schedule, quantize, reduce_repeat, segment_length, trace_all
-from .segments import fit_faces, fit_segments
+from .schedule import coarse_targets, k_schedule, quantize, reduce_repeat, segment_length
 from .solvers import solve
+from .terms import Term, make_terms
 
 
 @dataclass
@@ -45,7 +51,7 @@ class Outcome:
 
 @dataclass
 class _Run:
-    """Mutable state of one descent, shared with its progress reports."""
+    """Mutable state of one optimisation, shared with its progress reports."""
 
     problem: Problem
     opts: Options
@@ -67,6 +73,30 @@ class _Run:
         if self.progress is not None:
             self.progress(rec)
 
+    def terms(self, grid: Grid, s: int, problem: Problem | None = None,
+              rng: np.random.Generator | None = None) -> list[Term]:
+        """The objective's terms on ``grid``, jittered by ``rng`` (default: the run's, so every
+        call draws new sample positions)."""
+        return make_terms(problem or self.problem, grid, self.problem.viewing, self.weights, s,
+                          self.rng if rng is None else rng, self.periodic)
+
+
+def _gains(terms: list[Term], heights: np.ndarray, grid: Grid, periodic: bool) -> list | None:
+    """Slot gains of the lit terms at these heights (None for the unlit ones, or for all)."""
+    if not any(t.lit for t in terms):
+        return None
+    table = LightTable.build(heights, grid, periodic)
+    return [slot_gains(table, heights, t.rays) if t.lit else None for t in terms]
+
+
+def _objective(run: _Run, grid: Grid, terms: list[Term], heights: np.ndarray, k: float,
+               kind: str, **kw) -> Objective:
+    problem, opts = run.problem, run.opts
+    return Objective(grid, [t.rays for t in terms], [t.target for t in terms],
+                     np.array([t.weight for t in terms]), problem.h_min, problem.h_max, k, kind,
+                     lam_barrier=opts.lam_barrier, lam_neighbour=opts.lam_neighbour,
+                     gains=_gains(terms, heights, grid, run.periodic), **kw)
+
 
 def _descend(run: _Run, shapes: list[tuple[int, int]], h: np.ndarray, c: np.ndarray, tag: str):
     """Coarse-to-fine over ``shapes`` from (h, c) on shapes[0]; returns (h, c) on shapes[-1]."""
@@ -80,112 +110,126 @@ def _descend(run: _Run, shapes: list[tuple[int, int]], h: np.ndarray, c: np.ndar
         f = g_final.nx // nx
         if not opts.coarse_images or any(v.alpha.shape[0] % f or v.alpha.shape[1] % f for v in problem.views):
             f = 1
-        targets = coarse_targets(list(problem.views), f)
-        lvl = replace(problem, views=tuple(targets))
+        lvl = replace(problem, views=tuple(coarse_targets(list(problem.views), f)))
         s_rays = opts.supersample if li == len(shapes) - 1 else opts.coarse_supersample
-        rays = trace_all(lvl, grid, s_rays, run.periodic)
-        if opts.color_step:
-            c, _ = color_step(h, c, rays, targets, run.weights, None)
-        for k in k_schedule(opts, problem, grid.w):
-            obj = Objective(grid, rays, targets, run.weights, problem.h_min, problem.h_max, k,
-                            opts.heaviside, lam_barrier=opts.lam_barrier,
-                            lam_neighbour=opts.lam_neighbour,
-                            sample_seed=int(run.rng.integers(2**62)))
+        for pi, k in enumerate(k_schedule(opts, problem, grid.w)):
+            terms = run.terms(grid, s_rays, lvl)
+            if opts.color_step and pi == 0:
+                c = fit_colors(h, c, grid, terms, periodic=run.periodic, quick=True)[0]
             blocks = ["heights", "colors"] if opts.block_coordinate else ["both"]
             iters = max(1, opts.iters // len(blocks))
+            # the sky's brightness is held fixed for light_refresh iterations at a time
+            chunk = iters if not opts.light_refresh else max(1, min(iters, opts.light_refresh))
+            seed = int(run.rng.integers(2**62))
             for block in blocks:
-                obj.free = block
-                obj.fixed_h, obj.fixed_c = h, c
-                res = solve(obj, obj.pack(h, c), obj.bounds(), iters, opts.solver, run.deadline, lr=opts.lr)
-                h, c = (a.copy() for a in obj.unpack(res.x))
-                run.step += iters
-                run.stopped = run.stopped or res.timed_out
-            run.nfev += obj.nfev
+                done = 0
+                while done < iters and not run.stopped:
+                    obj = _objective(run, grid, terms, h, k, opts.heaviside, sample_seed=seed)
+                    obj.free = block
+                    obj.fixed_h, obj.fixed_c = h, c
+                    n = min(chunk, iters - done)
+                    res = solve(obj, obj.pack(h, c), obj.bounds(), n, opts.solver, run.deadline, lr=opts.lr)
+                    h, c = (a.copy() for a in obj.unpack(res.x))
+                    done += n
+                    run.step += n
+                    run.nfev += obj.nfev
+                    run.stopped = run.stopped or res.timed_out
+            seen = look(h, grid, terms, run.periodic)
             if opts.color_step:
-                c, _ = color_step(h, c, rays, targets, run.weights, None)
+                c = fit_colors(h, c, grid, terms, periodic=run.periodic, seen=seen, quick=True)[0]
             run.report(f"{tag}:phase", li, obj.last.get("loss", float("nan")),
-                       exact_mse(h, c, rays, targets, run.weights)[0])
+                       exact_loss(h, c, grid, terms, (), run.periodic, seen)[0])
             if run.stopped:
                 return _to_shape(h, c, g_final.shape)
     return h, c
 
 
-def _segment_aware(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[ViewRays]):
+def _score(run: _Run, scoring: list[Term], h: np.ndarray, c: np.ndarray, segments: tuple = (),
+           seen=None) -> float:
+    return exact_loss(h, c, run.problem.grid, scoring, segments, run.periodic, seen)[0]
+
+
+def _faces_array(top: np.ndarray, segments: tuple) -> np.ndarray:
+    """Per-face colours (ny, nx, 5, 3) from bar colours and one segment per face."""
+    faces = np.repeat(top[:, :, None, :], 5, axis=2)
+    for sg in segments:
+        faces[sg.r, sg.c, sg.face] = sg.color
+    return faces
+
+
+def _segment_aware(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term]):
     """Height phases that know every face gets its own colour (render/faces.py), each ended by
     the exact per-face colour step; keeps the result only if the exact loss with segments improves."""
     opts, problem = run.opts, run.problem
-    targets, grid = list(problem.views), problem.grid
-    seg_mm = segment_length(problem)
+    grid = problem.grid
+    seg_mm = segment_length(problem, opts.segment_mm)
+    one_per_face = float(problem.h_max) + 1.0
 
-    def seg_mse(heights, colors):
-        top, segs, _ = fit_segments(heights, colors, scoring, targets, run.weights, seg_mm)
-        return exact_mse(heights, top, scoring, targets, run.weights, segs)[0]
+    def seg_loss(heights, colors):
+        seen = look(heights, grid, scoring, run.periodic)
+        top, segs, _ = fit_colors(heights, colors, grid, scoring, seg_mm, periodic=run.periodic, seen=seen)
+        return _score(run, scoring, heights, top, segs, seen)
 
-    rays = trace_all(problem, grid, opts.supersample, run.periodic)
-    start = seg_mse(h, c)
-    faces = fit_faces(h, c, rays, targets, run.weights)
+    start = seg_loss(h, c)
     h_new = h
+    top, segs, _ = fit_colors(h, c, grid, run.terms(grid, opts.supersample), one_per_face,
+                              periodic=run.periodic)
+    faces = _faces_array(top, segs)
+    kind = opts.heaviside if opts.heaviside in ("tanh", "erfc", "circle") else "tanh"
     for k in k_schedule(opts, problem, grid.w)[-opts.segment_phases:]:
-        obj = Objective(grid, rays, targets, run.weights, problem.h_min, problem.h_max, k, opts.heaviside
-                        if opts.heaviside in ("tanh", "erfc", "circle") else "tanh", faces=True)
+        terms = run.terms(grid, opts.supersample)
+        obj = _objective(run, grid, terms, h_new, k, kind, faces=True)
         res = solve(obj, obj.pack(h_new, faces), obj.bounds(), opts.iters, "lbfgs", run.deadline)
         h_new, faces = (a.copy() for a in obj.unpack(res.x))
         if problem.layer_mm:
             h_new = quantize(h_new, problem.layer_mm, problem.h_min, problem.h_max)
-        faces = fit_faces(h_new, faces[:, :, 0, :], rays, targets, run.weights)
+        top, segs, _ = fit_colors(h_new, faces[:, :, 0, :], grid, terms, one_per_face,
+                                  periodic=run.periodic)
+        faces = _faces_array(top, segs)
         run.nfev += obj.nfev
         run.step += opts.iters
         run.stopped = run.stopped or res.timed_out
-        run.report("segment-aware", 0, obj.last.get("loss", float("nan")), seg_mse(h_new, faces[:, :, 0, :]))
+        run.report("segment-aware", 0, obj.last.get("loss", float("nan")), float("nan"))
         if run.stopped:
             break
-    c1 = faces[:, :, 0, :]
-    if seg_mse(h_new, c1) < start:
-        return h_new, c1
+    top = faces[:, :, 0, :]
+    if seg_loss(h_new, top) < start:
+        return h_new, top
     return h, c
 
 
-def _palette_phases(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[ViewRays], pal: np.ndarray):
+def _palette_phases(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term], pal: np.ndarray):
     """Heights optimised with a palette in the loop: each phase fixes every bar to its best
     palette colour (exact) and moves heights only; kept only if the exact loss improves."""
     opts, problem = run.opts, run.problem
-    targets, grid = list(problem.views), problem.grid
-    rays = trace_all(problem, grid, opts.supersample, run.periodic)
+    grid = problem.grid
 
-    def pal_mse(heights):
-        colors, _ = best_colors(heights, c, scoring, targets, run.weights, pal)
-        return exact_mse(heights, colors, scoring, targets, run.weights)[0], colors
+    def pal_loss(heights):
+        seen = look(heights, grid, scoring, run.periodic)
+        colors = fit_colors(heights, c, grid, scoring, palette=pal, periodic=run.periodic, seen=seen)[0]
+        return _score(run, scoring, heights, colors, (), seen), colors
 
-    best_mse, best_c = pal_mse(h)
-    best = (best_mse, h, best_c)
+    best_loss, best_c = pal_loss(h)
+    best = (best_loss, h, best_c)
     h_new = h
     for k in k_schedule(opts, problem, grid.w)[-opts.palette_phases:]:
-        c1, _ = best_colors(h_new, c, rays, targets, run.weights, pal)
-        obj = Objective(grid, rays, targets, run.weights, problem.h_min, problem.h_max, k, "tanh",
-                        free="heights", fixed_c=c1)
+        terms = run.terms(grid, opts.supersample)
+        c1 = fit_colors(h_new, c, grid, terms, palette=pal, periodic=run.periodic)[0]
+        obj = _objective(run, grid, terms, h_new, k, "tanh", free="heights", fixed_c=c1)
         res = solve(obj, obj.pack(h_new, c1), obj.bounds(), opts.iters, "lbfgs", run.deadline)
         h_new = obj.unpack(res.x)[0].copy()
         if problem.layer_mm:
             h_new = quantize(h_new, problem.layer_mm, problem.h_min, problem.h_max)
         run.nfev += obj.nfev
         run.step += opts.iters
-        mse, colors = pal_mse(h_new)
-        run.report("palette", 0, obj.last.get("loss", float("nan")), mse)
-        if mse < best[0]:
-            best = (mse, h_new, colors)
+        loss, colors = pal_loss(h_new)
+        run.report("palette", 0, obj.last.get("loss", float("nan")), loss)
+        if loss < best[0]:
+            best = (loss, h_new, colors)
         if res.timed_out:
             run.stopped = True
             break
     return best[1], best[2]
-
-
-def _dither(h, c, idx, ideal, rays, targets, weights, palette, segments=()):
-    """Error-diffused palette choice of the tops, kept only if it lowers the perceived (blurred) error."""
-    cd, idd = dither_palette(h, ideal, palette)
-    if blur_mse(h, cd, rays, targets, weights, segments=segments) < blur_mse(h, c, rays, targets, weights,
-                                                                            segments=segments):
-        return cd, idd
-    return c, idx
 
 
 def _to_shape(h: np.ndarray, c: np.ndarray, shape: tuple[int, int]):
@@ -213,18 +257,15 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
     full = problem
     problem, periodic = reduce_repeat(problem)
     weights = np.array([v.weight for v in problem.views], np.float64)
-    run = _Run(problem, opts, weights / weights.sum(), periodic, np.random.default_rng(cfg.seed),
+    rng = np.random.default_rng(cfg.seed)
+    run = _Run(problem, opts, weights / weights.sum(), periodic, rng,
                time.monotonic() + float(cfg.time_limit_s), progress)
-    # the exact losses that choose between candidates are scored with these rays
-    scoring = trace_all(problem, problem.grid, opts.final_supersample, periodic)
+    # one fixed, independently jittered set scores every candidate
+    scoring = run.terms(problem.grid, opts.final_supersample,
+                        rng=np.random.default_rng(int(rng.integers(2**62))))
     h, c, chosen, levels = _portfolio(run, scoring)
     if opts.anneal and not run.stopped:
-        h, c, ann = anneal_heights(h, c, scoring, list(problem.views), run.weights, problem.h_min,
-                                   problem.h_max, run.rng, sweeps=opts.anneal_sweeps,
-                                   deadline=run.deadline, palette=problem.palette)
-        run.nfev += ann["proposals"]
-        run.stopped = run.stopped or ann["stopped"]
-        run.report("anneal", len(levels) - 1, float("nan"), ann["mse"])
+        h, c = _anneal(run, scoring, h, c, len(levels) - 1)
     if problem.layer_mm:
         h = quantize(h, problem.layer_mm, problem.h_min, problem.h_max)
     if problem.palette is not None and not run.stopped:
@@ -239,7 +280,25 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
     return Outcome(h, c, segments, pal_idx, run.history, stats, run.stopped)
 
 
-def _portfolio(run: _Run, scoring: list[ViewRays]):
+def _anneal(run: _Run, scoring: list[Term], h: np.ndarray, c: np.ndarray, level: int):
+    """The paper's annealing of heights under the exact loss of the unlit terms; kept only if
+    the exact loss of every term (lit ones included) improves."""
+    problem, grid = run.problem, run.problem.grid
+    unlit = [t for t in scoring if not t.lit] or scoring
+    w = np.array([t.weight for t in unlit])
+    h_a, c_a, ann = anneal_heights(h, c, [t.rays for t in unlit], [t.target for t in unlit],
+                                   w / w.sum(), problem.h_min, problem.h_max, run.rng,
+                                   sweeps=run.opts.anneal_sweeps, deadline=run.deadline,
+                                   palette=problem.palette)
+    run.nfev += ann["proposals"]
+    run.stopped = run.stopped or ann["stopped"]
+    c_a = fit_colors(h_a, c_a, grid, scoring, periodic=run.periodic)[0]
+    before, after = _score(run, scoring, h, c), _score(run, scoring, h_a, c_a)
+    run.report("anneal", level, float("nan"), min(before, after))
+    return (h_a, c_a) if after < before else (h, c)
+
+
+def _portfolio(run: _Run, scoring: list[Term]):
     """The descents of the portfolio (coarse-to-fine from ``init``, and a direct one on the
     final grid from a flat start); returns (heights, colours, the winner's tag, the
     coarse-to-fine levels) of the best under the exact loss."""
@@ -251,40 +310,53 @@ def _portfolio(run: _Run, scoring: list[ViewRays]):
     if opts.portfolio and len(levels) > 1:
         plans.append(("direct", [final_shape], "flat"))
     run.total = sum(len(sh) for _, sh, _ in plans) * opts.phases * opts.iters
-    targets = list(problem.views)
     best = None
     for tag, shapes, init in plans:
         nx0, ny0 = shapes[0]
         h0 = initial_heights(init, (ny0, nx0), problem.h_min, problem.h_max, run.rng)
         h, c = _descend(run, shapes, h0, np.full((ny0, nx0, 3), 0.5), tag)
-        c, _ = color_step(h, c, scoring, targets, run.weights, None)
-        mse = exact_mse(h, c, scoring, targets, run.weights)[0]
-        if best is None or mse < best[0]:
-            best = (mse, h, c, tag)
+        seen = look(h, g, scoring, run.periodic)
+        c = fit_colors(h, c, g, scoring, periodic=run.periodic, seen=seen)[0]
+        loss = _score(run, scoring, h, c, (), seen)
+        if best is None or loss < best[0]:
+            best = (loss, h, c, tag)
         if run.stopped:
             break
     assert best is not None
     return best[1], best[2], best[3], levels
 
 
-def _final_colours(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[ViewRays]):
-    """The exact colour step for the final heights, then side segments (and dithering of a
-    palette): returns (top colours, segments, palette indices or None)."""
+def _final_colours(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term]):
+    """The exact colour step for the final heights, then side segments fitted on a dense
+    jittered set (and dithering of a palette): returns (top colours, segments, palette
+    indices or None)."""
     opts, problem = run.opts, run.problem
-    targets, weights = list(problem.views), run.weights
+    grid, pal = problem.grid, problem.palette
     full_colour = c
-    c, pal_idx = color_step(h, c, scoring, targets, weights, problem.palette)
+    dense = run.terms(grid, opts.segment_supersample)
     segments: tuple[Segment, ...] = ()
-    if opts.segments:
-        segment_rays = trace_all(problem, problem.grid, opts.segment_supersample, run.periodic)
-        c, segments, pal_idx = fit_segments(h, c, segment_rays, targets, weights, segment_length(problem),
-                                            problem.palette)
-    if problem.palette is not None and opts.dither:
-        # the ideal full-colour tops for these heights (and these segments)
-        ideal = (fit_segments(h, full_colour, scoring, targets, weights, segment_length(problem))[0]
-                 if opts.segments else color_step(h, full_colour, scoring, targets, weights, None)[0])
-        c, pal_idx = _dither(h, c, pal_idx, ideal, scoring, targets, weights, problem.palette, segments)
+    c, segments, pal_idx = fit_colors(h, c, grid, dense, segment_length(problem, opts.segment_mm)
+                                      if opts.segments else None, pal, run.periodic)
+    if pal is not None and opts.dither:
+        ideal = fit_colors(h, full_colour, grid, dense,
+                           segment_length(problem, opts.segment_mm) if opts.segments else None,
+                           None, run.periodic)[0]
+        c, pal_idx = _dither(run, h, c, pal_idx, ideal, scoring, segments)
     return c, segments, pal_idx
+
+
+def _dither(run: _Run, h, c, idx, ideal, scoring: list[Term], segments=()):
+    """Error-diffused palette choice of the tops, kept only if it lowers the perceived (blurred)
+    error of the unlit terms."""
+    unlit = [t for t in scoring if not t.lit] or scoring
+    rays, targets = [t.rays for t in unlit], [t.target for t in unlit]
+    w = np.array([t.weight for t in unlit])
+    w = w / w.sum()
+    cd, idd = dither_palette(h, ideal, run.problem.palette)
+    if blur_mse(h, cd, rays, targets, w, segments=segments) < blur_mse(h, c, rays, targets, w,
+                                                                        segments=segments):
+        return cd, idd
+    return c, idx
 
 
 def _tile_unit(grid, h: np.ndarray, c: np.ndarray, pal_idx: np.ndarray | None, segments: tuple):
@@ -300,3 +372,4 @@ def _tile_unit(grid, h: np.ndarray, c: np.ndarray, pal_idx: np.ndarray | None, s
 
 def _jsonable(opts: dict) -> dict:
     return {k: (v if isinstance(v, (int, float, str, bool)) or v is None else str(v)) for k, v in opts.items()}
+

@@ -5,6 +5,7 @@ coarse targets, layer quantisation and the side segment length."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -32,9 +33,7 @@ def reduce_repeat(problem: Problem) -> tuple[Problem, bool]:
         asum = a.sum(axis=(0, 2))
         mean = (rgb * a[..., None]).sum(axis=(0, 2)) / np.maximum(asum, 1e-300)[..., None]
         views.append(v.with_pixels(mean, asum / (tx * ty)))
-    sub = Problem(unit, problem.h_min, problem.h_max, tuple(views), problem.palette, None,
-                  problem.min_feature_mm, problem.layer_mm)
-    return sub, True
+    return replace(problem, grid=unit, views=tuple(views), repeat=None), True
 
 
 def trace_all(problem: Problem, grid, s: int, periodic: bool, shift=None) -> list[ViewRays]:
@@ -76,11 +75,19 @@ def coarse_targets(targets: list[ViewTarget], f: int) -> list[ViewTarget]:
     return out
 
 
-def segment_length(problem: Problem) -> float:
-    """Side segment length: the printer's resolution, rounded up to whole layers if given."""
+def segment_length(problem: Problem, segment_mm: float | None = None) -> float:
+    """Side segment length, mm: ``segment_mm`` if given, else half the height a pixel's
+    footprint spans on a side face at the lowest view (w tan(el) / 2: finer pieces cannot be
+    told apart within a pixel, and coarser ones hold up better across the cone), never below
+    the printer's resolution and rounded up to whole layers if there are layers."""
+    printable = problem.min_feature_mm
+    if segment_mm is None:
+        tans = [math.tan(math.radians(v.elevation)) for v in problem.views if v.elevation < 90]
+        segment_mm = problem.grid.w * min(tans) / 2 if tans else printable
+    length = max(printable, float(segment_mm))
     if problem.layer_mm:
-        return problem.layer_mm * math.ceil(problem.min_feature_mm / problem.layer_mm - 1e-9)
-    return problem.min_feature_mm
+        return problem.layer_mm * math.ceil(length / problem.layer_mm - 1e-9)
+    return length
 
 
 def quantize(h: np.ndarray, layer: float, h_min: float, h_max: float) -> np.ndarray:

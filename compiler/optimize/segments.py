@@ -101,10 +101,10 @@ def fit_segments(
             continue
         segs.append(Segment(cl // nx, cl % nx, int(face[i]), z0, z1,
                             (float(col[i, 0]), float(col[i, 1]), float(col[i, 2])), int(pidx[i])))
-    return top_rgb.reshape(ny, nx, 3), _merge(segs), top_idx
+    return top_rgb.reshape(ny, nx, 3), merge_segments(segs), top_idx
 
 
-def _merge(segs: list[Segment]) -> tuple[Segment, ...]:
+def merge_segments(segs: list[Segment]) -> tuple[Segment, ...]:
     """Join vertically adjacent segments of one face with identical colour (exact: no change)."""
     out: list[Segment] = []
     for s in sorted(segs, key=lambda s: (s.r, s.c, s.face, s.z0)):

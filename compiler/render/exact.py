@@ -19,11 +19,15 @@ class Hits:
     cell : ndarray of shape (N,), int64, flat bar index r * nx + c.
     face : ndarray of shape (N,), int8, geometry.FACE_* (FACE_TOP for a top).
     z : ndarray of shape (N,), float64, mm above the anchor plane of the hit point.
+    x, y : ndarray of shape (N,), float64, plate coordinates of the hit point (mm), when the
+        rays' anchors and directions are known (render.figures), else None.
     """
 
     cell: np.ndarray
     face: np.ndarray
     z: np.ndarray
+    x: np.ndarray | None = None
+    y: np.ndarray | None = None
 
 
 def trace_hits(heights: np.ndarray, rays: ViewRays) -> Hits:

@@ -32,6 +32,7 @@ from ..geometry import (
     pixel_anchors,
     tan_elevation,
 )
+from ..viewing import RaySet
 
 #: a slot is degenerate (a ray grazing a vertical corner edge) below this length, in bar widths
 _ZERO_LEN = 1e-9
@@ -83,36 +84,41 @@ class ViewRays:
         return int(np.count_nonzero(self.cell != self.n_cells))
 
 
-def _axis_crossings(p: np.ndarray, u: float, w: float, count: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Distances at which rays from p moving with speed u cross grid lines k*w.
+def _axis_crossings(p: np.ndarray, u: np.ndarray, w: float, count: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distances at which rays from p (N,) moving with speeds u (N,) cross grid lines k*w.
 
-    Returns (first cell index, crossing distances (N, count), step sign).
+    Returns (first cell index (N,), crossing distances (N, count), step sign (N,)); a ray
+    with u = 0 crosses no line (distances inf).
     """
-    if u > 0:
-        i0 = np.floor(p / w)
-        lines = (i0[:, None] + 1 + np.arange(count)[None, :]) * w
-        return i0.astype(np.int64), (lines - p[:, None]) / u, 1
-    if u < 0:
-        i0 = np.ceil(p / w) - 1
-        lines = (i0[:, None] - np.arange(count)[None, :]) * w
-        return i0.astype(np.int64), (lines - p[:, None]) / u, -1
-    return np.floor(p / w).astype(np.int64), np.empty((p.shape[0], 0)), 0
+    pos, neg = u > 0, u < 0
+    i0 = np.where(neg, np.ceil(p / w) - 1, np.floor(p / w))
+    k = np.arange(count)[None, :]
+    lines = np.where(neg[:, None], i0[:, None] - k, i0[:, None] + 1 + k) * w
+    safe = np.where(pos | neg, u, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dist = np.where((pos | neg)[:, None], (lines - p[:, None]) / safe[:, None], np.inf)
+    return i0.astype(np.int64), dist, np.where(pos, 1, np.where(neg, -1, 0))
 
 
-def _slots(grid: Grid, px: np.ndarray, py: np.ndarray, ux: float, uy: float, reach: float
-           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _slots(grid: Grid, px: np.ndarray, py: np.ndarray, ux: np.ndarray, uy: np.ndarray,
+           reach: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The cells each ray from (px, py) crosses towards the viewer, anchor first.
 
-    Returns (row, col, s_in, s_out, exit_x), each (N, K): the cell of slot m, the horizontal
-    distances (mm) at which the ray enters and leaves it (slot 0, the anchor cell, is entered
-    at 0; the last slot may be left at inf), and whether it leaves through an x grid line.
+    ``ux``, ``uy`` and ``reach`` (horizontal mm) are per ray.  Returns (row, col, s_in, s_out,
+    exit_x), each (N, K): the cell of slot m, the horizontal distances (mm) at which the ray
+    enters and leaves it (slot 0, the anchor cell, is entered at 0; the last slot may be left
+    at inf), and whether it leaves through an x grid line.
     """
     n, w = px.size, grid.w
     # rows grow towards -y, so in v = size_y - y the row step speed is -uy
     vx, vv = ux, -uy
     pv = grid.size_y - py
-    mx = math.floor(reach * abs(vx) / w) + 2 if vx != 0 and reach > 0 else 0
-    mv = math.floor(reach * abs(vv) / w) + 2 if vv != 0 and reach > 0 else 0
+    top = float(reach.max(initial=0.0))
+    mx = math.floor(top * float(np.abs(vx).max(initial=0.0)) / w) + 2 if top > 0 else 0
+    mv = math.floor(top * float(np.abs(vv).max(initial=0.0)) / w) + 2 if top > 0 else 0
+    mx = 0 if not np.any(vx != 0) else mx
+    mv = 0 if not np.any(vv != 0) else mv
     c0, sx, stepx = _axis_crossings(px, vx, w, mx)
     r0, sv, stepv = _axis_crossings(pv, vv, w, mv)
     dist = np.concatenate([sx, sv], axis=1)
@@ -121,7 +127,7 @@ def _slots(grid: Grid, px: np.ndarray, py: np.ndarray, ux: float, uy: float, rea
     dist = np.take_along_axis(dist, order, axis=1)
     is_x = np.take_along_axis(is_x, order, axis=1)
     # slot m >= 1 is entered at crossing m-1 and left at crossing m; slot 0 is the anchor cell
-    keep = int(np.count_nonzero((dist <= reach).any(axis=0))) if dist.size else 0
+    keep = int(np.count_nonzero((dist <= reach[:, None]).any(axis=0))) if dist.size else 0
     k = keep + 1
     s_in = np.zeros((n, k))
     s_in[:, 1:] = dist[:, :keep]
@@ -130,11 +136,59 @@ def _slots(grid: Grid, px: np.ndarray, py: np.ndarray, ux: float, uy: float, rea
     nx_steps = np.zeros((n, k), np.int64)
     nx_steps[:, 1:] = np.cumsum(is_x[:, :keep], axis=1)
     nv_steps = np.arange(k)[None, :] - nx_steps
-    col = c0[:, None] + stepx * nx_steps
-    row = r0[:, None] + stepv * nv_steps
+    col = c0[:, None] + stepx[:, None] * nx_steps
+    row = r0[:, None] + stepv[:, None] * nv_steps
     exit_x = np.zeros((n, k), bool)
     exit_x[:, : min(k, is_x.shape[1])] = is_x[:, : min(k, is_x.shape[1])]
     return row, col, s_in, s_out, exit_x
+
+
+def reach_of(grid: Grid, tan_el: np.ndarray, h_max: float, periodic: bool) -> np.ndarray:
+    """Horizontal distance (mm) beyond which no bar of height <= h_max can block a ray rising
+    with ``tan_el``; capped at the footprint (or, wrapping, a few dozen units), since at grazing
+    elevations h_max / tan(el) alone would allocate without bound."""
+    span = math.hypot(grid.size_x, grid.size_y) + 2 * grid.w
+    with np.errstate(divide="ignore"):
+        reach = np.where(np.isinf(tan_el), 0.0, h_max / tan_el)
+    return np.minimum(reach, span * (64 if periodic else 1))
+
+
+def trace_rays(grid: Grid, rays: RaySet, h_max: float, periodic: bool = False,
+               dtype: type = np.float64) -> ViewRays:
+    """Trace rays with a direction each (``compiler.viewing.RaySet``) through the grid.
+
+    The general form of ``trace_view``: the same slots, with per-ray horizontal direction and
+    rise (cone directions are constant per view, a near eye's rays are not).
+    """
+    ux, uy = np.asarray(rays.ux, np.float64), np.asarray(rays.uy, np.float64)
+    tan_el = np.asarray(rays.tan_el, np.float64)
+    reach = reach_of(grid, tan_el, h_max, periodic)
+    row, col, s_in, s_out, exit_x = _slots(grid, np.asarray(rays.px), np.asarray(rays.py), ux, uy,
+                                           reach)
+    face = np.where(exit_x, np.where(ux > 0, FACE_PX, FACE_NX)[:, None],
+                    np.where(uy > 0, FACE_PY, FACE_NY)[:, None]).astype(np.int8)
+    if periodic:
+        row, col = row % grid.ny, col % grid.nx
+        inside = np.ones(row.shape, bool)
+    else:
+        inside = (row >= 0) & (row < grid.ny) & (col >= 0) & (col < grid.nx)
+    valid = inside & (s_in <= reach[:, None]) & ((s_out - s_in) > _ZERO_LEN * grid.w)
+    valid[:, 0] |= inside[:, 0]
+    sentinel = grid.nx * grid.ny
+    cell = np.where(valid, row * grid.nx + col, sentinel).astype(np.int32)
+    vertical = np.isinf(tan_el)[:, None]
+    t = np.where(vertical, 0.0, tan_el[:, None])
+    off = np.where(vertical, 0.0, s_in * t).astype(dtype)
+    with np.errstate(invalid="ignore"):
+        off_out = np.where(vertical, np.inf, s_out * t).astype(dtype)
+    face = np.where(vertical, FACE_TOP, face).astype(np.int8)
+    # viewer-first: reverse the slot order
+    return ViewRays(
+        grid=grid, azimuth=float("nan"), elevation=float("nan"), height=rays.height,
+        width=rays.width, s=rays.s, cell=np.ascontiguousarray(cell[:, ::-1]),
+        off=np.ascontiguousarray(off[:, ::-1]), off_out=np.ascontiguousarray(off_out[:, ::-1]),
+        face=np.ascontiguousarray(face[:, ::-1]), periodic=periodic,
+    )
 
 
 def trace_view(
@@ -169,44 +223,11 @@ def trace_view(
     px, py = pixel_anchors(grid, height, width, s, shift, rows)
     if rows is not None:
         height = rows[1] - rows[0]
-    tan_el = tan_elevation(elevation)
+    n = px.size
     ux, uy = horizontal_dir(azimuth)
-    reach = 0.0 if math.isinf(tan_el) else h_max / tan_el
-    # a ray cannot cross more than the footprint (or, wrapping, a few dozen units): at grazing
-    # elevations h_max / tan(el) alone would allocate without bound
-    span = math.hypot(grid.size_x, grid.size_y) + 2 * grid.w
-    reach = min(reach, span * (64 if periodic else 1))
-    row, col, s_in, s_out, exit_x = _slots(grid, px.ravel(), py.ravel(), ux, uy, reach)
-    face = np.where(
-        exit_x, FACE_PX if ux > 0 else FACE_NX, FACE_PY if uy > 0 else FACE_NY
-    ).astype(np.int8)
-    if periodic:
-        row, col = row % grid.ny, col % grid.nx
-        inside = np.ones(row.shape, bool)
-    else:
-        inside = (row >= 0) & (row < grid.ny) & (col >= 0) & (col < grid.nx)
-    valid = inside & (s_in <= reach) & ((s_out - s_in) > _ZERO_LEN * grid.w)
-    valid[:, 0] |= inside[:, 0]
-    sentinel = grid.nx * grid.ny
-    cell = np.where(valid, row * grid.nx + col, sentinel).astype(np.int32)
-    if math.isinf(tan_el):
-        off = np.zeros(row.shape, dtype)
-        off_out = np.full(row.shape, np.inf, dtype)
-        face[:] = FACE_TOP
-    else:
-        off = (s_in * tan_el).astype(dtype)
-        off_out = (s_out * tan_el).astype(dtype)
-    # viewer-first: reverse the slot order
-    return ViewRays(
-        grid=grid,
-        azimuth=float(azimuth),
-        elevation=float(elevation),
-        height=height,
-        width=width,
-        s=s,
-        cell=np.ascontiguousarray(cell[:, ::-1]),
-        off=np.ascontiguousarray(off[:, ::-1]),
-        off_out=np.ascontiguousarray(off_out[:, ::-1]),
-        face=np.ascontiguousarray(face[:, ::-1]),
-        periodic=periodic,
-    )
+    rs = RaySet(height, width, s, px.ravel(), py.ravel(), np.full(n, ux), np.full(n, uy),
+                np.full(n, tan_elevation(elevation)))
+    out = trace_rays(grid, rs, h_max, periodic, dtype)
+    return ViewRays(grid=grid, azimuth=float(azimuth), elevation=float(elevation),
+                    height=out.height, width=out.width, s=s, cell=out.cell, off=out.off,
+                    off_out=out.off_out, face=out.face, periodic=periodic)

@@ -174,3 +174,61 @@ def _render(heights, colors, grid, azimuth, elevation, height, width, s, size, o
                     face[i, j, a, b], z[i, j, a, b] = f, zz
                     color[i, j, a, b] = colors[r, c]
     return RefHits(color, row, col, face, z)
+
+
+# ----------------------------------------------------------------------------- the person's view
+
+
+def sky_seen(point, normal, heights: np.ndarray, grid: Grid, dirs: np.ndarray,
+             weights: np.ndarray) -> float:
+    """Irradiance of one surface point: explicit shadow rays along each sky direction, each
+    clipped against every bar box (a box met over a positive length blocks it; the point's own
+    box only touches it at the start, a zero-length graze)."""
+    ny, nx = heights.shape
+    w = grid.w
+    total = 0.0
+    for d, wt in zip(dirs, weights, strict=True):
+        cos = float(np.dot(normal, d))
+        if cos <= 0:
+            continue
+        blocked = False
+        for r in range(ny):
+            for c in range(nx):
+                lo = (c * w, grid.size_y - (r + 1) * w, grid.base)
+                hi = ((c + 1) * w, grid.size_y - r * w, grid.base + heights[r, c])
+                hit = slab(point, tuple(d), lo, hi)
+                if hit is not None and hit[1] > 1e-9:
+                    blocked = True
+                    break
+            if blocked:
+                break
+        if not blocked:
+            total += wt * cos
+    return total
+
+
+_NORMAL = {FACE_TOP: (0.0, 0.0, 1.0), FACE_PX: (1.0, 0.0, 0.0), FACE_NX: (-1.0, 0.0, 0.0),
+           FACE_PY: (0.0, 1.0, 0.0), FACE_NY: (0.0, -1.0, 0.0)}
+
+
+def render_reference_person(heights: np.ndarray, colors: np.ndarray, grid: Grid, eye,
+                            anchors: np.ndarray, dirs: np.ndarray, weights: np.ndarray,
+                            lit: bool) -> np.ndarray:
+    """Seen colour (N, 3) of rays from anchor points (N, 2) on the anchor plane towards the eye
+    (x, y, z mm); with ``lit``, the hit point's colour is shaded by ``sky_seen`` in linear
+    light (IEC 61966-2-1), the bar's flat colour otherwise."""
+    out = np.zeros((len(anchors), 3))
+    for n, (x, y) in enumerate(anchors):
+        p = (float(x), float(y), grid.base)
+        v = np.asarray(eye, np.float64) - np.asarray(p)
+        d = tuple(v / np.linalg.norm(v))
+        r, c, f, z = trace_ray(p, d, heights, grid)
+        rgb = np.asarray(colors[r, c], np.float64)
+        if lit:
+            t = z / d[2]
+            point = (p[0] + t * d[0], p[1] + t * d[1], grid.base + z)
+            e = sky_seen(point, _NORMAL[f], heights, grid, dirs, weights)
+            lin = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4) * e
+            rgb = np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * np.power(lin, 1 / 2.4) - 0.055)
+        out[n] = rgb
+    return out

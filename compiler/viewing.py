@@ -1,0 +1,143 @@
+"""What a person sees (../shared/viewing.md): the viewing model and the rays of each figure.
+
+Four figures per view, all on the view's plate-anchored pixel grid (geometry.md):
+
+- ``ideal``: orthographic along (az, el), unlit, each pixel the area average over its cell;
+- ``cone``: the same at (az +- delta, el) and (az, el +- delta) (el clamped to [1, 90]);
+- ``persp``: a near eye at E = c + D d(az, el), c the anchor-plane centre: pixel (i, j) shows
+  the first surface on the line from E through its anchor point;
+- ``lit``: persp, the surfaces lit by a uniform overcast sky (render/sky.py), in linear light.
+
+``sample_rays`` makes the rays of one figure: anchors stratified s x s per pixel cell, either on
+the fixed lattice (``jitter=None``) or jittered inside each stratum by a Generator, and a
+direction per ray (one for orthographic views, towards the eye for ``persp`` / ``lit``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import Grid, horizontal_dir, pixel_anchors, tan_elevation, view_dir
+
+FIGURES = ("ideal", "cone", "persp", "lit")
+LIGHTS = ("overcast", "none")
+#: viewing.md's defaults
+DEFAULT_CONE_DEG = 5.0
+DEFAULT_DISTANCE_MM = 350.0
+
+
+@dataclass(frozen=True)
+class Viewing:
+    """The viewing model of a spec (``viewing:``), viewing.md's defaults.
+
+    Attributes
+    ----------
+    cone_deg : float, half-angle delta of the cone figure, degrees (0 = none).
+    distance_mm : float, eye distance D of persp and lit (math.inf = the ideal viewer's
+        orthographic rays).
+    light : "overcast" or "none" (lit is then persp, unlit).
+    """
+
+    cone_deg: float = DEFAULT_CONE_DEG
+    distance_mm: float = DEFAULT_DISTANCE_MM
+    light: str = "overcast"
+
+    @property
+    def ideal(self) -> bool:
+        """The paper's viewer: no cone, no near eye, no light."""
+        return self.cone_deg == 0 and math.isinf(self.distance_mm) and self.light == "none"
+
+    def to_dict(self) -> dict:
+        """JSON-able (inf as the string "inf")."""
+        d = self.distance_mm
+        return {"cone_deg": self.cone_deg, "distance_mm": "inf" if math.isinf(d) else d,
+                "light": self.light}
+
+
+#: the paper's viewer: orthographic, exactly on the direction, unlit
+IDEAL = Viewing(cone_deg=0.0, distance_mm=math.inf, light="none")
+
+
+def cone_directions(azimuth: float, elevation: float, delta: float) -> list[tuple[float, float]]:
+    """The four directions of the cone figure: (az +- delta, el), (az, el +- delta), el in [1, 90]."""
+    clamp = lambda e: min(max(e, 1.0), 90.0)  # noqa: E731
+    return [((azimuth + delta) % 360.0, elevation), ((azimuth - delta) % 360.0, elevation),
+            (azimuth, clamp(elevation + delta)), (azimuth, clamp(elevation - delta))]
+
+
+@dataclass(frozen=True)
+class RaySet:
+    """Sample rays of one figure of one view: s x s per pixel, pixel-major (ray n belongs to
+    pixel n // s^2), each anchored on the anchor plane and rising towards the viewer.
+
+    px, py : (N,) anchor points, mm.  ux, uy : (N,) unit horizontal direction towards the
+    viewer.  tan_el : (N,) rise per horizontal mm (inf: straight up).
+    """
+
+    height: int
+    width: int
+    s: int
+    px: np.ndarray
+    py: np.ndarray
+    ux: np.ndarray
+    uy: np.ndarray
+    tan_el: np.ndarray
+
+    @property
+    def n_rays(self) -> int:
+        """Number of rays N = height * width * s * s."""
+        return int(self.px.size)
+
+
+def jittered_anchors(grid: Grid, height: int, width: int, s: int, rng: np.random.Generator,
+                     rows: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Stratified jittered anchors, shape (height, width, s, s) each: sub-cell (a, b) of pixel
+    (i, j) holds one uniform draw inside it (pixel_anchors' layout, random offsets)."""
+    i0, i1 = (0, height) if rows is None else rows
+    n = i1 - i0
+    jx = rng.random((n, width, s, s))
+    jy = rng.random((n, width, s, s))
+    jj = np.arange(width)[None, :, None, None] + (np.arange(s)[None, None, None, :] + jx) / s
+    ii = np.arange(i0, i1)[:, None, None, None] + (np.arange(s)[None, None, :, None] + jy) / s
+    return jj * (grid.size_x / width), grid.size_y - ii * (grid.size_y / height)
+
+
+def sample_rays(grid: Grid, azimuth: float, elevation: float, height: int, width: int, s: int,
+                distance_mm: float = math.inf, rng: np.random.Generator | None = None,
+                rows: tuple[int, int] | None = None, shift: tuple[float, float] | None = None,
+                ) -> RaySet:
+    """The rays of a view: orthographic along (azimuth, elevation) when ``distance_mm`` is inf,
+    else from the anchors towards the eye E = c + D d(azimuth, elevation).
+
+    ``rng`` jitters the anchors inside their strata (a fresh, unbiased area estimate per
+    draw); without it the anchors are geometry.pixel_anchors' fixed lattice (moved by
+    ``shift`` sub-cells).  ``rows`` gives only image rows i0..i1-1 (the result has height
+    i1 - i0).
+    """
+    if rng is None:
+        ax, ay = pixel_anchors(grid, height, width, s, shift, rows)
+    else:
+        ax, ay = jittered_anchors(grid, height, width, s, rng, rows)
+    if rows is not None:
+        height = rows[1] - rows[0]
+    px, py = ax.ravel(), ay.ravel()
+    n = px.size
+    if math.isinf(distance_mm):
+        ux, uy = horizontal_dir(azimuth)
+        return RaySet(height, width, s, px, py, np.full(n, ux), np.full(n, uy),
+                      np.full(n, tan_elevation(elevation)))
+    d = view_dir(azimuth, elevation)
+    ex = 0.5 * grid.size_x + distance_mm * d[0]
+    ey = 0.5 * grid.size_y + distance_mm * d[1]
+    ez = distance_mm * d[2]  # above the anchor plane
+    vx, vy = ex - px, ey - py
+    run = np.hypot(vx, vy)
+    vertical = run < 1e-9 * max(grid.size_x, grid.size_y)
+    safe = np.where(vertical, 1.0, run)
+    ux = np.where(vertical, 0.0, vx / safe)
+    uy = np.where(vertical, 0.0, vy / safe)
+    tan_el = np.where(vertical, np.inf, ez / safe)
+    return RaySet(height, width, s, px, py, ux, uy, tan_el)

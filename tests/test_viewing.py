@@ -1,0 +1,211 @@
+"""The viewing model (compiler/viewing.py, render/figures.py, render/sky.py, render/trace_nb.py).
+
+- rays with a direction each (rays.trace_rays) are trace_view's rays when the direction is
+  one, bit for bit;
+- the compiled traversal (trace_nb) finds the same hits as the NumPy reference over slot arrays
+  (rays.trace_rays + exact.trace_hits), bit for bit, for orthographic, cone, near-eye and
+  periodic rays; its irradiance is sky.irradiance_reference's, bit for bit;
+- both agree with the slow per-ray reference (render/reference.py: slab clipping against every
+  box, explicit shadow rays) on random small designs, for persp and lit;
+- known answers of viewing.md: an unoccluded top receives exactly 1, an unoccluded vertical
+  face 1/2 (up to the 48-direction quadrature), a flat plate's lit render is its colours, a
+  well between tall bars is darker than its rim;
+- the figures are area-faithful: estimates at 8, 12 and 16 jittered rays per pixel side agree
+  within 0.3 dB; a design fitted to the fixed 4 x 4 lattice does not pass that check against
+  the lattice's own figure (negative control).
+No reference files; designs come from seeded Generators.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from compiler.color import srgb_decode, srgb_encode
+from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid, view_dir
+from compiler.metrics import psnr, weighted_mse
+from compiler.render import reference
+from compiler.render.exact import trace_hits
+from compiler.render.figures import Surface, figure_images, hits_of, render_rays
+from compiler.render.rays import trace_rays, trace_view
+from compiler.render.sky import irradiance, irradiance_reference, nudged, sky_directions
+from compiler.viewing import Viewing, cone_directions, sample_rays
+
+#: (azimuth, elevation): axis-aligned, arbitrary, straight up
+VIEWS = [(0.0, 45.0), (270.0, 40.0), (33.0, 35.0), (137.5, 25.0), (200.0, 62.0), (0.0, 90.0)]
+
+
+def design(seed: int, nx: int = 6, ny: int = 5, w: float = 1.5):
+    rng = np.random.default_rng(seed)
+    g = Grid(w * nx, w * ny, nx, ny, 1.0)
+    return g, rng.uniform(0.3, 5.0, (ny, nx)), rng.uniform(0, 1, (ny, nx, 3)), rng
+
+
+@pytest.mark.parametrize(("az", "el"), VIEWS)
+@pytest.mark.parametrize("periodic", [False, True])
+def test_one_direction_rays_are_trace_view(az, el, periodic):
+    g, h, _, _ = design(1)
+    a = trace_view(g, az, el, 5.0, 7, 9, 3, periodic)
+    rs = sample_rays(g, az, el, 7, 9, 3)
+    b = trace_rays(g, rs, 5.0, periodic)
+    for f in ("cell", "off", "off_out", "face"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+
+
+@pytest.mark.parametrize("kernel", ["numba", "numpy"])
+@pytest.mark.parametrize(("az", "el"), VIEWS)
+@pytest.mark.parametrize("dist", [math.inf, 60.0])
+@pytest.mark.parametrize("periodic", [False, True])
+def test_compiled_hits_are_the_reference_hits(monkeypatch, kernel, az, el, dist, periodic):
+    monkeypatch.setenv("PARALLAX_KERNEL", kernel)
+    g, h, c, rng = design(2)
+    rs = sample_rays(g, az, el, 10, 12, 2, dist, rng)
+    got = hits_of(Surface(g, h, c, (), periodic), rs, 5.0)
+    want = trace_hits(h, trace_rays(g, rs, 5.0, periodic))
+    np.testing.assert_array_equal(got.cell, want.cell)
+    np.testing.assert_array_equal(got.face, want.face)
+    np.testing.assert_array_equal(got.z, want.z)
+
+
+def _points(g: Grid, h: np.ndarray, rng: np.random.Generator, n: int):
+    """Random points on bar tops and on the exposed parts of side faces."""
+    ny, nx = h.shape
+    r, c = rng.integers(0, ny, n), rng.integers(0, nx, n)
+    face = rng.integers(0, 5, n).astype(np.int8)
+    u = rng.uniform(0.05, 0.95, n)
+    x0, y1 = c * g.w, g.size_y - r * g.w
+    x = np.where(face == FACE_PX, x0 + g.w, np.where(face == FACE_NX, x0, x0 + u * g.w))
+    y = np.where(face == FACE_PY, y1, np.where(face == FACE_NY, y1 - g.w, y1 - rng.uniform(0.05, 0.95, n) * g.w))
+    z = np.where(face == FACE_TOP, h[r, c], rng.uniform(0.02, 0.98, n) * h[r, c])
+    return x, y, z, face
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_compiled_irradiance_is_the_reference(periodic):
+    g, h, _, rng = design(3)
+    x, y, z, f = _points(g, h, rng, 300)
+    a = irradiance(h, g, x, y, z, f, periodic)
+    xs, ys = nudged(g, x, y, f)
+    b = irradiance_reference(h, g, xs, ys, z, f, periodic)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_irradiance_agrees_with_explicit_shadow_rays():
+    g, h, _, rng = design(4, 4, 4)
+    x, y, z, f = _points(g, h, rng, 60)
+    dirs, wts = sky_directions()
+    got = irradiance(h, g, x, y, z, f)
+    for i in range(len(x)):
+        n = {FACE_TOP: (0, 0, 1), FACE_PX: (1, 0, 0), FACE_NX: (-1, 0, 0), FACE_PY: (0, 1, 0),
+             FACE_NY: (0, -1, 0)}[int(f[i])]
+        want = reference.sky_seen((x[i], y[i], g.base + z[i]), np.array(n, float), h, g, dirs, wts)
+        assert abs(got[i] - want) < 1e-12, (i, got[i], want)
+
+
+def test_known_answers_of_the_sky():
+    dirs, wts = sky_directions()
+    assert np.isclose(np.sum(wts * dirs[:, 2]), 1.0, rtol=0, atol=1e-15)
+    g = Grid(10.0, 10.0, 10, 10, 1.0)
+    flat = np.full((10, 10), 1.0)
+    # an unoccluded top receives exactly 1; a vertical face on the plate's edge about 1/2
+    e = irradiance(flat, g, np.array([5.0, 10.0, 0.0]), np.array([5.0, 5.0, 3.0]),
+                   np.array([1.0, 0.5, 0.5]), np.array([FACE_TOP, FACE_PX, FACE_NX], np.int8))
+    assert e[0] == pytest.approx(1.0, abs=1e-12)
+    half = float(np.sum(wts * np.maximum(0.0, dirs[:, 0])))
+    assert e[1] == pytest.approx(half, abs=1e-12) and abs(half - 0.5) < 0.01
+    # the floor of a well between tall bars sees less sky than the rim
+    well = np.full((10, 10), 4.0)
+    well[5, 5] = 0.5
+    e = irradiance(well, g, np.array([5.5, 5.5]), np.array([4.5, 4.5]), np.array([0.5, 4.0]),
+                   np.array([FACE_TOP, FACE_TOP], np.int8))
+    assert e[0] < 0.3 and e[1] == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize(("az", "el"), [(270.0, 40.0), (33.0, 55.0)])
+def test_lit_persp_render_agrees_with_the_slow_reference(az, el):
+    g, h, c, rng = design(5, 4, 4)
+    surf = Surface(g, h, c)
+    rs = sample_rays(g, az, el, 4, 4, 2, 80.0, rng)
+    from compiler.render.figures import shade_rays
+
+    dirs, wts = sky_directions()
+    d = view_dir(az, el)
+    eye = (g.size_x / 2 + 80.0 * d[0], g.size_y / 2 + 80.0 * d[1], g.base + 80.0 * d[2])
+    anchors = np.column_stack([rs.px, rs.py])
+    for lit in (False, True):
+        got = shade_rays(surf, rs, lit, float(h.max()))
+        want = reference.render_reference_person(h, c, g, eye, anchors, dirs, wts, lit)
+        assert np.abs(got - want).max() < 1e-9, lit
+
+
+def test_flat_plate_lit_is_its_colours():
+    """viewing.md: an unoccluded top shows exactly its colour, so a flat plate's lit render is
+    its ideal one (and the target it was painted with, up to the pixels' area average)."""
+    g = Grid(8.0, 8.0, 8, 8, 1.0)
+    rng = np.random.default_rng(6)
+    c = rng.uniform(0, 1, (8, 8, 3))
+    surf = Surface(g, np.full((8, 8), 1e-6), c)
+    for az, el in VIEWS:
+        ideal = render_rays(surf, az, el, 8, 8, 4, rng=np.random.default_rng(1))
+        lit = render_rays(surf, az, el, 8, 8, 4, 350.0, True, np.random.default_rng(1))
+        np.testing.assert_allclose(lit, ideal, atol=1e-9)
+        np.testing.assert_allclose(ideal, c, atol=1e-5)
+
+
+def test_srgb_round_trip():
+    x = np.linspace(0, 1, 1001)
+    np.testing.assert_allclose(srgb_encode(srgb_decode(x)), x, atol=1e-12)
+
+
+def test_cone_directions_are_clamped():
+    assert cone_directions(350.0, 88.0, 5.0) == [(355.0, 88.0), (345.0, 88.0), (350.0, 90.0),
+                                                  (350.0, 83.0)]
+    assert cone_directions(10.0, 3.0, 5.0)[3] == (10.0, 1.0)
+
+
+# ----------------------------------------------------------------------------- area-faithful
+
+
+def _figure_psnr(surf, t_rgb, az, el, s, figure, seed):
+    ims = figure_images(surf, az, el, *t_rgb.shape[:2], s, figure, Viewing(), np.random.default_rng(seed))
+    a = np.ones(t_rgb.shape[:2])
+    return psnr(float(np.mean([weighted_mse(im, t_rgb, a) for im in ims])))
+
+
+def _overfitted(seed: int = 7):
+    """A design whose side segments are fitted to the fixed 4 x 4 lattice of one view (the
+    ideal viewer's old fit, optimize.segments.fit_segments at 0.05 mm)."""
+    from compiler.optimize.segments import fit_segments
+    from compiler.problem import ViewTarget
+
+    g, h, c, rng = design(seed, 8, 8, 1.25)
+    h = rng.uniform(2.0, 5.0, h.shape)
+    target = rng.uniform(0, 1, (8, 8, 3))
+    rays = trace_view(g, 270.0, 40.0, 5.0, 8, 8, 4)
+    t = ViewTarget.of("v", 270.0, 40.0, target, np.ones((8, 8)))
+    top, segs, _ = fit_segments(h, c, [rays], [t], np.ones(1), 0.05)
+    return Surface(g, h, top, segs), target
+
+
+@pytest.mark.parametrize("figure", ["ideal", "cone", "persp", "lit"])
+def test_figures_are_area_faithful(figure):
+    g, h, c, rng = design(8, 8, 8, 1.25)
+    target = rng.uniform(0, 1, (8, 8, 3))
+    surf = Surface(g, h, c)
+    vals = [_figure_psnr(surf, target, 270.0, 40.0, s, figure, 100 + s) for s in (8, 12, 16)]
+    assert max(vals) - min(vals) <= 0.3, vals
+
+
+def test_a_lattice_overfit_is_caught():
+    """Negative control: the overfitted design's figure at its own lattice is far from the
+    dense jittered estimate (> 0.3 dB), while the dense estimates agree among themselves."""
+    surf, target = _overfitted()
+    from compiler.render.exact import render_view
+
+    lattice = render_view(surf.heights, surf.colors, surf.grid, 270.0, 40.0, 5.0, 8, 8, 4, surf.segments)
+    at_lattice = psnr(weighted_mse(lattice, target, np.ones((8, 8))))
+    dense = [_figure_psnr(surf, target, 270.0, 40.0, s, "ideal", 200 + s) for s in (8, 12, 16)]
+    assert max(dense) - min(dense) <= 0.3, dense
+    assert at_lattice - max(dense) > 0.3, (at_lattice, dense)
