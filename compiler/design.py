@@ -13,6 +13,18 @@ from typing import Any
 
 import numpy as np
 
+from .bands import (
+    SIDE_FACES,
+    BandRules,
+    Bands,
+    bands_of_runs,
+    check_bands,
+    layer_counts,
+    merged,
+    optimal_bands,
+    seen_top_colors,
+    side_votes,
+)
 from .geometry import FACE_NAMES, Grid
 from .problem import View
 
@@ -58,6 +70,11 @@ class Design:
     spec : dict, the resolved spec it came from (JSON-able).
     seed : int.
     metrics : dict, JSON-able.
+    bands : bands.Bands or None: with ``printer.process: fdm`` every bar is a stack of
+        filament bands (the printable model); ``segments``, ``colors`` and
+        ``palette_index`` are then derived from them (``banded``): a band's filament on its
+        four sides, the top band's filament on the top (seen through it with
+        translucency).
     """
 
     name: str
@@ -72,6 +89,7 @@ class Design:
     spec: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
     metrics: dict[str, Any] = field(default_factory=dict)
+    bands: Bands | None = None
 
     @property
     def w(self) -> float:
@@ -120,6 +138,8 @@ class Design:
             "versions": {"parallax": __version__, "numpy": np.__version__},
             "metrics": self.metrics,
         }
+        if self.bands is not None:
+            d["bands"] = self.bands.to_list()
         return d
 
     def to_json(self) -> str:
@@ -139,6 +159,7 @@ class Design:
             for s in d.get("segments", [])
         )
         pidx = d.get("palette_index")
+        bands = d.get("bands")
         return Design(
             name=d["name"],
             grid=grid,
@@ -153,6 +174,7 @@ class Design:
             spec=d.get("spec", {}),
             seed=int(d.get("seed", 0)),
             metrics=d.get("metrics", {}),
+            bands=Bands.from_lists((int(ny), int(nx)), bands) if bands is not None else None,
         )
 
     @staticmethod
@@ -181,6 +203,10 @@ def check_design(d: Design, h_min: float | None = None, h_max: float | None = No
         assert d.heights.min() >= h_min - 1e-9, f"min height {d.heights.min()} < {h_min}"
     if h_max is not None:
         assert d.heights.max() <= h_max + 1e-9, f"max height {d.heights.max()} > {h_max}"
+    if d.bands is not None:
+        assert d.palette is not None, "bands need a palette"
+        check_bands(d.bands, d.heights, d.palette_index, len(d.palette),
+                    BandRules.of_spec(d.spec))
 
 
 #: heights and segment bounds are kept to this grid (mm) when the printer has no layer height:
@@ -220,8 +246,155 @@ def quantize(d: Design, h_min: float, h_max: float, layer_mm: float | None = Non
         z0, z1 = (min(float(v), top) for v in grid(np.array([s.z0, s.z1])))
         if z1 > z0:
             segments.append(replace(s, z0=max(z0, 0.0), z1=z1, color=_rgb8(s.color)))
-    return replace(d, heights=heights, colors=np.round(np.asarray(d.colors) * 255.0) / 255.0,
-                   segments=tuple(segments))
+    out = replace(d, heights=heights, colors=np.round(np.asarray(d.colors) * 255.0) / 255.0,
+                  segments=tuple(segments))
+    if d.bands is not None:
+        out = replace(out, bands=_fit_bands(d.bands, heights, grid))
+    rules = BandRules.of_spec(d.spec)
+    if rules is not None and d.palette and (out.bands is not None or d.palette_index is not None):
+        out = banded(out, rules)
+    return out
+
+
+def _fit_bands(bands: Bands, heights: np.ndarray, grid: Any) -> Bands:
+    """Bands snapped to the height grid of ``quantize`` and cut at the (quantised) bar tops."""
+    top = grid(bands.top)
+    last = np.zeros(bands.n_bands, bool)
+    last[bands.start[1:] - 1] = True
+    hb = np.asarray(heights, np.float64).reshape(-1)[bands.bar]
+    top = np.where(last, hb, np.minimum(top, hb))
+    keep = last | (top > 0)
+    bottom = np.zeros_like(top)
+    # drop bands that became empty: their top is not above the kept band below
+    for _ in range(2):
+        start = np.concatenate([[0], np.cumsum(np.bincount(bands.bar[keep],
+                                                           minlength=len(bands.start) - 1))])
+        t, b = top[keep], np.zeros(int(keep.sum()))
+        b[1:] = t[:-1]
+        b[start[:-1][np.diff(start) > 0]] = 0.0
+        bottom = np.zeros_like(top)
+        bottom[keep] = b
+        keep = keep & (last | (top > bottom))
+    start = np.concatenate([[0], np.cumsum(np.bincount(bands.bar[keep],
+                                                       minlength=len(bands.start) - 1))])
+    return merged(bands.shape, start, top[keep], bands.index[keep])
+
+
+def nearest_index(palette_rgb: np.ndarray, rgb: Any) -> np.ndarray:
+    """Index of the palette colour nearest each colour of ``rgb`` (..., 3)."""
+    pal = np.asarray(palette_rgb, np.float64)
+    c = np.asarray(rgb, np.float64)
+    return np.argmin(((c[..., None, :] - pal) ** 2).sum(axis=-1), axis=-1).astype(np.int64)
+
+
+def banded(d: Design, rules: BandRules) -> Design:
+    """``d`` printed as stacks of filament bands (bands.py), with its side segments, top
+    colours and top palette indices derived from the bands.
+
+    A design that has no bands yet (the optimiser made side segments) is projected
+    deterministically: per bar and layer, the filament the four sides show most there,
+    banded into runs of at least ``min_band_layers`` layers with the top band in the top
+    colour (``project_bands``).  With ``palette_max``, filaments are dropped one at a time
+    (the one whose loss costs the projection least) until at most that many are used,
+    the base's filament always among them.
+
+    Parameters
+    ----------
+    d : Design with a palette, heights on the layer grid.
+    rules : BandRules.
+    """
+    from .color import hex_to_rgb
+
+    assert d.palette, "bands need a palette"
+    pal = np.array([hex_to_rgb(p) for p in d.palette])
+    base_k = int(nearest_index(pal, d.base_color))
+    bands = d.bands if d.bands is not None else project_bands(d, rules, pal, base_k)
+    top = bands.top_index()
+    colors = pal[top]
+    if rules.translucency and rules.td_mm is not None:
+        colors = np.round(seen_top_colors(bands, pal, np.asarray(rules.td_mm), base_k)
+                          * 255.0) / 255.0
+    return replace(d, bands=bands, colors=colors, palette_index=top,
+                   segments=band_segments(bands, pal, colors))
+
+
+def band_segments(bands: Bands, palette_rgb: np.ndarray, colors: np.ndarray
+                  ) -> tuple[Segment, ...]:
+    """The side segments that colour a banded design for every reader of segments (the
+    exact renderer, POV-Ray, SCAD, STEP, the full-colour mesh): each band on the four
+    sides, except a top band whose filament is the bar's colour (the sides show it already)."""
+    pal = np.asarray(palette_rgb, np.float64)
+    nx = bands.shape[1]
+    flat = np.asarray(colors, np.float64).reshape(-1, 3)
+    bar = bands.bar
+    own = np.all(np.abs(pal[bands.index] - flat[bar]) <= 1e-12, axis=1)
+    need = ~(bands.is_top & own)
+    segs = []
+    bottom = bands.bottom
+    for b in np.flatnonzero(need).tolist():
+        r, c = divmod(int(bar[b]), nx)
+        k = int(bands.index[b])
+        rgb = (float(pal[k, 0]), float(pal[k, 1]), float(pal[k, 2]))
+        z0, z1 = float(bottom[b]), float(bands.top[b])
+        segs += [Segment(r, c, f, z0, z1, rgb, k) for f in SIDE_FACES]
+    return tuple(segs)
+
+
+def project_bands(d: Design, rules: BandRules, palette_rgb: np.ndarray, base_k: int) -> Bands:
+    """The deterministic projection of a segment design onto bands (see ``banded``)."""
+    g = d.grid
+    ny, nx = g.shape
+    n = ny * nx
+    pal = np.asarray(palette_rgb, np.float64)
+    layers = layer_counts(d.heights, rules.layer_mm).reshape(-1)
+    top_k = (np.asarray(d.palette_index, np.int64).reshape(-1) if d.palette_index is not None
+             else nearest_index(pal, np.asarray(d.colors).reshape(-1, 3)))
+    segs = d.segments
+    sbar = np.array([s.r * nx + s.c for s in segs], np.int64)
+    sface = np.array([s.face for s in segs], np.int64)
+    sz = np.array([[s.z0, s.z1] for s in segs], np.float64).reshape(-1, 2)
+    sk = np.array([s.palette_index if s.palette_index >= 0 else
+                   int(nearest_index(pal, s.color)) for s in segs], np.int64)
+    order = np.argsort(sbar, kind="stable")
+    sbar, sface, sz, sk = sbar[order], sface[order], sz[order], sk[order]
+    top_w = g.w / rules.layer_mm  # a top counts as much as that many face-layers (its area)
+
+    def solve(allowed: np.ndarray | None) -> tuple[list, float]:
+        runs: list = []
+        total = 0.0
+        for a in range(0, n, 4096):
+            b = min(n, a + 4096)
+            depth = int(layers[a:b].max())
+            i0, i1 = np.searchsorted(sbar, [a, b])
+            votes = side_votes(b - a, depth, rules.layer_mm, len(pal), top_k[a:b],
+                               sbar[i0:i1] - a, sface[i0:i1], sz[i0:i1, 0], sz[i0:i1, 1],
+                               sk[i0:i1])
+            top_cost = np.zeros((b - a, len(pal)))
+            top_cost[np.arange(b - a), top_k[a:b]] = -top_w
+            r, cost = optimal_bands(-votes, layers[a:b], rules.min_band_layers,
+                                    top_cost=top_cost, top=top_k[a:b] if allowed is None else None,
+                                    allowed=allowed)
+            runs += r
+            total += float(cost.sum())
+        return runs, total
+
+    runs, _ = solve(None)
+    used = sorted({k for bar in runs for _, k in bar} | {base_k})
+    k_max = rules.palette_max
+    if k_max is not None and len(used) > k_max:
+        allowed = np.zeros(len(pal), bool)
+        allowed[used] = True
+        while int(allowed.sum()) > k_max:
+            trials = []
+            for c in np.flatnonzero(allowed).tolist():
+                if c == base_k:
+                    continue
+                a2 = allowed.copy()
+                a2[c] = False
+                trials.append((solve(a2)[1], c))
+            allowed[min(trials)[1]] = False
+        runs, _ = solve(allowed)
+    return bands_of_runs((ny, nx), runs, d.heights, rules.layer_mm)
 
 
 def _rgb8(c: tuple[float, float, float]) -> tuple[float, float, float]:

@@ -14,11 +14,11 @@ from .build import (
     palette_fields,
     split_by_palette,
 )
-from .check import StreamCheck, check_mesh, edge_report
+from .check import StreamCheck, check_mesh, edge_report, zero_area_triangles
 from .heightfield import Z_EPS, Field, MeshChunk, band_rows_for
 
 __all__ = [
     "Z_EPS", "Field", "Mesh", "MeshChunk", "StreamCheck", "band_rows_for", "base_palette_index",
     "build_mesh", "check_mesh", "design_field", "design_volume", "edge_report", "iter_field_chunks",
-    "iter_mesh", "mesh_chunk", "palette_fields", "split_by_palette",
+    "iter_mesh", "mesh_chunk", "palette_fields", "split_by_palette", "zero_area_triangles",
 ]

@@ -40,6 +40,9 @@ class StreamCheck:
         if bad.any():
             raise AssertionError(f"{int(bad.sum())} degenerate triangles")
         c = ch.corners
+        flat = zero_area_triangles(c)
+        if flat:
+            raise AssertionError(f"{flat} triangles of zero area in float32")
         self.volume += float(np.einsum("ij,ij->i", c[:, 0], np.cross(c[:, 1], c[:, 2])).sum()
                              / 6.0)
         edges = np.vstack([self._open, np.column_stack([f.reshape(-1),
@@ -64,6 +67,16 @@ class StreamCheck:
         if self.volume <= 0:
             raise AssertionError(f"volume {self.volume} <= 0 (inward faces?)")
         return {"triangles": self.triangles, "vertices": self.vertices, "volume": self.volume}
+
+
+def zero_area_triangles(corners: np.ndarray) -> int:
+    """Triangles of zero area once their corners (m, 3, 3) mm are written in float32, as
+    STL and 3MF store them (a slicer's "degenerate facets")."""
+    c = np.asarray(corners, np.float32).astype(np.float64)
+    if not len(c):
+        return 0
+    cross = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+    return int(np.sum(np.einsum("ij,ij->i", cross, cross) == 0.0))
 
 
 def edge_report(mesh: Mesh) -> dict[str, int]:
@@ -113,7 +126,8 @@ def check_mesh(mesh: Mesh, volume: float | None = None, pieces: int | None = 1,
     """Check that a mesh is a closed, oriented 2-manifold (raises AssertionError).
 
     Checks: finite vertices and valid indices; every edge shared by exactly two triangles
-    with opposite orientation (``edge_report``); positive volume, equal to ``volume`` if
+    with opposite orientation (``edge_report``); no triangle of zero area in float32
+    (``zero_area_triangles``); positive volume, equal to ``volume`` if
     given (mm^3, relative tolerance ``rtol``); and manifold3d's own check: status NoError,
     Euler characteristic 2 * pieces (genus 0 for one piece; any genus with pieces=None), the same volume.
 
@@ -143,6 +157,8 @@ def check_mesh(mesh: Mesh, volume: float | None = None, pieces: int | None = 1,
     assert rep["bad_multiplicity"] == 0, f"{rep['bad_multiplicity']} edges not shared by 2 faces"
     assert rep["bad_orientation"] == 0, f"{rep['bad_orientation']} badly oriented edges"
     assert rep["degenerate"] == 0, f"{rep['degenerate']} degenerate triangles"
+    flat = zero_area_triangles(v[f])
+    assert flat == 0, f"{flat} triangles of zero area in float32"
     vol = mesh.volume()
     assert vol > 0, f"volume {vol} <= 0 (inward faces?)"
     if volume is not None:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import bisect
 import itertools
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -30,6 +30,10 @@ from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
 
 #: segment boundaries closer than this (mm) to another boundary are dropped (no slivers)
 Z_EPS = 1e-6
+#: heights (tops, segment bounds, the base) that are one number in float32 are meshed as one
+#: (``snap_field``): a wall of 1e-9 mm between two bars of nearly equal height is a triangle
+#: of zero area once written in float32 (STL, 3MF: a slicer's "degenerate facet").  Designs
+#: are quantised to 1e-4 mm before meshing (design.quantize), so builds never merge.
 
 
 @dataclass(frozen=True)
@@ -319,6 +323,7 @@ def iter_mesh_field(f: Field, band_rows: int | None = None) -> Iterator[MeshChun
     Merging of tops and walls stops at band boundaries, so a grid of at most
     ``band_rows`` rows (default: all rows) gives exactly the whole-grid mesh.
     """
+    f = snap_field(f)
     ny, nx = f.tops.shape
     rows = int(band_rows) if band_rows else max(ny, 1)
     bands = [(r0, min(r0 + rows, ny)) for r0 in range(0, ny, rows)]
@@ -354,6 +359,38 @@ def iter_mesh_field(f: Field, band_rows: int | None = None) -> Iterator[MeshChun
         next_id = chunk.first + len(chunk.vertices)
         carried = {k: int(glob[v]) for k, v in bld.vid.items() if k[0] == r1}
         yield chunk
+
+
+def snap_levels(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct levels of ``values`` (mm) and the level each is meshed at: sorted distinct
+    values, those that are one float32 number mapped to the lowest of them (every other
+    value is kept bit for bit)."""
+    u = np.unique(np.asarray(values, np.float64))
+    rep = u.copy()
+    f32 = u.astype(np.float32)
+    same = np.flatnonzero(f32[1:] == f32[:-1]) + 1
+    for i in same.tolist():
+        rep[i] = rep[i - 1]
+    return u, rep
+
+
+def snap_field(f: Field) -> Field:
+    """``f`` with its tops and segment bounds merged where they are one float32 number
+    (``snap_levels``; 0 and the base included), so that no wall or segment piece is
+    thinner than float32 can tell.  Returns ``f`` itself when none are."""
+    zs = [f.tops.reshape(-1), np.array([0.0, f.base])]
+    zs += [np.array([z for pieces in f.segs.values() for z0, z1, _ in pieces for z in (z0, z1)])]
+    u, rep = snap_levels(np.concatenate(zs))
+    if np.array_equal(u, rep):
+        return f
+
+    def snap(z: np.ndarray) -> np.ndarray:
+        return rep[np.searchsorted(u, z)]
+
+    segs = {key: [(float(snap(np.array(z0))), float(snap(np.array(z1))), k)
+                  for z0, z1, k in pieces] for key, pieces in f.segs.items()}
+    segs = {key: [p for p in pieces if p[1] > p[0]] for key, pieces in segs.items()}
+    return replace(f, tops=snap(f.tops), segs={k: v for k, v in segs.items() if v})
 
 
 def _mesh_band(bld: _Builder, f: Field, faces: _BandFaces, next_id: int,
