@@ -306,6 +306,16 @@ def test_build_within_the_ray_limit_fits_its_memory(spec_dir: Path, tmp_path: Pa
     assert r.returncode == 0, r.stderr
 
 
+def test_wide_image_is_resampled_in_bounded_memory(spec_dir: Path) -> None:
+    """A 20000 x 500 panorama on a square plate, 2048 sample rows: the resampler's memory
+    does not grow with the source's width (an (H, w) accumulator took 1.3 GB here)."""
+    Image.new("RGB", (20000, 500), (200, 100, 50)).save(spec_dir / "wide.png")
+    f = spec_dir / "wide.yaml"
+    f.write_text(TINY.replace("image: img.png", "image: wide.png\n    resolution: [8, 2048]"))
+    r = _capped(CAP_MB, "check", str(f))
+    assert r.returncode == 0, r.stderr
+
+
 def test_limits_raise_the_bounds(spec_dir: Path, capsys) -> None:
     """Each limit is overridable where a user may need more."""
     big = TINY.replace("image: img.png", "image: img.png\n    resolution: [2048, 2048]")

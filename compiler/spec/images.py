@@ -24,8 +24,8 @@ from ..problem import ViewTarget
 from .language import Spec, ViewSpec
 
 FORMATS = ("PNG", "JPEG")
-#: rows of the source converted to float at a time (bounds memory for large photos)
-_CHUNK = 256
+#: source pixels converted to float at a time (whole rows; bounds memory for large photos)
+_CHUNK_PIXELS = 1 << 20
 
 
 def load_targets(spec: Spec) -> tuple[ViewTarget, ...]:
@@ -53,13 +53,16 @@ def load_target(spec: Spec, index: int, view: ViewSpec) -> ViewTarget:
 
 def read_rgba(spec: Spec, key: str) -> np.ndarray:
     """The image at ``key`` as (h, w, 4) straight (not premultiplied) RGBA: uint8 (0..255)
-    for 8-bit images, float32 in [0, 1] for 16-bit and float ones."""
+    for 8-bit images, uint16 (0..65535) for 16-bit ones, float32 in [0, 1] for float ones."""
     index = int(key.split("[")[1].split("]")[0])
     view = spec.views[index]
     path = view.image
     assert path is not None
     cap = spec.limits.image_pixels
+    bomb = Image.MAX_IMAGE_PIXELS
     try:
+        # Pillow's own bomb check (an error at twice its limit) gives way to limits.image_pixels
+        Image.MAX_IMAGE_PIXELS = max(cap, bomb or 0)
         with warnings.catch_warnings():
             # the size is checked against limits.image_pixels below, before decoding; Pillow's
             # other warnings (corrupt EXIF, truncated metadata) are no message of ours
@@ -90,6 +93,8 @@ def read_rgba(spec: Spec, key: str) -> np.ndarray:
     except (OSError, ValueError, SyntaxError, EOFError, MemoryError) as e:
         raise spec.error(key, f"cannot read image {view.image_text!r}: {e}",
                          "the file may be truncated or damaged; export it again as PNG") from None
+    finally:
+        Image.MAX_IMAGE_PIXELS = bomb
 
 
 def _other_format(path: object) -> str | None:
@@ -105,9 +110,8 @@ def _other_format(path: object) -> str | None:
 
 def _to_rgba(im: Image.Image) -> np.ndarray:
     if im.mode in ("I;16", "I;16B", "I;16L", "I"):
-        grey = np.asarray(im, dtype=np.float32) / 65535.0
-        grey = np.clip(grey, 0.0, 1.0)
-        return np.stack([grey, grey, grey, np.ones_like(grey)], axis=-1)
+        grey = np.clip(np.asarray(im), 0, 65535).astype(np.uint16)
+        return np.stack([grey, grey, grey, np.full_like(grey, 65535)], axis=-1)
     if im.mode == "F":
         grey = np.clip(np.asarray(im, dtype=np.float32), 0.0, 1.0)
         return np.stack([grey, grey, grey, np.ones_like(grey)], axis=-1)
@@ -139,7 +143,8 @@ def box_resample(rgba: np.ndarray, shape: tuple[int, int],
 
     Parameters
     ----------
-    rgba : ndarray of shape (h, w, 4), straight RGBA: float in [0, 1], or uint8 (0..255).
+    rgba : ndarray of shape (h, w, 4), straight RGBA: float in [0, 1], uint8 (0..255) or
+        uint16 (0..65535).
     shape : (H, W) of the sample grid.
     aspect : float, size_x / size_y of the footprint.
 
@@ -153,13 +158,20 @@ def box_resample(rgba: np.ndarray, shape: tuple[int, int],
     y0, y1, x0, x1 = crop_box(h, w, aspect)
     ay = overlap_matrix(H, y0, y1, h)
     ax = overlap_matrix(W, x0, x1, w)
-    acc = np.zeros((H, w, 4))
-    scale = 1.0 / 255.0 if rgba.dtype == np.uint8 else 1.0
-    for r in range(0, h, _CHUNK):
-        block = rgba[r:r + _CHUNK].astype(np.float64) * scale
+    # columns first, a block of rows at a time: memory is (H, W) plus one block, whatever
+    # the source's width (an (H, w) accumulator of a 50000-pixel-wide panorama took GBs)
+    scale = {np.dtype(np.uint8): 1.0 / 255.0, np.dtype(np.uint16): 1.0 / 65535.0}.get(rgba.dtype, 1.0)
+    used = np.flatnonzero(ax.any(axis=0))
+    c0, c1 = (int(used[0]), int(used[-1]) + 1) if used.size else (0, 0)
+    out = np.zeros((H, W, 4))
+    step = max(1, _CHUNK_PIXELS // max(1, c1 - c0))
+    for r in range(0, h, step):
+        rows = ay[:, r:r + step]
+        if not rows.any():
+            continue
+        block = rgba[r:r + step, c0:c1].astype(np.float64) * scale
         premult = np.concatenate([block[..., :3] * block[..., 3:], block[..., 3:]], axis=-1)
-        acc += np.einsum("ik,kjc->ijc", ay[:, r:r + _CHUNK], premult)
-    out = np.einsum("ijc,lj->ilc", acc, ax)
+        out += np.einsum("ik,klc->ilc", rows, np.einsum("kjc,lj->klc", premult, ax[:, c0:c1]))
     area = ay.sum(axis=1)[:, None] * ax.sum(axis=1)[None, :]
     alpha = out[..., 3] / area
     with np.errstate(invalid="ignore", divide="ignore"):
