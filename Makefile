@@ -8,7 +8,9 @@ MAKEFLAGS += --warn-undefined-variables --no-builtin-rules
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-APT_PROGRAMS := povray:povray openscad:openscad prusa-slicer:prusa-slicer xvfb-run:xvfb xauth:xauth chromium:chromium
+APT_PROGRAMS := povray:povray openscad:openscad prusa-slicer:prusa-slicer xvfb-run:xvfb xauth:xauth chromium:chromium java:default-jre-headless
+# Debian files that are not programs: three.js, which every report's 3D viewer copies (compiler/viewer.py)
+APT_FILES := /usr/share/javascript/three/three.min.js:libjs-three
 SPECS := $(wildcard specs/*.yaml)
 BUILT := $(patsubst specs/%.yaml,out/.stamps/%,$(SPECS))
 PYTEST_ARGS ?=
@@ -25,13 +27,19 @@ out/.stamps/%: specs/%.yaml $(STAMP)
 -include $(wildcard out/.deps/*.mk)
 
 setup: $(STAMP) ## create .venv, install the package with test extras and the Debian programs
+	@$(APT_INSTALL)
 
-$(STAMP): pyproject.toml
-	@missing=""; for pair in $(APT_PROGRAMS); do prog=$${pair%%:*}; pkg=$${pair##*:}; \
+# apt-get install whatever of APT_PROGRAMS / APT_FILES is missing (as root; else say what)
+APT_INSTALL = missing=""; for pair in $(APT_PROGRAMS); do prog=$${pair%%:*}; pkg=$${pair\#\#*:}; \
 	  command -v $$prog >/dev/null 2>&1 || missing="$$missing $$pkg"; done; \
+	for pair in $(APT_FILES); do file=$${pair%%:*}; pkg=$${pair\#\#*:}; \
+	  test -e $$file || missing="$$missing $$pkg"; done; \
 	if [ -n "$$missing" ]; then \
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
 	  else echo "missing Debian packages:$$missing (run as root or install them)"; fi; fi
+
+$(STAMP): pyproject.toml
+	@$(APT_INSTALL)
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test,step]'

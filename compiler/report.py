@@ -16,6 +16,7 @@ import numpy as np
 
 from .design import Design
 from .pngio import save_png, save_rgba_png
+from .viewer import write_viewer
 
 _TEMPLATE = Path(__file__).resolve().parents[1] / "templates" / "report.html.tmpl"
 
@@ -214,13 +215,14 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
         undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
     )
     path = out_dir / "report.html"
+    viewer = write_viewer(design, targets, out_dir)
     # list files before writing the page, then add the page itself
     files = _files(out_dir)
     html = env.get_template(_TEMPLATE.name).render(
         name=design.name, info=_info(design, metrics), views=rows, plot=curve_plot(history),
         maps={"w": g.nx * scale, "h": g.ny * scale, "h_min": f"{h.min():.2f}",
               "h_max": f"{h.max():.2f}"},
-        sweep=(renders / "sweep.gif").exists(), files=files,
+        sweep=(renders / "sweep.gif").exists(), files=files, viewer=viewer,
     )
     path.write_text(html, encoding="utf-8", newline="\n")
     return path
