@@ -104,13 +104,22 @@ def filament_stl_name(name: str, index: int, hex_colour: str) -> str:
 
 
 def stl_paths(ctx: Any) -> tuple[Path, dict[int, Path]]:
-    """(whole-mesh STL path, {palette index: filament STL path}) of a context."""
+    """(whole-mesh STL path, {palette index: filament STL path}) of a context.
+
+    A banded design's filament STLs are named by slot (``<name>-<t>-<rrggbb>.stl`` with t
+    the slot index, its extruder T t: printing.slots), so that Cura users load file t on
+    extruder t + 1; other designs' by palette index."""
     d = ctx.design
     out = Path(ctx.out_dir)
     whole = out / f"{filament_stl_name(d.name, 0, '000000')[: -len('-0-000000.stl')]}.stl"
-    parts = ({k: out / filament_stl_name(d.name, k, p) for k, p in enumerate(d.palette)}
-             if d.palette else {})
-    return whole, parts
+    if not d.palette:
+        return whole, {}
+    if d.bands is not None:
+        from ..printing import slot_of
+
+        return whole, {k: out / filament_stl_name(d.name, t, d.palette[k])
+                       for k, t in slot_of(d).items()}
+    return whole, {k: out / filament_stl_name(d.name, k, p) for k, p in enumerate(d.palette)}
 
 
 class StlSink:
@@ -173,4 +182,13 @@ def emit(ctx: Any) -> list[Path]:
     from .registry import check_size
 
     check_size(ctx, "stl")
-    return write_stls(ctx)
+    paths = write_stls(ctx)
+    d = ctx.design
+    if d.bands is not None and d.palette and "3mf" not in (d.spec.get("outputs") or ()):
+        from ..printing import slot_of, write_print_md
+
+        _, by_k = stl_paths(ctx)
+        files = {f"slot:{t}": f"`{by_k[k].name}`" for k, t in slot_of(d).items() if k in by_k}
+        md = write_print_md(d, Path(ctx.out_dir), files)
+        paths += [md] if md is not None else []
+    return paths

@@ -14,7 +14,7 @@ independently (edge manifoldness, orientation, volume, manifold3d).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -23,6 +23,7 @@ from ..color import hex_to_rgb
 from ..design import Design
 from .heightfield import Z_EPS as Z_EPS  # re-exported
 from .heightfield import Field, MeshChunk, band_rows_for, iter_mesh_field
+from .stacks import Stacks, iter_stacks, stacks_of
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,6 +107,48 @@ def design_field(design: Design) -> Field:
     return Field(w=g.w, size_y=g.size_y, base=g.base, tops=g.base + heights, top_key=top_key,
                  bottom_key=np.full((ny, nx), base_key, np.int64), base_key=base_key,
                  segs=segs, colors=colors, palette=palette)
+
+
+def band_stacks(design: Design) -> list[tuple[int, Stacks]]:
+    """The band solids of a banded design (``design.bands``): (palette index, Stacks) per
+    filament, sorted by palette index: the union of the filament's bands over all bars
+    (absolute z: base + band z), and for the base's filament (``base_palette_index``) the
+    base plate too.  They tile the design's volume exactly."""
+    assert design.bands is not None and design.palette
+    g = design.grid
+    b = design.bands
+    n = g.nx * g.ny
+    base_k = base_palette_index(design)
+    bar, bottom, top, index = b.bar, g.base + b.bottom, g.base + b.top, b.index
+    out = []
+    for k in sorted(set(index.tolist()) | {base_k}):
+        mine = index == k
+        cells, z0, z1 = bar[mine], bottom[mine], top[mine]
+        if k == base_k:
+            cells = np.concatenate([np.arange(n), cells])
+            z0 = np.concatenate([np.zeros(n), z0])
+            z1 = np.concatenate([np.full(n, g.base), z1])
+        out.append((k, stacks_of(g.w, g.size_y, g.shape, cells, z0, z1)))
+    return out
+
+
+def part_sources(design: Design, band_rows: int | None = None
+                 ) -> list[tuple[int, Callable[[], Iterator[MeshChunk]]]]:
+    """Filament solids of a palette design as chunk streams: (palette index, () ->
+    MeshChunks with colours and palette indices) per filament, by palette index.  Banded
+    designs give their band solids (``band_stacks``), others the columns of
+    ``palette_fields``."""
+    if design.bands is not None and design.palette:
+        rows = band_rows if band_rows is not None else band_rows_for(design.grid.nx)
+
+        def stream(k: int, st: Stacks) -> Iterator[MeshChunk]:
+            rgb = np.array([hex_to_rgb(design.palette[k])])
+            for ch in iter_stacks(st, rows):
+                yield replace(ch, colors=rgb[ch.key], palette=np.full(len(ch.key), k, np.int64))
+
+        return [(k, lambda k=k, st=st: stream(k, st)) for k, st in band_stacks(design)]
+    return [(k, lambda f=f, dz=dz: iter_field_chunks(f, dz, band_rows))
+            for k, f, dz in palette_fields(design)]
 
 
 def palette_fields(design: Design) -> list[tuple[int, Field, float]]:
@@ -209,9 +252,13 @@ def split_by_palette(source: Mesh | Design, band_rows: int | None = None
     (``base_palette_index``).  Each is meshed as its own heightfield, so every part is
     closed and 2-manifold and the parts tile the design's volume exactly.
 
-    Approximation: a side Segment with another palette index is a surface colour of zero
-    thickness; it is printed in its bar's top filament (the segment colour is kept in the
-    full-colour mesh and 3MF colour group only).
+    A banded design (``design.bands``, printer.process fdm) gives its band solids instead:
+    filament k's solid is the union of its bands (``band_stacks``), exactly what a filament
+    changer prints, each closed and 2-manifold (compiler.mesh.stacks).
+
+    Approximation (designs without bands): a side Segment with another palette index is a
+    surface colour of zero thickness; it is printed in its bar's top filament (the segment
+    colour is kept in the full-colour mesh and 3MF colour group only).
 
     Parameters
     ----------
@@ -228,10 +275,12 @@ def split_by_palette(source: Mesh | Design, band_rows: int | None = None
                                       if source.design else [])
         return list(source._cache["split"])
     out: list[tuple[int, Mesh]] = []
-    for k, f, dz in palette_fields(source):
-        verts, faces, key = _concat(iter_field_chunks(f, dz, band_rows))
+    for k, stream in part_sources(source, band_rows):
+        chunks = list(stream())
+        faces = (np.vstack([c.faces for c in chunks]) if chunks else np.zeros((0, 3), np.int64))
         if not len(faces):  # a zero-thickness base's filament with no bars
             continue
-        out.append((k, Mesh(verts, faces, f.colors[key], np.full(len(faces), k, np.int64),
-                            source)))
+        verts = np.vstack([c.vertices for c in chunks])
+        colors = np.vstack([c.colors for c in chunks])
+        out.append((k, Mesh(verts, faces, colors, np.full(len(faces), k, np.int64), source)))
     return out

@@ -540,3 +540,17 @@ def _ladder(a: list[int], b: list[int], verts: np.ndarray, tris: list) -> None:
         else:
             tris.append((a[i], b[j], b[j + 1]))
             j += 1
+
+
+def triangulate_rect(sides: list[list[int]], verts: np.ndarray, tris: list, extra: list,
+                     nv: int) -> None:
+    """Triangulate a convex rectangle given as its four sides (each: its start corner and
+    the vertices strictly inside it, in order around the rectangle) without degenerate
+    triangles, appending to ``tris``; an added centre vertex goes to ``extra`` (its index
+    is ``nv + len(extra)`` before the append).  Orientation is the caller's."""
+    _triangulate(sides, verts, tris, extra, nv)
+
+
+def greedy_rects(key: np.ndarray, valid: np.ndarray) -> Iterator[tuple[int, int, int, int]]:
+    """Greedy rectangles (r0, r1, c0, c1), ends exclusive, of equal ``key`` over ``valid``."""
+    return _greedy_rects(key, valid)

@@ -120,21 +120,20 @@ class MeshSpool:
 
 
 def part_streams(ctx: Any) -> list[tuple[int, Callable[[], Iterator[Any]]]]:
-    """Filament solids of a palette design: (palette index, () -> MeshChunks) each.
+    """Filament solids of a palette design: (palette index, () -> MeshChunks) each (the
+    band solids of a banded design, mesh.build.part_sources).
 
     Not streaming, these are ``split_by_palette`` of the cached mesh (empty parts left
     out); streaming, each part is meshed band by band when its stream is consumed (an empty
     part yields no triangles).
     """
-    from .build import iter_field_chunks, mesh_chunk, palette_fields, split_by_palette
+    from .build import mesh_chunk, part_sources, split_by_palette
 
     if not streaming(ctx):
         return [(k, lambda part=part: iter([mesh_chunk(part)]))
                 for k, part in split_by_palette(ctx.mesh())]
-    rows = _band_rows(ctx)
-    return [(k, lambda k=k, f=f, dz=dz: _checked(ctx, k,
-                                                 iter_field_chunks(f, dz, rows)))
-            for k, f, dz in palette_fields(ctx.design)]
+    return [(k, lambda k=k, src=src: _checked(ctx, k, src()))
+            for k, src in part_sources(ctx.design, _band_rows(ctx))]
 
 
 def _band_rows(ctx: Any) -> int | None:

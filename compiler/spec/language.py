@@ -10,6 +10,7 @@ Nothing here touches the output folder; image *contents* are read by ``images.py
 from __future__ import annotations
 
 import contextvars
+import difflib
 import math
 import os
 import re
@@ -63,7 +64,17 @@ NAME_CHARS_CEILING = 200
 TOP_KEYS = ("name", "surface", "printer", "views", "repeat", "optimize", "outputs",
             "base_color", "render", "quality", "validate", "viewing", "limits", "allow_outside")
 SURFACE_KEYS = ("size_mm", "bars", "height_mm", "base_mm")
-PRINTER_KEYS = ("dpi", "palette", "layer_mm")
+PRINTER_KEYS = ("dpi", "palette", "layer_mm", "process", "first_layer_mm", "nozzle_mm",
+                "min_band_layers", "translucency", "purge_mm3")
+#: printer.process: filament bands (multi-filament FDM) or per-face colours (PolyJet)
+PROCESSES = ("fdm", "polyjet")
+#: printer: keys that only a banded (fdm) print has
+FDM_KEYS = ("first_layer_mm", "nozzle_mm", "min_band_layers", "translucency", "purge_mm3")
+#: keys of ``palette: {from: FILE, max: K}`` (a filament list and how many of it to use)
+PALETTE_SOURCE_KEYS = ("from", "max")
+#: FDM defaults (docs/spec-reference.md)
+FDM_LAYER_MM = 0.2
+MAX_BAND_LAYERS = 1000
 VIEW_KEYS = ("name", "azimuth", "elevation", "image", "color", "weight", "resolution", "min_psnr")
 REPEAT_KEYS = ("unit",)
 #: tiling tuning keys (integers, passed through to compiler.tilesolve.TILE_DEFAULTS)
@@ -74,7 +85,9 @@ OPTIMIZE_KEYS = ("seed", "effort", "time_limit_s", "k_mm", *OPTION_CHOICES, *OPT
 #: a Dask scheduler address: tcp:// or tls://, host name or address, port
 SCHEDULER_RE = re.compile(r"(tcp|tls)://[A-Za-z0-9.\-]+:[0-9]{1,5}")
 RENDER_KEYS = ("supersample", "metrics_supersample")
-QUALITY_KEYS = ("min_psnr", "figure")
+QUALITY_KEYS = ("min_psnr", "figure", "below_floor")
+#: what a build does when a view does not beat its floor (viewing.md) in ideal or lit
+FLOOR_GATES = ("warn", "fail")
 VIEWING_KEYS = ("cone_deg", "distance_mm", "light")
 #: largest cone half-angle, degrees (a person a few degrees off the view, not another view)
 MAX_CONE_DEG = 30.0
@@ -160,16 +173,60 @@ class Surface:
 
 @dataclass(frozen=True)
 class Printer:
-    """``printer:``: resolution, optional filament palette ("#rrggbb"), optional layer height."""
+    """``printer:``: resolution, optional filament palette ("#rrggbb"), optional layer height,
+    and the multi-filament FDM keys (``process: fdm``, the default with a palette: bars are
+    stacks of filament bands, compiler/bands.py).
+
+    ``palette_file`` is the filament list the palette came from (resolved path) and
+    ``filaments`` its records (compiler.filaments.Filament, one per palette colour);
+    ``palette_max`` the most filaments a design may use (``palette: {from: FILE, max: K}``).
+    """
 
     dpi: float = 300.0
     palette: tuple[str, ...] | None = None
     layer_mm: float | None = None
+    process: str = "polyjet"
+    first_layer_mm: float = 0.2
+    nozzle_mm: float = 0.4
+    min_band_layers: int = 2
+    translucency: bool = False
+    purge_mm3: float = 70.0
+    palette_max: int | None = None
+    palette_file: Path | None = None
+    palette_text: str | None = None
+    filaments: tuple | None = None
 
     @property
     def min_feature_mm(self) -> float:
         """Smallest printable feature, 25.4 / dpi mm."""
         return 25.4 / self.dpi
+
+    @property
+    def fdm(self) -> bool:
+        """Bars are printed as stacks of filament bands."""
+        return self.process == "fdm"
+
+    @property
+    def td_mm(self) -> tuple[float, ...] | None:
+        """Transmission distance of every palette colour (mm), when the filament list has all."""
+        if not self.filaments or any(f.td_mm is None for f in self.filaments):
+            return None
+        return tuple(float(f.td_mm) for f in self.filaments)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved ``printer:`` section (design.json's ``spec.printer``)."""
+        out: dict[str, Any] = {"dpi": self.dpi, "palette": list(self.palette) if self.palette
+                               else None, "layer_mm": self.layer_mm, "process": self.process}
+        if self.fdm:
+            out.update({k: getattr(self, k) for k in FDM_KEYS})
+            if self.palette_max is not None:
+                out["palette_max"] = self.palette_max
+            if self.td_mm is not None:
+                out["td_mm"] = list(self.td_mm)
+        if self.palette_text is not None:
+            out["palette_from"] = self.palette_text
+            out["filaments"] = [f.to_dict() for f in self.filaments or ()]
+        return out
 
 
 @dataclass(frozen=True)
@@ -225,6 +282,7 @@ class Spec:
     render: RenderSpec = RenderSpec()
     min_psnr: float | None = None
     gate_figure: str = "lit"
+    below_floor: str = "warn"
     validate: dict[str, Any] = field(default_factory=dict)
     viewing: Viewing = field(default_factory=Viewing)
     limits: Limits = Limits()
@@ -287,8 +345,7 @@ class Spec:
             "name": self.name,
             "surface": {"size_mm": list(s.size_mm), "bars": list(s.bars),
                         "height_mm": list(s.height_mm), "base_mm": s.base_mm},
-            "printer": {"dpi": p.dpi, "palette": list(p.palette) if p.palette else None,
-                        "layer_mm": p.layer_mm},
+            "printer": p.to_dict(),
             "views": views,
             "repeat": {"unit": list(self.repeat)} if self.repeat else None,
             "optimize": {"seed": self.optimize.seed, "effort": self.optimize.effort,
@@ -297,7 +354,8 @@ class Spec:
             "base_color": self.base_color,
             "render": {"supersample": self.render.supersample,
                        "metrics_supersample": self.render.metrics_supersample},
-            "quality": {"min_psnr": self.min_psnr, "figure": self.gate_figure},
+            "quality": {"min_psnr": self.min_psnr, "figure": self.gate_figure,
+                        "below_floor": self.below_floor},
             "validate": dict(self.validate),
             "viewing": self.viewing.to_dict(),
         }
@@ -384,7 +442,8 @@ def _read_spec(rd: NodeReader, root: yaml.Node, base_dir: Path, stem: str | None
                       f"{surface.bars[0]} x {surface.bars[1]} = {surface.bars[0] * surface.bars[1]} "
                       f"bars, more than limits.bars = {limits.bars}",
                       "use fewer bars, or raise limits.bars (about 1 KB of memory per bar)")
-    printer = _read_printer(rd, top.get("printer"), surface)
+    printer = _read_printer(rd, top.get("printer"), surface, base_dir,
+                            allow_outside or ALLOW_OUTSIDE.get())
     views = _read_views(rd, top["views"], base_dir, limits,
                         allow_outside or ALLOW_OUTSIDE.get())
     repeat = _read_repeat(rd, top, surface, views)
@@ -393,13 +452,14 @@ def _read_spec(rd: NodeReader, root: yaml.Node, base_dir: Path, stem: str | None
             and any(k.value == "time_limit_s" for k, _ in top["optimize"].value)):
         optimize = replace(optimize, time_limit_s=default_time_limit_s(
             surface.bars[0] * surface.bars[1]))
-    min_psnr, gate_figure = _read_quality(rd, top.get("quality"))
+    min_psnr, gate_figure, below_floor = _read_quality(rd, top.get("quality"))
     spec = Spec(file=rd.file, name=name, surface=surface, views=views, printer=printer,
                 repeat=repeat, optimize=optimize, outputs=_read_outputs(rd, top.get("outputs")),
                 base_color=rd.color(top["base_color"], "base_color") if "base_color" in top
                 else "#ffffff",
                 render=_read_render(rd, top.get("render")), min_psnr=min_psnr,
-                gate_figure=gate_figure, validate=_read_validate(rd, top.get("validate")),
+                gate_figure=gate_figure, below_floor=below_floor,
+                validate=_read_validate(rd, top.get("validate")),
                 viewing=_read_viewing(rd, top.get("viewing")), limits=limits,
                 allow_outside=allow_outside, locs=dict(rd.locs))
     _check_outputs(rd, spec, top["views"])
@@ -494,13 +554,14 @@ def _read_render(rd: NodeReader, node: yaml.Node | None) -> RenderSpec:
     )
 
 
-def _read_quality(rd: NodeReader, node: yaml.Node | None) -> tuple[float | None, str]:
+def _read_quality(rd: NodeReader, node: yaml.Node | None) -> tuple[float | None, str, str]:
     if node is None:
-        return None, "lit"
+        return None, "lit", "warn"
     q = rd.mapping(node, "quality", "quality")
     min_psnr = rd.number(q["min_psnr"], "quality.min_psnr") if "min_psnr" in q else None
     figure = rd.choice(q["figure"], "quality.figure", FIGURES) if "figure" in q else "lit"
-    return min_psnr, figure
+    floor = rd.choice(q["below_floor"], "quality.below_floor", FLOOR_GATES) if "below_floor" in q else "warn"
+    return min_psnr, figure, floor
 
 
 def _read_validate(rd: NodeReader, node: yaml.Node | None) -> dict[str, Any]:
@@ -626,7 +687,8 @@ def _read_palette(rd: NodeReader, node: yaml.Node) -> tuple[str, ...]:
     return tuple(cols)
 
 
-def _read_printer(rd: NodeReader, node: yaml.Node | None, surface: Surface) -> Printer:
+def _read_printer(rd: NodeReader, node: yaml.Node | None, surface: Surface,
+                  base_dir: Path = Path("."), allow_outside: bool = False) -> Printer:
     if node is None:
         printer = Printer()
         m: dict[str, yaml.Node] = {}
@@ -636,7 +698,9 @@ def _read_printer(rd: NodeReader, node: yaml.Node | None, surface: Surface) -> P
         if dpi > MAX_DPI:
             raise rd.fail(m["dpi"], "printer.dpi", f"must be at most {fmt_num(MAX_DPI)}, got "
                           f"{fmt_num(dpi)}", "FDM printers have about 250 to 600 dpi")
-        palette = _read_palette(rd, m["palette"]) if "palette" in m else None
+        printer = Printer(dpi=dpi)
+        if "palette" in m:
+            printer = _read_palette_entry(rd, m["palette"], printer, base_dir, allow_outside)
         layer = None
         if "layer_mm" in m:
             layer = rd.positive(m["layer_mm"], "printer.layer_mm")
@@ -645,7 +709,8 @@ def _read_printer(rd: NodeReader, node: yaml.Node | None, surface: Surface) -> P
                               f"layer {fmt_num(layer)} mm is taller than h_max "
                               f"{fmt_num(surface.height_mm[1])} mm",
                               "layers are typically 0.05 to 0.3 mm")
-        printer = Printer(dpi=dpi, palette=palette, layer_mm=layer)
+        printer = replace(printer, layer_mm=layer)
+        printer = _read_fdm(rd, m, printer)
     w = surface.size_mm[0] / surface.bars[0]
     if w < printer.min_feature_mm * (1 - 1e-9):
         at = m.get("dpi")
@@ -653,7 +718,155 @@ def _read_printer(rd: NodeReader, node: yaml.Node | None, surface: Surface) -> P
                       f"bar width {fmt_num(w)} mm is narrower than the printer's smallest feature "
                       f"25.4/{fmt_num(printer.dpi)} = {printer.min_feature_mm:.4g} mm",
                       "use fewer bars or a larger size_mm")
+    if printer.fdm:
+        _check_fdm(rd, m, printer, surface)
     return printer
+
+
+def _read_palette_entry(rd: NodeReader, node: yaml.Node, printer: Printer, base_dir: Path,
+                        allow_outside: bool) -> Printer:
+    """``palette:``: a list of colours, a filament list file, or ``{from: FILE, max: K}``."""
+    if isinstance(node, yaml.SequenceNode):
+        return replace(printer, palette=_read_palette(rd, node))
+    k_max = None
+    if isinstance(node, yaml.MappingNode):
+        m = _mapping_of(rd, node, "printer.palette", PALETTE_SOURCE_KEYS,
+                        'palette: {from: filaments.csv, max: 4}')
+        if "from" not in m:
+            raise rd.fail(node, "printer.palette.from", "missing required key",
+                          "name the filament list: palette: {from: filaments.csv, max: 4}")
+        path, fnode = "printer.palette.from", m["from"]
+        if "max" in m:
+            k_max = rd.integer(m["max"], "printer.palette.max", 1, MAX_PALETTE)
+    elif isinstance(node, yaml.ScalarNode) and isinstance(rd.scalar(node, "printer.palette"), str):
+        path, fnode = "printer.palette", node
+    else:
+        raise rd.fail(node, "printer.palette", "must be a list of colours, a filament list file "
+                      "or {from: FILE, max: K}",
+                      'e.g. palette: ["#ffffff", "#000000"] or palette: {from: mine.csv, max: 4}')
+    from ..filaments import read_filaments
+
+    text = rd.string(fnode, path)
+    f = _resolve_file(rd, fnode, path, text, base_dir, allow_outside, "filament list")
+    fils = read_filaments(f)
+    if len(fils) > MAX_PALETTE:
+        raise rd.fail(fnode, path, f"the filament list has {len(fils)} colours, more than the "
+                      f"{MAX_PALETTE} allowed", "keep the filaments you own")
+    return replace(printer, palette=tuple(x.color for x in fils), palette_max=k_max,
+                   palette_file=f, palette_text=text, filaments=fils)
+
+
+def _mapping_of(rd: NodeReader, node: yaml.MappingNode, path: str, keys: tuple[str, ...],
+                example: str) -> dict[str, yaml.Node]:
+    """Keys -> value nodes of a small mapping of the language that is not a SECTIONS entry."""
+    out: dict[str, yaml.Node] = {}
+    for knode, vnode in node.value:
+        key = knode.value if isinstance(knode, yaml.ScalarNode) else None
+        if not isinstance(key, str) or key not in keys:
+            close = difflib.get_close_matches(str(key), keys, n=1, cutoff=0.6)
+            raise rd.fail(knode, f"{path}.{key}", f"unknown key '{key}'",
+                          f"did you mean '{close[0]}'?" if close else f"write {example}")
+        if key in out:
+            raise rd.fail(knode, f"{path}.{key}", "duplicate key", "remove one of them")
+        out[key] = vnode
+        rd.locs[f"{path}.{key}"] = (vnode.start_mark.line + 1, vnode.start_mark.column + 1)
+    return out
+
+
+def _read_fdm(rd: NodeReader, m: dict[str, yaml.Node], printer: Printer) -> Printer:
+    """``printer.process`` and the FDM keys (defaults: fdm with a palette, 0.2 mm layers)."""
+    if "process" in m:
+        process = rd.choice(m["process"], "printer.process", PROCESSES)
+        if process == "fdm" and not printer.palette:
+            raise rd.fail(m["process"], "printer.process", "process: fdm needs a palette (the "
+                          "filaments)", 'add palette: ["#ffffff", "#000000"] or a filament list')
+    else:
+        process = "fdm" if printer.palette else "polyjet"
+    if process != "fdm":
+        for key in FDM_KEYS:
+            if key in m:
+                raise rd.fail(m[key], f"printer.{key}", "is a setting of filament bands, "
+                              "which only process: fdm prints",
+                              "remove it, or set process: fdm")
+        return replace(printer, process=process)
+    vals: dict[str, Any] = {"process": process}
+    if printer.layer_mm is None:
+        vals["layer_mm"] = FDM_LAYER_MM
+    for key in ("first_layer_mm", "nozzle_mm"):
+        if key in m:
+            vals[key] = _length(rd, m[key], f"printer.{key}")
+    if "min_band_layers" in m:
+        vals["min_band_layers"] = rd.integer(m["min_band_layers"], "printer.min_band_layers", 1,
+                                             MAX_BAND_LAYERS)
+    if "translucency" in m:
+        vals["translucency"] = rd.boolean(m["translucency"], "printer.translucency")
+    if "purge_mm3" in m:
+        v = rd.number(m["purge_mm3"], "printer.purge_mm3")
+        if not 0 <= v <= 1e5:
+            raise rd.fail(m["purge_mm3"], "printer.purge_mm3",
+                          f"must be in [0, 100000] mm^3, got {fmt_num(v)}",
+                          "PrusaSlicer purges about 70 mm^3 per change, Bambu printers 100 to 600")
+        vals["purge_mm3"] = v
+    return replace(printer, **vals)
+
+
+def _check_fdm(rd: NodeReader, m: dict[str, yaml.Node], p: Printer, surface: Surface) -> None:
+    """The rules of a banded print (each its own exit-2 message, docs/spec-reference.md)."""
+    w = surface.size_mm[0] / surface.bars[0]
+    layer = float(p.layer_mm or FDM_LAYER_MM)
+    if w < 2 * p.nozzle_mm * (1 - 1e-9):
+        raise rd.fail(m.get("nozzle_mm"), "printer.nozzle_mm" if "nozzle_mm" in m else
+                      "surface.bars", f"bar width {fmt_num(w)} mm is narrower than two nozzle "
+                      f"widths (2 x {fmt_num(p.nozzle_mm)} mm): an FDM nozzle cannot print "
+                      "thinner bars", "use fewer bars, a larger size_mm or a finer nozzle")
+    h_min, h_max = surface.height_mm
+    k0, k1 = math.ceil(h_min / layer - 1e-9), math.floor(h_max / layer + 1e-9)
+    if k1 < max(k0, 1):
+        raise rd.fail(m.get("layer_mm"), "surface.height_mm" if "layer_mm" not in m else
+                      "printer.layer_mm", f"no bar height on the layer grid: no multiple of "
+                      f"{fmt_num(layer)} mm lies in [{fmt_num(h_min)}, {fmt_num(h_max)}]",
+                      "widen height_mm or use thinner layers")
+    base, first = surface.base_mm, p.first_layer_mm
+    n = (base - first) / layer
+    if first > base + 1e-9 or abs(n - round(n)) > 1e-6:
+        good = [first + k * layer for k in (math.floor(n), math.ceil(n)) if k >= 0]
+        raise rd.fail(m.get("first_layer_mm"), "printer.first_layer_mm" if "first_layer_mm" in m
+                      else "surface.base_mm", f"base {fmt_num(base)} mm is not the first layer "
+                      f"({fmt_num(first)} mm) plus whole layers of {fmt_num(layer)} mm, so band "
+                      "edges would fall between the printer's layers",
+                      "use base_mm: " + " or ".join(f"{g:.4g}" for g in good) if good else
+                      "make the base at least one first layer thick")
+    band = p.min_band_layers * layer
+    if band > h_max + 1e-9:
+        raise rd.fail(m.get("min_band_layers"), "printer.min_band_layers",
+                      f"a band of {p.min_band_layers} layers ({fmt_num(band)} mm) is taller than "
+                      f"h_max {fmt_num(h_max)} mm", "use fewer layers per band")
+    if p.translucency and p.td_mm is None:
+        missing = next((f for f in p.filaments or () if f.td_mm is None), None)
+        raise rd.fail(m.get("translucency"), "printer.translucency",
+                      "needs every filament's transmission distance (TD)" +
+                      (f"; {missing.label} has none" if missing else ""),
+                      "give the palette as a filament list with a TD column, or turn it off")
+
+
+def _resolve_file(rd: NodeReader, node: yaml.Node, path: str, text: str, base_dir: Path,
+                  allow_outside: bool, what: str) -> Path:
+    """A regular file named in the spec (relative to ``base_dir``), inside the spec's folder
+    tree unless ``allow_outside``, with a path make can read."""
+    if not text.strip() or "\0" in text:
+        raise rd.fail(node, path, f"not a file path: {text!r}", "write a path such as mine.csv")
+    f = Path(text) if Path(text).is_absolute() else base_dir / text
+    problem = make_problem(str(f))
+    if problem:
+        raise rd.fail(node, path, f"{what} path {text!r} has {problem}, which make cannot read "
+                      "in a depfile", "rename the file")
+    if not f.is_file():
+        raise rd.fail(node, path, f"{what} not found: {text!r} (resolved to {f})",
+                      "paths are relative to the spec file")
+    if not allow_outside and not f.resolve().is_relative_to(base_dir.resolve()):
+        raise rd.fail(node, path, f"{what} {text!r} is outside the spec's folder",
+                      "move it beside the spec, or allow it with allow_outside: true")
+    return f
 
 
 def _read_views(rd: NodeReader, node: yaml.Node, base_dir: Path, limits: Limits,
@@ -930,7 +1143,9 @@ def to_problem(spec: Spec, targets: tuple) -> tuple:
     """(Problem, OptimizeConfig) for the optimiser from a spec and its loaded targets.
 
     ``OptimizeConfig.options`` holds the spec's extra ``optimize:`` keys plus
-    ``supersample`` (render.supersample) and ``base_color`` (sRGB triple).
+    ``supersample`` (render.supersample), ``base_color`` (sRGB triple) and, with
+    ``printer.process: fdm``, ``fdm``: the resolved ``printer:`` section, from which
+    ``bands.BandRules.of_spec({"printer": options["fdm"]})`` gives the band rules.
     """
     from ..problem import OptimizeConfig, Problem
 
@@ -949,6 +1164,9 @@ def to_problem(spec: Spec, targets: tuple) -> tuple:
     options = dict(spec.optimize.options)
     options["supersample"] = spec.render.supersample
     options["base_color"] = hex_to_rgb(spec.base_color)
+    if spec.printer.fdm:
+        # the band rules (compiler.bands.BandRules.of_spec reads this same dict)
+        options["fdm"] = spec.printer.to_dict()
     cfg = OptimizeConfig(seed=spec.optimize.seed, effort=spec.optimize.effort,
                          time_limit_s=spec.optimize.time_limit_s, options=options)
     return problem, cfg
