@@ -17,6 +17,9 @@ import numpy as np
 
 #: MSE floor of ``psnr``: 100 dB is the largest PSNR ever reported
 MSE_FLOOR = 1e-10
+#: a view beats its floor (viewing.md: the best flat plate) in a figure when its PSNR is at
+#: least this much above the floor's
+FLOOR_MARGIN_DB = 1.0
 
 
 def weighted_mse(image: np.ndarray, rgb: np.ndarray, alpha: np.ndarray) -> float:

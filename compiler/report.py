@@ -125,17 +125,21 @@ def _view_metrics(metrics: dict) -> dict[str, dict]:
     return {k: v for k, v in (metrics or {}).items() if isinstance(v, dict)}
 
 
+#: the report's images of a view: (caption, file suffix, metrics key of its PSNR or None)
+_CELLS = (("target", "-target", None), ("ideal", "-ideal", "ideal"), ("persp", "-persp", "persp"),
+          ("lit", "-lit", "lit"), ("cone, worst of 4", "-cone", "cone_worst"),
+          ("POV-Ray ideal", "", "pov"), ("POV-Ray lit", "-pov-lit", "pov_lit"), ("photo", "-photo", None))
+
+
 def _view_row(t: Any, m: dict, renders: Path) -> dict[str, Any]:
-    """One view's row of the report: its images (target, exact, POV-Ray, photo) and figures."""
+    """One view's row of the report: target, the four figures of viewing.md (ideal, persp,
+    lit, the cone's worst direction), POV-Ray's ideal and lit renders, the photo; the floor."""
     hgt, wid = t.rgb.shape[:2]
     cells = []
-    for label, fname, key in (("target", f"{t.name}-target.png", None),
-                              ("exact", f"{t.name}-exact.png", "exact"),
-                              ("POV-Ray", f"{t.name}.png", "pov"),
-                              ("photo", f"{t.name}-photo.png", None)):
+    for label, suffix, key in _CELLS:
+        fname = f"{t.name}{suffix}.png"
         if not (renders / fname).exists():
-            cells.append({"label": label, "src": None, "pixelated": False, "mse": None,
-                          "psnr": None})
+            cells.append({"label": label, "src": None, "pixelated": False, "mse": None, "psnr": None})
             continue
         cell: dict[str, Any] = {"label": label, "src": "renders/" + urllib.parse.quote(fname),
                                 "pixelated": label != "photo", "mse": None, "psnr": None}
@@ -143,14 +147,32 @@ def _view_row(t: Any, m: dict, renders: Path) -> dict[str, Any]:
             cell["mse"] = f"{m[f'mse_{key}']:.5f}"
             cell["psnr"] = f"{m[f'psnr_{key}']:.2f}"
         cells.append(cell)
+    floor = ", ".join(f"{f} {m[f'psnr_floor_{f}']:.2f}" for f in ("ideal", "cone", "persp", "lit")
+                      if f"psnr_floor_{f}" in m)
     return {
         "name": t.name, "azimuth": f"{t.azimuth:g}", "elevation": f"{t.elevation:g}",
         "size": f"{wid} x {hgt}", "cells": cells,
-        "agree": (f"{100 * m['agree_frac_2_255']:.2f}% of pixels within 2/255, "
-                  f"mean |diff| {255 * m['agree_mad']:.3f}/255"
-                  if "agree_frac_2_255" in m else None),
+        "cone": (f"cone mean {m['psnr_cone']:.2f} dB, worst {m['psnr_cone_worst']:.2f} dB"
+                 if "psnr_cone" in m else None),
+        "floor": f"floor (best flat plate): {floor} dB" if floor else None,
+        "agree": (f"POV-Ray vs exact: ideal {m['agree_psnr']:.1f} dB, lit {m['agree_psnr_lit']:.1f} dB "
+                  f"apart ({100 * m['agree_frac_4_255']:.1f}% / {100 * m['agree_frac_4_255_lit']:.1f}% of "
+                  f"pixels within 4/255; independent area sampling)"
+                  if "agree_psnr_lit" in m else None),
         "img_w": int(wid * max(1, round(256 / max(wid, hgt)))),
     }
+
+
+def _viewing_text(metrics: dict) -> str:
+    """The viewing model the figures use (../shared/viewing.md), one sentence."""
+    v = metrics.get("viewing") if isinstance(metrics, dict) else None
+    if not isinstance(v, dict):
+        return "Figures of the ideal viewer."
+    smp = v.get("samples", {})
+    return (f"Figures of ../shared/viewing.md: ideal (orthographic, unlit), cone (+-{v.get('cone_deg')} deg), "
+            f"persp (eye at {v.get('distance_mm')} mm), lit (persp under the {v.get('light')} sky); "
+            f"each an exact render, {', '.join(f'{k} {n} x {n}' for k, n in smp.items())} "
+            f"jittered rays per pixel ({v.get('sampling', '')}).")
 
 
 def _info(design: Design, metrics: dict) -> list[tuple[str, str]]:
@@ -220,6 +242,9 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
     files = _files(out_dir)
     html = env.get_template(_TEMPLATE.name).render(
         name=design.name, info=_info(design, metrics), views=rows, plot=curve_plot(history),
+        viewing=_viewing_text(metrics),
+        below_floor="; ".join(f"{b['view']} {b['figure']} {b['psnr']:.2f} dB, floor {b['floor']:.2f} dB"
+                              for b in (metrics.get("below_floor") or [])),
         maps={"w": g.nx * scale, "h": g.ny * scale, "h_min": f"{h.min():.2f}",
               "h_max": f"{h.max():.2f}"},
         sweep=(renders / "sweep.gif").exists(), files=files, viewer=viewer,

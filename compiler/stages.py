@@ -26,7 +26,16 @@ from . import publish as _publish
 from .color import hex_to_rgb
 from .design import Design, Segment, canonical_json, check_design
 from .errors import BuildError
-from .metrics import FIGURE_SAMPLES, deterministic, figures_of, floor_colors, gated_psnr, is_timing, json_number
+from .metrics import (
+    FIGURE_SAMPLES,
+    FLOOR_MARGIN_DB,
+    deterministic,
+    figures_of,
+    floor_colors,
+    gated_psnr,
+    is_timing,
+    json_number,
+)
 from .pngio import save_png
 from .problem import View, ViewTarget
 from .spec.language import AUTO_TILE, AUTO_TILE_BARS, Spec, load_spec, to_problem
@@ -90,6 +99,7 @@ class Gate:
 
     min_psnr: Mapping[str, float | None]
     figure: str = "lit"
+    below_floor: tuple[Mapping[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -287,9 +297,21 @@ def quality_gate(spec: Spec, exact: ExactMetrics) -> Gate:
         if need is not None and got < need:
             missed.append(f"view '{v.name}' {fig} PSNR {got:.2f} dB < required {need:g} dB "
                           f"(missed by {need - got:.2f} dB)")
+    below = tuple({"view": v.name, "figure": f, "psnr": exact.views[v.name][f"psnr_{f}"],
+                   "floor": exact.views[v.name][f"psnr_floor_{f}"]}
+                  for v in spec.views for f in ("ideal", "lit")
+                  if exact.views[v.name][f"psnr_{f}"] < exact.views[v.name][f"psnr_floor_{f}"] + FLOOR_MARGIN_DB)
+    if below:
+        text = "; ".join(f"view '{b['view']}' {b['figure']} {b['psnr']:.2f} dB, floor {b['floor']:.2f} dB"
+                         for b in below)
+        if spec.below_floor == "fail":
+            missed.append(f"below the floor (the best flat plate) by less than {FLOOR_MARGIN_DB:g} dB: {text}")
+        else:
+            log.warning("%s: does not beat its floor (the best flat plate) by %g dB: %s",
+                        spec.name, FLOOR_MARGIN_DB, text)
     if missed:
         raise QualityError(f"{spec.file}: quality gate failed: " + "; ".join(missed))
-    return Gate(need_of, fig)
+    return Gate(need_of, fig, below)
 
 
 def mesh_stage(spec: Spec, design: Design) -> MeshStage:
@@ -403,6 +425,8 @@ def assemble_metrics(optimised: Optimised, exact: ExactMetrics, gate: Gate, mesh
         "stopped_by_time": stopped,
         "optimizer": deterministic(getattr(out, "stats", {}) or {}),
         "skipped": {**emitted.skipped, **(validation.skipped or {})},
+        "below_floor": [dict(b) for b in gate.below_floor],
+        "floor_margin_db": FLOOR_MARGIN_DB,
     }
     notes = optimised.notes + validation.notes
     if notes:

@@ -128,7 +128,8 @@ def test_quality_gate(spec_dir: Path, tmp_path: Path, fake_backends, capsys) -> 
     assert _build(spec_dir / "q.yaml", out) == 1
     err = capsys.readouterr().err
     assert "quality gate failed: view 'front' lit PSNR" in err and "missed by" in err
-    assert "'back'" not in err, "back's own min_psnr (0.5 dB) overrides the global one"
+    gate = next(line for line in err.splitlines() if "quality gate failed" in line)
+    assert "'back'" not in gate, "back's own min_psnr (0.5 dB) overrides the global one"
     assert not (out / "tiny").exists()
 
 

@@ -49,12 +49,17 @@ def make_build(tmp: Path, photo: bool = True) -> tuple[Design, tuple, dict, list
                                              "version": "3.7.0.10"},
                      "mesh": {"triangles": 1234, "vertices": 620}}
     for v in views:
-        for suffix in ("", "-exact") + (("-photo",) if photo else ()):
+        for suffix in ("", "-ideal", "-persp", "-lit", "-cone", "-pov-lit") + (("-photo",) if photo else ()):
             a = rng.integers(0, 256, (6, 8, 3) if suffix != "-photo" else (48, 64, 3))
             Image.fromarray(a.astype(np.uint8), "RGB").save(renders / f"{v.name}{suffix}.png")
-        metrics["views"][v.name] = {"mse_exact": 0.0123, "psnr_exact": 19.1, "mse_pov": 0.0124,
-                                    "psnr_pov": 19.07, "agree_mad": 0.001,
-                                    "agree_frac_2_255": 0.999}
+        metrics["views"][v.name] = {"mse_ideal": 0.0123, "psnr_ideal": 19.1, "mse_pov": 0.0124,
+                                    "psnr_pov": 19.07, "agree_mad": 0.001, "agree_psnr": 41.0,
+                                    "agree_frac_4_255": 0.999, "agree_psnr_lit": 39.5,
+                                    "agree_frac_4_255_lit": 0.98, "mse_lit": 0.02, "psnr_lit": 16.99,
+                                    "mse_persp": 0.013, "psnr_persp": 18.86, "mse_cone": 0.015,
+                                    "psnr_cone": 18.24, "mse_cone_worst": 0.02, "psnr_cone_worst": 16.99,
+                                    "psnr_floor_ideal": 12.0, "psnr_floor_cone": 12.0,
+                                    "psnr_floor_persp": 12.0, "psnr_floor_lit": 12.0}
     frames = [Image.fromarray(rng.integers(0, 256, (20, 30, 3)).astype(np.uint8), "RGB")
               for _ in range(3)]
     frames[0].save(renders / "sweep.gif", save_all=True, append_images=frames[1:], loop=0)
@@ -74,12 +79,14 @@ def test_report_contents(tmp_path):
     assert path == tmp_path / "report.html"
     html = path.read_text()
     for v in d.views:
-        for src in (f"renders/{v.name}-target.png", f"renders/{v.name}-exact.png",
-                    f"renders/{v.name}.png", f"renders/{v.name}-photo.png"):
-            assert f'src="{src}"' in html
+        for suffix in ("-target", "-ideal", "-persp", "-lit", "-cone", "", "-pov-lit", "-photo"):
+            assert f'src="renders/{v.name}{suffix}.png"' in html
     assert html.count("MSE 0.01230, PSNR 19.10 dB") == 3
     assert html.count("MSE 0.01240, PSNR 19.07 dB") == 3
-    assert "99.90% of pixels within 2/255" in html
+    assert html.count("lit: MSE 0.02000, PSNR 16.99 dB") == 3
+    assert html.count("cone mean 18.24 dB, worst 16.99 dB") == 3
+    assert "floor (best flat plate): ideal 12.00, cone 12.00, persp 12.00, lit 12.00 dB" in html
+    assert "ideal 41.0 dB, lit 39.5 dB apart (99.9% / 98.0% of pixels within 4/255" in html
     assert html.count("<polyline") == 2 and "<svg" in html
     assert 'src="renders/heightmap.png"' in html and 'src="renders/colormap.png"' in html
     assert "8 x 6 bars" in html and "4 mm" in html  # grid, bar width

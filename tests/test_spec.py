@@ -113,6 +113,8 @@ BAD = [
      "unknown key"),
     ("gate-figure-unknown", "outputs: []\n", "outputs: []\nquality: {min_psnr: 10, figure: best}\n",
      "quality.figure", 24, "lit"),
+    ("below-floor-unknown", "outputs: []\n", "outputs: []\nquality: {below_floor: error}\n",
+     "quality.below_floor", 24, "warn, fail"),
     # limits: one bad value per key (issue 18)
     ("limits-spec-bytes-zero", "outputs: []\n", "outputs: []\nlimits: {spec_bytes: 0}\n",
      "limits.spec_bytes", 24, "must be in [1, 16777216], got 0"),

@@ -46,7 +46,7 @@ def design(seed: int, nx: int = 6, ny: int = 5, w: float = 1.5):
 @pytest.mark.parametrize(("az", "el"), VIEWS)
 @pytest.mark.parametrize("periodic", [False, True])
 def test_one_direction_rays_are_trace_view(az, el, periodic):
-    g, h, _, _ = design(1)
+    g = design(1)[0]
     a = trace_view(g, az, el, 5.0, 7, 9, 3, periodic)
     rs = sample_rays(g, az, el, 7, 9, 3)
     b = trace_rays(g, rs, 5.0, periodic)

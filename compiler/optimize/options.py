@@ -67,6 +67,7 @@ class Options:
     anneal: bool = False
     anneal_sweeps: int = 0
     light_refresh: int | None = 5
+    floor_guard: bool = True
     extra: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:

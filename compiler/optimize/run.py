@@ -23,6 +23,7 @@ from threadpoolctl import threadpool_limits
 
 from ..design import Segment
 from ..geometry import Grid
+from ..metrics import floor_colors
 from ..problem import OptimizeConfig, Problem
 from .anneal import anneal_heights
 from .colors import blur_mse, dither_palette
@@ -32,6 +33,7 @@ from .lighting import LightTable, slot_gains
 from .objective import Objective
 from .options import Options, resolve_options
 from .schedule import coarse_targets, k_schedule, quantize, reduce_repeat, segment_length
+from .search import ORDER, RESCUES, Search, floor_failures, ladder
 from .solvers import solve
 from .terms import Term, make_terms
 
@@ -242,12 +244,30 @@ def optimize(
 ) -> Outcome:
     """Heights and colours whose exact renders match the targets (see the module docstring).
 
-    With ``portfolio`` on, two descents run: coarse-to-fine from the configured initial
-    configuration, and one at the final grid from a flat start (structured targets favour
-    the first, bar-level detail the second); the better under the exact loss goes on.
+    The effort level's searches (search.py: every level runs the searches of the one below and
+    adds its own, each a whole pipeline from its own start) and, while the best candidate does
+    not beat the floor in some view, the level's rescue searches; the best candidate under the
+    exact loss of one fixed scoring set wins.
     """
     with threadpool_limits(limits=1, user_api="blas"):
         return _optimize(problem, cfg, progress)
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    """One search's design and its exact loss on the scoring set (total and per term)."""
+
+    name: str
+    heights: np.ndarray
+    colors: np.ndarray
+    segments: tuple
+    palette_index: np.ndarray | None
+    score: float
+    per_term: list
+
+
+#: seed streams of the scoring set and of the rescue searches (search k uses stream k)
+_SCORING_STREAM, _RESCUE_STREAM = 1_000_000, 2_000_000
 
 
 def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], None] | None) -> Outcome:
@@ -257,15 +277,85 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
     full = problem
     problem, periodic = reduce_repeat(problem)
     weights = np.array([v.weight for v in problem.views], np.float64)
-    rng = np.random.default_rng(cfg.seed)
-    run = _Run(problem, opts, weights / weights.sum(), periodic, rng,
-               time.monotonic() + float(cfg.time_limit_s), progress)
-    # one fixed, independently jittered set scores every candidate
-    scoring = run.terms(problem.grid, opts.final_supersample,
-                        rng=np.random.default_rng(int(rng.integers(2**62))))
-    h, c, chosen, levels = _portfolio(run, scoring)
+    weights = weights / weights.sum()
+    deadline = time.monotonic() + float(cfg.time_limit_s)
+    shared = _Run(problem, opts, weights, periodic, np.random.default_rng([cfg.seed, _SCORING_STREAM]),
+                  deadline, progress)
+    # one fixed, independently jittered set scores every candidate of every search
+    scoring = shared.terms(problem.grid, opts.final_supersample)
+    kinds = [(t.view, t.kind) for t in scoring]
+    g = problem.grid
+    floor = exact_loss(np.full(g.shape, problem.h_min), floor_colors(problem.views, g), g, scoring,
+                       (), periodic)[1]
+    # options the spec (or a caller) gives explicitly override every search's own
+    given = {k: v for k, v in cfg.options.items() if v is not None}
+    searches = [(level, _with_given(s, given)) for level, s in ladder(cfg.effort)]
+    if not opts.portfolio:
+        searches = searches[:1]
+    shared.total = sum(s.iters * s.phases * (3 if s.plan == "c2f" else 1) for _, s in searches)
+    candidates: list[_Candidate] = []
+    for number, (level, search) in enumerate(searches):
+        if shared.stopped:
+            break
+        candidates.append(_search(shared, search, number, scoring, cfg.seed))
+        if searches[min(number + 1, len(searches) - 1)][0] != level or number == len(searches) - 1:
+            _rescue(shared, level, candidates, scoring, floor, kinds, cfg.seed, given)
+    best = min(candidates, key=lambda cand: cand.score)
+    h, c, pal_idx, segments = best.heights, best.colors, best.palette_index, best.segments
+    if periodic:
+        h, c, pal_idx, segments = _tile_unit(full.grid, h, c, pal_idx, segments)
+    fails = floor_failures(best.per_term, floor, kinds)
+    stats = {"nfev": shared.nfev, "options": _jsonable(opts.as_dict()), "stopped_by_time": shared.stopped,
+             "chosen": best.name, "segments": len(segments), "score": best.score,
+             "searches": [{"name": cand.name, "score": cand.score} for cand in candidates],
+             "below_floor_scoring": [{"view": problem.views[v].name, "figure": k, "psnr": p, "floor": f}
+                                     for v, k, p, f in fails]}
+    return Outcome(h, c, segments, pal_idx, shared.history, stats, shared.stopped)
+
+
+def _with_given(search: Search, given: dict) -> Search:
+    """A search with the explicitly given work options (iters, phases, init, annealing)."""
+    return replace(search, iters=int(given.get("iters", search.iters)),
+                   phases=int(given.get("phases", search.phases)),
+                   init="spec" if "init" in given and search.init == "spec" else search.init,
+                   anneal_sweeps=(0 if given.get("anneal") is False else
+                                  max(search.anneal_sweeps, 4) if given.get("anneal") is True else
+                                  search.anneal_sweeps))
+
+
+def _rescue(shared: _Run, level: str, candidates: list, scoring: list[Term], floor: list,
+            kinds: list, seed: int, given: dict) -> None:
+    """The floor guard of one level: its rescue searches, in order, while the best candidate so
+    far does not beat the floor in some view (and the time cap allows)."""
+    for k, search in enumerate(RESCUES[level] if shared.opts.floor_guard else ()):
+        best = min(candidates, key=lambda cand: cand.score)
+        if shared.stopped or not floor_failures(best.per_term, floor, kinds):
+            return
+        number = _RESCUE_STREAM + 100 * ORDER.index(level) + k
+        candidates.append(_search(shared, _with_given(search, given), number, scoring, seed, tag="rescue"))
+
+
+def _search(shared: _Run, search: Search, number: int, scoring: list[Term], seed: int,
+            tag: str = "search") -> _Candidate:
+    """One whole pipeline from one start, on the search's own Generator (stream ``number``)."""
+    opts = replace(shared.opts, iters=search.iters, phases=search.phases,
+                   anneal=search.anneal_sweeps > 0, anneal_sweeps=search.anneal_sweeps)
+    run = replace(shared, opts=opts, rng=np.random.default_rng([seed, number]))
+    run.history = shared.history  # one history for the whole optimisation
+    problem, g = run.problem, run.problem.grid
+    final_shape = (g.nx, g.ny)
+    shapes = (level_shapes(g.nx, g.ny, opts.coarse) if search.plan == "c2f" and opts.coarse_to_fine
+              else [final_shape])
+    init = opts.init if search.init == "spec" else search.init
+    nx0, ny0 = shapes[0]
+    h0 = initial_heights(init, (ny0, nx0), problem.h_min, problem.h_max, run.rng)
+    # a seeded nudge of every bar: a symmetric start (all bars alike) is a stationary point
+    span = problem.h_max - problem.h_min
+    h0 = np.clip(h0 + run.rng.uniform(-0.03, 0.03, h0.shape) * span, problem.h_min, problem.h_max)
+    h, c = _descend(run, shapes, h0, np.full((ny0, nx0, 3), 0.5), f"{tag} {search.name}")
+    c = fit_colors(h, c, g, scoring, periodic=run.periodic)[0]
     if opts.anneal and not run.stopped:
-        h, c = _anneal(run, scoring, h, c, len(levels) - 1)
+        h, c = _anneal(run, scoring, h, c, len(shapes) - 1)
     if problem.layer_mm:
         h = quantize(h, problem.layer_mm, problem.h_min, problem.h_max)
     if problem.palette is not None and not run.stopped:
@@ -273,11 +363,12 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
     if opts.segments and opts.segment_aware and problem.palette is None and not run.stopped:
         h, c = _segment_aware(run, h, c, scoring)
     c, segments, pal_idx = _final_colours(run, h, c, scoring)
-    if periodic:
-        h, c, pal_idx, segments = _tile_unit(full.grid, h, c, pal_idx, segments)
-    stats = {"nfev": run.nfev, "levels": [list(s) for s in levels], "options": _jsonable(opts.as_dict()),
-             "stopped_by_time": run.stopped, "chosen": chosen, "segments": len(segments)}
-    return Outcome(h, c, segments, pal_idx, run.history, stats, run.stopped)
+    total, per = exact_loss(h, c, g, scoring, segments, run.periodic)
+    shared.nfev += run.nfev
+    shared.step = run.step
+    shared.stopped = shared.stopped or run.stopped
+    run.report(f"{tag} {search.name}", len(shapes) - 1, float("nan"), total)
+    return _Candidate(search.name, h, c, segments, pal_idx, float(total), list(per))
 
 
 def _anneal(run: _Run, scoring: list[Term], h: np.ndarray, c: np.ndarray, level: int):
@@ -296,34 +387,6 @@ def _anneal(run: _Run, scoring: list[Term], h: np.ndarray, c: np.ndarray, level:
     before, after = _score(run, scoring, h, c), _score(run, scoring, h_a, c_a)
     run.report("anneal", level, float("nan"), min(before, after))
     return (h_a, c_a) if after < before else (h, c)
-
-
-def _portfolio(run: _Run, scoring: list[Term]):
-    """The descents of the portfolio (coarse-to-fine from ``init``, and a direct one on the
-    final grid from a flat start); returns (heights, colours, the winner's tag, the
-    coarse-to-fine levels) of the best under the exact loss."""
-    opts, problem = run.opts, run.problem
-    g = problem.grid
-    final_shape = (g.nx, g.ny)
-    levels = level_shapes(g.nx, g.ny, opts.coarse) if opts.coarse_to_fine else [final_shape]
-    plans = [("c2f" if len(levels) > 1 else "direct", levels, opts.init)]
-    if opts.portfolio and len(levels) > 1:
-        plans.append(("direct", [final_shape], "flat"))
-    run.total = sum(len(sh) for _, sh, _ in plans) * opts.phases * opts.iters
-    best = None
-    for tag, shapes, init in plans:
-        nx0, ny0 = shapes[0]
-        h0 = initial_heights(init, (ny0, nx0), problem.h_min, problem.h_max, run.rng)
-        h, c = _descend(run, shapes, h0, np.full((ny0, nx0, 3), 0.5), tag)
-        seen = look(h, g, scoring, run.periodic)
-        c = fit_colors(h, c, g, scoring, periodic=run.periodic, seen=seen)[0]
-        loss = _score(run, scoring, h, c, (), seen)
-        if best is None or loss < best[0]:
-            best = (loss, h, c, tag)
-        if run.stopped:
-            break
-    assert best is not None
-    return best[1], best[2], best[3], levels
 
 
 def _final_colours(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term]):

@@ -175,7 +175,7 @@ def solve_free(task: dict) -> dict:
     else:
         tcfg = OptimizeConfig(task["seed"], cfg.effort, _budget(task),
                               {**{k: v for k, v in cfg.options.items() if k not in TILE_DEFAULTS},
-                               "segments": False})
+                               "segments": False, "floor_guard": False})
         out = optimize(prob, tcfg)
         h, c, pidx = out.heights, out.colors, out.palette_index
         if prob.palette is not None and pidx is None:
