@@ -370,6 +370,31 @@ def _b64(a: np.ndarray, dtype: str) -> str:
     return base64.b64encode(np.ascontiguousarray(a, dtype).tobytes()).decode("ascii")
 
 
+def pack(q: Quads, mesh: Mesh, unit: float) -> dict[str, Any]:
+    """The mesh as viewer.js reads it (base64, little-endian), quad by quad in mesh order:
+    ``quads`` (R), ``runs`` (R, 2) uint16 vertices and triangles of each, ``color`` (R, 3)
+    uint8; per vertex ``xy`` (V, 2) uint16 (x, y in units of ``unit``: every vertex lies on
+    that lattice) and ``z`` (V,) float32 mm; ``tri`` (T, 3) uint16, vertex numbers inside
+    the triangle's quad.  About 10 bytes a vertex and 6 a triangle."""
+    first = np.ones(mesh.quad.size, bool)
+    first[1:] = mesh.quad[1:] != mesh.quad[:-1]
+    starts = np.nonzero(first)[0]
+    n_v = np.diff(np.append(starts, mesh.quad.size))
+    tri_quad = mesh.quad[mesh.triangles[:, 0]]
+    assert np.all(np.diff(tri_quad) >= 0) and np.all(tri_quad[:, None] == mesh.quad[mesh.triangles]), \
+        "triangles come quad by quad, in the vertices' order"
+    run_of_vertex = np.cumsum(first) - 1
+    n_t = np.bincount(run_of_vertex[mesh.triangles[:, 0]], minlength=starts.size)
+    local = mesh.triangles - starts[run_of_vertex[mesh.triangles[:, 0]]][:, None]
+    x, y, z = mesh.xyz(q)
+    xy = np.rint(np.stack([x, y], axis=1) / unit)
+    assert np.allclose(xy * unit, np.stack([x, y], axis=1), atol=1e-6), "vertices on the lattice"
+    assert n_v.max() < 1 << 16 and n_t.max() < 1 << 16 and xy.max() < 1 << 16
+    return {"quads": int(starts.size), "runs": _b64(np.stack([n_v, n_t], axis=1), "<u2"),
+            "color": _b64(q.color[mesh.quad[starts]], "u1"), "xy": _b64(xy, "<u2"),
+            "z": _b64(z, "<f4"), "tri": _b64(local, "<u2")}
+
+
 def _viewing(design: Design) -> tuple[float | None, str]:
     """(eye distance D in mm or None for inf, light) of the design's spec (viewing.md)."""
     from .viewing import DEFAULT_DISTANCE_MM
@@ -390,8 +415,7 @@ def viewer_data(design: Design, targets: tuple) -> dict[str, Any]:
     level = next((k for most, k in SKY_LEVELS if bars <= most), 1)
     mesh = mesh_of(q, level, w, shown.grid.base)
     sky = bake_sky(shown, q, mesh)
-    x, y, z = mesh.xyz(q)
-    position = np.stack([x, y + dy, z], axis=1)  # the decimated plate's far edge on the real one's
+    packed = pack(q, mesh, w / level)
     g = design.grid
     dist, light = _viewing(design)
     notes = []
@@ -411,9 +435,8 @@ def viewer_data(design: Design, targets: tuple) -> dict[str, Any]:
         "views": [{"name": t.name, "azimuth": float(t.azimuth), "elevation": float(t.elevation),
                    "width": int(t.rgb.shape[1]), "height": int(t.rgb.shape[0])} for t in targets],
         "distance_mm": dist, "light": light, "decimate": f, "sky_level": level, "notes": notes,
-        "vertices": mesh.n_vertices, "triangles": n_tri,
-        "position": _b64(position, "<f4"), "rgb": _b64(q.color[mesh.quad], "u1"),
-        "sky": _b64(np.rint(sky * 65535.0), "<u2"), "index": _b64(mesh.triangles, "<u4"),
+        "vertices": mesh.n_vertices, "triangles": n_tri, "unit": w / level, "dy": dy,
+        **packed, "sky": _b64(np.rint(sky * 65535.0), "<u2"),
     }
 
 

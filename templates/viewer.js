@@ -76,14 +76,29 @@
     }
 
     // ---------------------------------------------------------------- geometry from the quads
-    // compiler/viewer.py made the triangles: each face's own vertices (colour and sky are a
-    // face's), no T-junctions (so no cracks), positions in the plate frame
+    // compiler/viewer.py made the triangles (each face's own vertices, no T-junctions, so no
+    // cracks) and packed them quad by quad (viewer.pack): expand to three.js's buffers
     function buildGeometry() {
+      var runs = new Uint16Array(bytes(data.runs).buffer), color = bytes(data.color);
+      var xy = new Uint16Array(bytes(data.xy).buffer), z = new Float32Array(bytes(data.z).buffer);
+      var tri = new Uint16Array(bytes(data.tri).buffer);
+      var nv = data.vertices, unit = data.unit, dy = data.dy;
+      var pos = new Float32Array(3 * nv), col = new Uint8Array(3 * nv);
+      var idx = new Uint32Array(3 * data.triangles);
+      var v = 0, t = 0;
+      for (var r = 0; r < data.quads; r++) {
+        var first = v, last = v + runs[2 * r], end = t + 3 * runs[2 * r + 1];
+        for (; v < last; v++) {
+          pos[3 * v] = xy[2 * v] * unit; pos[3 * v + 1] = xy[2 * v + 1] * unit + dy; pos[3 * v + 2] = z[v];
+          col[3 * v] = color[3 * r]; col[3 * v + 1] = color[3 * r + 1]; col[3 * v + 2] = color[3 * r + 2];
+        }
+        for (; t < end; t++) { idx[t] = first + tri[t]; }
+      }
       var geo = new THREE.BufferGeometry();
-      geo.setAttribute("position", new THREE.BufferAttribute(new Float32Array(bytes(data.position).buffer), 3));
-      geo.setAttribute("rgb", new THREE.BufferAttribute(bytes(data.rgb), 3, true));
+      geo.setAttribute("position", new THREE.BufferAttribute(pos, 3));
+      geo.setAttribute("rgb", new THREE.BufferAttribute(col, 3, true));
       geo.setAttribute("sky", new THREE.BufferAttribute(new Uint16Array(bytes(data.sky).buffer), 1, true));
-      geo.setIndex(new THREE.BufferAttribute(new Uint32Array(bytes(data.index).buffer), 1));
+      geo.setIndex(new THREE.BufferAttribute(idx, 1));
       return geo;
     }
 

@@ -37,6 +37,7 @@ import shutil
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -219,6 +220,10 @@ def test_report_links_and_valid_html(tmp_path: Path) -> None:
     again = tmp_path / "again"
     write_report(d, targets, {}, [], again)
     assert (again / "viewer" / "data.js").read_bytes() == text.encode(), "deterministic"
+    # the ideal viewer (viewing.distance_mm: inf, light: none) has no near eye to toggle
+    ideal = replace(d, spec={"viewing": {"distance_mm": "inf", "light": "none", "cone_deg": 0}})
+    html = write_report(ideal, targets, {}, [], tmp_path / "ideal").read_text()
+    assert 'id="viewer-near" disabled' in html and "the spec scores unlit" in html
 
 
 # ----------------------------------------------------------------------------- the browser
