@@ -99,6 +99,17 @@ def _parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check", parents=[common], help="validate specs and images, build nothing")
     c.add_argument("specs", nargs="+", metavar="SPEC")
 
+    k = sub.add_parser("card", parents=[common], help="a calibration print of a filament "
+                       "list: each filament over each other, 1..N layers thick")
+    k.add_argument("filaments", metavar="FILAMENTS", help="filament list (.csv or .json)")
+    k.add_argument("--out", required=True, metavar="DIR", help="writes DIR/<name>/")
+    k.add_argument("--name", metavar="NAME", help="card name (default card-<file stem>)")
+    k.add_argument("--swatch-mm", type=float, default=8.0, metavar="MM",
+                   help="swatch side (default 8)")
+    k.add_argument("--steps", type=_positive_int, default=4, metavar="N",
+                   help="top bands of 1..N layers (default 4)")
+    k.add_argument("--layer-mm", type=float, default=0.2, metavar="MM", help="default 0.2")
+
     i = sub.add_parser("info", parents=[common], help="summary of a compiled design")
     i.add_argument("design_dir", metavar="DESIGN_DIR", help="an out/<name>/ folder")
     i.add_argument("--max-mb", type=_positive_int, default=None, metavar="N",
@@ -268,6 +279,26 @@ def cmd_check(args: argparse.Namespace) -> int:
     return worst
 
 
+def cmd_card(args: argparse.Namespace) -> int:
+    from .bands import BandRules
+    from .card import write_card
+
+    if not (0 < args.layer_mm <= 1 and 0 < args.swatch_mm <= 100 and args.steps <= 16):
+        _err("error: --layer-mm must be in (0, 1], --swatch-mm in (0, 100], --steps at most 16")
+        return EXIT_BAD_INPUT
+    try:
+        paths = write_card(args.filaments, args.out, args.name, args.swatch_mm, args.steps,
+                           rules=BandRules(layer_mm=args.layer_mm))
+    except SpecError as e:
+        _err(f"error: {e}")
+        return EXIT_BAD_INPUT
+    except OSError as e:
+        _err(f"card failed: {e.strerror}: {e.filename}")
+        return EXIT_FAILED
+    _say(args, f"wrote {paths[0].parent} ({len(paths)} files)")
+    return EXIT_OK
+
+
 def cmd_info(args: argparse.Namespace) -> int:
     from .spec.designcheck import MAX_DESIGN_BYTES, read_design, summary
 
@@ -295,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
     log.addHandler(handler)
     log.setLevel(level)
     log.propagate = False
-    commands = {"build": cmd_build, "check": cmd_check, "info": cmd_info}
+    commands = {"build": cmd_build, "check": cmd_check, "info": cmd_info, "card": cmd_card}
     from .spec.language import ALLOW_OUTSIDE
 
     token = ALLOW_OUTSIDE.set(bool(args.allow_outside))

@@ -127,7 +127,7 @@ _Cell = tuple[Any, int, int, str]
 
 
 def _filament(row: dict[str, _Cell | None], file: str) -> Filament:
-    first = next(c for c in row.values() if c is not None)
+    first = next(c for k, c in row.items() if c is not None and k != "_at")
 
     def text(key: str) -> str:
         c = row.get(key)
@@ -139,8 +139,9 @@ def _filament(row: dict[str, _Cell | None], file: str) -> Filament:
 
     c = row.get("color")
     if c is None:
-        raise SpecError("a filament without a colour", file=file, line=first[1],
-                        column=first[2], key_path="Color",
+        at = row.get("_at") or first
+        raise SpecError("a filament without a colour", file=file, line=at[1], column=at[2],
+                        key_path=at[3] if row.get("_at") else "Color",
                         hint="add its colour as \"#rrggbb\" in a Color field")
     if not isinstance(c[0], str) or not HEX6.fullmatch(c[0].strip()):
         raise _fail(c, file, f"must be a hex colour \"#rrggbb\", got {c[0]!r}",
@@ -275,8 +276,7 @@ def _json_rows(text: str, file: str) -> list[dict[str, _Cell | None]]:
         if not row:
             raise SpecError("a filament without a colour", file=file, key_path=ip, line=line,
                             column=col, hint="add \"Color\": \"#rrggbb\"")
-        if "color" not in row:
-            row["color"] = None
+        row["_at"] = (None, line, col, ip)
         rows.append(row)
     return rows
 

@@ -6,11 +6,15 @@ No references to regenerate: expectations are computed in the tests."""
 from __future__ import annotations
 
 import itertools
+import re
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TINY
 
+from compiler.__main__ import main
 from compiler.bands import (
     BandRules,
     Bands,
@@ -23,6 +27,7 @@ from compiler.color import hex_to_rgb
 from compiler.design import Design, Segment, banded, check_design
 from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 from compiler.mesh import build_mesh, zero_area_triangles
+from compiler.spec import parse_spec
 
 PALETTE = ("#ffffff", "#000000", "#e02020", "#2060e0")
 FDM_SPEC = {"printer": {"process": "fdm", "palette": list(PALETTE), "layer_mm": 0.2,
@@ -181,3 +186,237 @@ def test_near_equal_heights_give_no_zero_area_triangles() -> None:
     assert zero_area_triangles(m.vertices[m.faces]) == 0
     v = m.vertices[m.faces].astype(np.float32).astype(np.float64)
     assert np.all(np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1) > 0)
+
+
+# ----------------------------------------------------------------------------- spec rules
+
+FDM_TINY = TINY.replace("  dpi: 254\n", '  dpi: 254\n  palette: ["#ffffff", "#000000"]\n')
+
+# (id, old text, new text, key path, message fragment); one defect each on FDM_TINY
+BAD_FDM = [
+    ("nozzle-too-wide", "  dpi: 254\n", "  dpi: 254\n  nozzle_mm: 0.6\n", "printer.nozzle_mm",
+     "narrower than two nozzle widths"),
+    ("bars-too-narrow", "bars: [8, 8]", "bars: [16, 16]", "surface.bars",
+     "narrower than two nozzle widths"),
+    ("no-height-on-layer-grid", "[0.2, 2.0]", "[0.25, 0.35]", "surface.height_mm",
+     "no bar height on the layer grid"),
+    ("layer-off-base", "  dpi: 254\n", "  dpi: 254\n  layer_mm: 0.15\n", "surface.base_mm",
+     "plus whole layers of 0.15 mm"),
+    ("base-off-grid", "base_mm: 1.0", "base_mm: 1.1", "surface.base_mm",
+     "not the first layer"),
+    ("first-layer-off-grid", "  dpi: 254\n", "  dpi: 254\n  first_layer_mm: 0.3\n",
+     "printer.first_layer_mm", "not the first layer"),
+    ("band-too-tall", "  dpi: 254\n", "  dpi: 254\n  min_band_layers: 20\n",
+     "printer.min_band_layers", "taller than h_max"),
+    ("band-zero-layers", "  dpi: 254\n", "  dpi: 254\n  min_band_layers: 0\n",
+     "printer.min_band_layers", "[1, 1000]"),
+    ("fdm-without-palette", '  palette: ["#ffffff", "#000000"]\n', "  process: fdm\n",
+     "printer.process", "needs a palette"),
+    ("fdm-key-on-polyjet", "  dpi: 254\n", "  dpi: 254\n  process: polyjet\n  nozzle_mm: 0.4\n",
+     "printer.nozzle_mm", "only process: fdm"),
+    ("process-unknown", "  dpi: 254\n", "  dpi: 254\n  process: sla\n", "printer.process",
+     "fdm, polyjet"),
+    ("translucency-without-td", "  dpi: 254\n", "  dpi: 254\n  translucency: true\n",
+     "printer.translucency", "transmission distance"),
+    ("purge-negative", "  dpi: 254\n", "  dpi: 254\n  purge_mm3: -1\n", "printer.purge_mm3",
+     "[0, 100000]"),
+    ("palette-max-zero", '["#ffffff", "#000000"]', "{from: mine.csv, max: 0}",
+     "printer.palette.max", "[1, 256]"),
+    ("palette-source-typo", '["#ffffff", "#000000"]', "{from: mine.csv, maxx: 2}",
+     "printer.palette.maxx", "did you mean 'max'"),
+    ("palette-source-no-file", '["#ffffff", "#000000"]', "{max: 2}", "printer.palette.from",
+     "missing required key"),
+    ("palette-file-missing", '["#ffffff", "#000000"]', "nope.csv", "printer.palette",
+     "not found"),
+    ("palette-number", '["#ffffff", "#000000"]', "5", "printer.palette",
+     "a list of colours, a filament list file"),
+]
+
+
+@pytest.mark.parametrize(("case", "old", "new", "key", "fragment"), BAD_FDM,
+                         ids=[b[0] for b in BAD_FDM])
+def test_bad_fdm_spec_exit_2(spec_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture,
+                             case: str, old: str, new: str, key: str, fragment: str) -> None:
+    (spec_dir / "mine.csv").write_text("Color,TD\n#ffffff,5\n#000000,1.5\n")
+    assert FDM_TINY.count(old) == 1, old
+    text = FDM_TINY.replace(old, new)
+    f = spec_dir / f"{case}.yaml"
+    f.write_text(text)
+    out = tmp_path / "out"
+    code = main(["build", str(f), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1, err
+    m = re.match(rf"error: {re.escape(str(f))}:(\d+):(\d+): {re.escape(key)}: ", err)
+    assert m, err
+    line = int(m.group(1))
+    words = key.split(".")[-2:]  # the key, or the mapping missing it
+    assert any(w in text.splitlines()[line - 1] for w in words), (line, err)
+    assert fragment in err, err
+    assert err.endswith(")"), f"a suggestion in parentheses: {err}"
+    assert not out.exists()
+
+
+def test_fdm_defaults_resolved() -> None:
+    s = parse_spec(FDM_TINY.replace("image: img.png", 'color: "#ffffff"'), stem="t")
+    p = s.printer
+    assert (p.process, p.layer_mm, p.first_layer_mm, p.nozzle_mm, p.min_band_layers) == (
+        "fdm", 0.2, 0.2, 0.4, 2)
+    rules = BandRules.of_spec(s.to_dict())
+    assert rules == BandRules()
+    s2 = parse_spec(TINY.replace("image: img.png", 'color: "#ffffff"'), stem="t")
+    assert s2.printer.process == "polyjet" and s2.printer.layer_mm is None
+    assert BandRules.of_spec(s2.to_dict()) is None
+
+
+# ----------------------------------------------------------------------------- meshes, files
+
+
+def test_band_solids_are_closed_and_tile_the_design() -> None:
+    from compiler.mesh import StreamCheck, check_mesh, design_volume, split_by_palette
+    from compiler.mesh.build import part_sources
+
+    for seed in range(4):
+        d = _bands_design(6, seed)
+        parts = split_by_palette(d)
+        total = 0.0
+        for k, part in parts:
+            st = check_mesh(part, pieces=None)  # manifold3d, no zero-area triangles
+            total += st["volume"]
+            assert np.all(part.face_palette == k)
+        assert total == pytest.approx(design_volume(d), rel=1e-9)
+        assert {k for k, _ in parts} == set(d.bands.index.tolist()) | {0}
+        for _, src in part_sources(d, band_rows=2):  # streamed in bands of 2 rows
+            chk = StreamCheck()
+            for ch in src():
+                chk.feed(ch)
+            chk.finish()
+
+
+def test_shade_with_bands_equals_shade_with_band_segments() -> None:
+    from compiler.render.exact import shade, trace_hits
+    from compiler.render.rays import trace_view
+
+    d = _bands_design(6, 5)
+    pal = np.array([hex_to_rgb(p) for p in d.palette])
+    for az, el in ((0, 30), (135, 50), (270, 20)):
+        rays = trace_view(d.grid, az, el, float(d.heights.max()), 12, 12, 3)
+        hits = trace_hits(d.heights, rays)
+        np.testing.assert_array_equal(shade(hits, d.colors, d.segments),
+                                      shade(hits, d.colors, bands=d.bands, band_rgb=pal))
+
+
+def test_translucent_tops_blend_over_the_band_beneath() -> None:
+    d = _bands_design(4, 1)
+    spec = {"printer": {**FDM_SPEC["printer"], "translucency": True, "td_mm": [5, 1, 3, 2]}}
+    t = banded(replace(d, spec=spec), BandRules.of_spec(spec))
+    pal = np.array([hex_to_rgb(p) for p in PALETTE])
+    r, c = next((r, c) for r in range(4) for c in range(4) if d.bands.counts[r, c] > 1)
+    z0, z1, k = d.bands.of_bar(r, c)[-1]
+    below = d.bands.of_bar(r, c)[-2][2]
+    want = blend_over(pal[k], pal[below], np.array(z1 - z0), np.array([5, 1, 3, 2][k]))
+    np.testing.assert_allclose(t.colors[r, c], np.round(want * 255) / 255)
+    assert np.array_equal(t.palette_index, d.palette_index)
+    # the sides still show the nominal filament: the top band gets its own segments
+    assert len(t.segments) > len(d.segments)
+
+
+def _emit(d: Design, tmp: Path, fmt: str = "3mf", **options) -> list[Path]:
+    from compiler.emit import EMITTERS, EmitContext
+
+    return EMITTERS[fmt](EmitContext(d, tmp, options=options))
+
+
+def test_banded_3mf_families_stls_and_print_md(tmp_path: Path) -> None:
+    import json
+    import zipfile
+
+    from compiler.printing import layer_tools, slots
+
+    d = _bands_design(6, 2)
+    paths = _emit(d, tmp_path)
+    names = [p.name for p in paths]
+    order = slots(d)
+    assert names[:3] == ["bands.3mf", "bands-bambu.3mf", "bands-color.3mf"]
+    assert names[-1] == "print.md"
+    stls = [f"bands-{t}-{PALETTE[k].lstrip('#')}.stl" for t, k in enumerate(order)]
+    assert set(stls) <= set(names) and "bands.stl" in names
+    with zipfile.ZipFile(tmp_path / "bands.3mf") as z:
+        model = z.read("3D/3dmodel.model").decode()
+        config = z.read("Metadata/Slic3r_PE_model.config").decode()
+        settings = z.read("Metadata/Slic3r_PE.config").decode()
+    assert "colorgroup" in model and model.count("<object ") == 1
+    ext = re.findall(r'key="extruder" value="(\d+)"', config)
+    assert ext == [str(t + 1) for t in range(len(order))]
+    assert f"; extruder_colour = {';'.join(PALETTE[k].upper() for k in order)}" in settings
+    assert "; layer_height = 0.2" in settings and "; wipe_tower = 1" in settings
+    with zipfile.ZipFile(tmp_path / "bands-bambu.3mf") as z:
+        model = z.read("3D/3dmodel.model").decode()
+        parts = z.read("Metadata/model_settings.config").decode()
+        project = json.loads(z.read("Metadata/project_settings.config"))
+    assert "colorgroup" not in model and "pid=" not in model and "m:" not in model
+    # the object's default extruder, then one per part in slot order
+    assert re.findall(r'key="extruder" value="(\d+)"', parts)[1:] == [
+        str(t + 1) for t in range(len(order))]
+    assert project["filament_colour"] == [PALETTE[k].upper() for k in order]
+    assert project["layer_height"] == "0.2"
+    with zipfile.ZipFile(tmp_path / "bands-color.3mf") as z:
+        assert "colorgroup" in z.read("3D/3dmodel.model").decode()
+        assert "Metadata/Slic3r_PE_model.config" not in z.namelist()
+    md = (tmp_path / "print.md").read_text()
+    lay = layer_tools(d, BandRules.of_spec(d.spec))
+    assert f"colour changes: {lay.total} in all" in md
+    for t, k in enumerate(order):
+        assert f"| {t + 1} | T{t} | {PALETTE[k]} | `{PALETTE[k]}` | `{stls[t]}` |" in md
+    again = tmp_path / "again"
+    again.mkdir()
+    _emit(d, again)
+    for p in paths:
+        assert (again / p.name).read_bytes() == p.read_bytes(), p.name
+
+
+def test_streamed_banded_3mf_equals_the_whole_one(tmp_path: Path) -> None:
+    d = _bands_design(6, 4)
+    whole = tmp_path / "whole"
+    streamed = tmp_path / "streamed"
+    whole.mkdir()
+    streamed.mkdir()
+    _emit(d, whole)
+    _emit(d, streamed, mesh_stream_bars=0, mesh_band_rows=2)
+    import zipfile
+
+    for name in ("bands.3mf", "bands-bambu.3mf"):
+        with zipfile.ZipFile(whole / name) as a, zipfile.ZipFile(streamed / name) as b:
+            assert a.namelist() == b.namelist()
+            ma, mb = a.read("3D/3dmodel.model").decode(), b.read("3D/3dmodel.model").decode()
+            # one object; the same solids (faces merge differently across other row bands)
+            assert ma.count("<object ") == mb.count("<object ") == 1
+            assert a.read("Metadata/" + ("Slic3r_PE.config" if "bambu" not in name else
+                                         "project_settings.config")) == b.read(
+                "Metadata/" + ("Slic3r_PE.config" if "bambu" not in name else
+                               "project_settings.config"))
+
+
+def test_scad_prints_bands_as_boxes() -> None:
+    from compiler.emit.scad import scad_context
+
+    d = _bands_design(4, 3)
+    ctx = scad_context(d)
+    assert len(ctx["pieces"]) == d.bands.n_bands
+    assert all(row.strip("[]").split(", ").count("-1") == 4 for row in ctx["kinds"])
+
+
+def test_tiny_fdm_spec_builds_bands_end_to_end(spec_dir: Path, tmp_path: Path) -> None:
+    text = FDM_TINY.replace("outputs: []", "outputs: [3mf, scad]")
+    f = spec_dir / "fdm.yaml"
+    f.write_text(text)
+    out = tmp_path / "out"
+    assert main(["build", str(f), "--out", str(out), "-q"]) == 0
+    folder = out / "tiny"
+    d = Design.from_json((folder / "design.json").read_text())
+    assert d.bands is not None and d.spec["printer"]["process"] == "fdm"
+    check_design(d, 0.2, 2.0)
+    q = d.heights / 0.2
+    assert np.allclose(q, np.rint(q))
+    assert {"tiny.3mf", "tiny-bambu.3mf", "tiny-color.3mf", "print.md", "tiny.scad"} <= {
+        p.name for p in folder.iterdir()}

@@ -134,3 +134,95 @@ def test_palette_3mf_uses_every_extruder(tmp_path, writer):
     tools = set(re.findall(r"^T(\d+)\s*$", gcode, re.M))
     assert tools == {str(i) for i in range(k)}, f"extruders used: {sorted(tools)}"
     assert ";TYPE:Wipe tower" in gcode
+
+
+# ----------------------------------------------------------------------------- banded designs
+
+
+def _banded(n: int = 16, seed: int = 0) -> Design:
+    """A banded 4-filament design (bars as stacks of filament bands, 0.2 mm layers)."""
+    from compiler.bands import BandRules, Bands
+    from compiler.design import banded
+
+    rng = np.random.default_rng(seed)
+    layers = rng.integers(2, 16, (n, n))
+    bars = []
+    for r in range(n):
+        for c in range(n):
+            ends, z = [], 0
+            while z < layers[r, c]:
+                z = min(int(layers[r, c]), z + int(rng.integers(2, 6)))
+                if layers[r, c] - z == 1:
+                    z = int(layers[r, c])
+                ends.append(z)
+            ks = rng.integers(0, len(PALETTE), len(ends))
+            bars.append([(e * 0.2, int(k)) for e, k in zip(ends, ks, strict=True)])
+    bars[0] = [(0.4, 1), (0.8, 2), (1.2, 3)]  # every filament occurs
+    bands = Bands.from_flat((n, n), bars)
+    spec = {"printer": {"process": "fdm", "palette": list(PALETTE), "layer_mm": 0.2,
+                        "first_layer_mm": 0.2, "nozzle_mm": 0.4, "min_band_layers": 2}}
+    pal = np.array([hex_to_rgb(p) for p in PALETTE])
+    d = Design("slice-bands", Grid(float(n), float(n), n, n, 1.0), bands.heights(),
+               pal[bands.top_index()], palette=PALETTE, palette_index=bands.top_index(),
+               base_color=hex_to_rgb(PALETTE[0]), spec=spec, bands=bands)
+    return banded(d, BandRules.of_spec(spec))
+
+
+def _tools_per_layer(gcode: str) -> tuple[dict[float, list[int]], int | None]:
+    per: dict[float, list[int]] = {}
+    layer, first = None, None
+    for line in gcode.splitlines():
+        if line.startswith(";Z:"):
+            layer = round(float(line[3:]), 4)
+            per.setdefault(layer, [])
+        m = re.match(r"^T(\d+)\s*$", line)
+        if m:
+            if layer is None:
+                first = int(m.group(1))
+            else:
+                per[layer].append(int(m.group(1)))
+    return per, first
+
+
+@pytest.mark.parametrize("writer", WRITERS)
+def test_banded_project_slices_as_it_opens(tmp_path, writer):
+    """The PrusaSlicer project carries its print settings: sliced with no option but -o, the
+    G-code changes tools on every layer exactly as the bands say (printing.layer_tools: the
+    slots of the layer, starting with the layer below's last), with all four extruders."""
+    from compiler.bands import BandRules
+    from compiler.printing import layer_tools
+
+    d = _banded()
+    path = EMITTERS["3mf"](EmitContext(d, tmp_path, options=WRITERS[writer]))[0]
+    assert path.name == "slice-bands.3mf"
+    info = _info(path, tmp_path)
+    assert info["manifold"] == "yes"
+    assert float(info["volume"]) == pytest.approx(design_volume(d), rel=1e-4)
+    out = tmp_path / "bands.gcode"
+    res = _run(["--export-gcode", "-o", str(out), str(path)], tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "error" not in res.stderr.lower(), res.stderr[-2000:]
+    gcode = out.read_text()
+    assert "; layer_height = 0.2" in gcode and "; single_extruder_multi_material = 1" in gcode
+    per, prev = _tools_per_layer(gcode)  # prev: the tool the start G-code selects
+    lay = layer_tools(d, BandRules.of_spec(d.spec))
+    assert sorted(per) == [round(float(z), 4) for z in lay.top]
+    for top, tools, changes in zip(lay.top, lay.tools, lay.changes, strict=True):
+        got = per[round(float(top), 4)]
+        assert len(got) == changes, (top, got, tools)
+        assert set(got) | ({prev} if prev in tools else set()) == set(tools), (top, got, tools)
+        prev = got[-1] if got else prev
+    assert set(re.findall(r"^T(\d+)\s*$", gcode, re.M)) == {"0", "1", "2", "3"}
+    assert ";TYPE:Wipe tower" in gcode
+
+
+def test_calibration_card_slices(tmp_path):
+    from compiler.card import write_card
+
+    f = tmp_path / "mine.csv"
+    f.write_text("Brand,Color,TD\nA,#ffffff,5\nB,#000000,1.5\nC,#e02020,3\n")
+    paths = write_card(str(f), tmp_path / "out", steps=2)
+    res = _run(["--export-gcode", "-o", str(tmp_path / "card.gcode"), str(paths[0])], tmp_path)
+    assert res.returncode == 0, res.stderr[-2000:]
+    tools = set(re.findall(r"^T(\d+)\s*$", (tmp_path / "card.gcode").read_text(), re.M))
+    assert tools == {"0", "1", "2"}

@@ -184,6 +184,10 @@ def scad_context(design: Design, skin: float = 0.05) -> dict[str, Any]:
             part = int(pidx[r, c]) if pidx is not None else -1
             kinds[r, c] = table.add(colors[r, c], part if 0 <= part < n_pal else -1)
 
+    if design.bands is not None and design.palette:
+        pieces = _band_pieces(design, table)
+        kinds[:, :] = -1
+        return _context(design, name, part_choices, table, heights, kinds, pieces)
     by_bar: dict[tuple[int, int], list[tuple[Segment, int]]] = {}
     for s in design.segments:
         assert 0 <= s.r < ny and 0 <= s.c < nx, f"segment bar {(s.r, s.c)} outside {(ny, nx)}"
@@ -197,7 +201,29 @@ def scad_context(design: Design, skin: float = 0.05) -> dict[str, Any]:
             nums = ", ".join(fmt(x) for x in (u0, v0, u1, v1, z0, z1))
             pieces.append(f"[{r}, {c}, {nums}, {k}]")
         kinds[r, c] = -1
+    return _context(design, name, part_choices, table, heights, kinds, pieces)
 
+
+def _band_pieces(design: Design, table: _ColorTable) -> list[str]:
+    """A banded design's bars as their bands: one box per band, the whole bar width, in
+    the band's filament (``part`` K then exports exactly filament K's band solid)."""
+    from ..color import hex_to_rgb
+
+    b = design.bands
+    nx = design.grid.nx
+    bottom, top = b.bottom.tolist(), b.top.tolist()
+    pieces = []
+    for i, (bar, k) in enumerate(zip(b.bar.tolist(), b.index.tolist(), strict=True)):
+        r, c = divmod(bar, nx)
+        kk = table.add(hex_to_rgb(design.palette[k]), k)
+        pieces.append(f"[{r}, {c}, 0, 0, 1, 1, {fmt(bottom[i])}, {fmt(top[i])}, {kk}]")
+    return pieces
+
+
+def _context(design: Design, name: str, part_choices: str, table: _ColorTable,
+             heights: np.ndarray, kinds: np.ndarray, pieces: list[str]) -> dict[str, Any]:
+    g = design.grid
+    ny, nx = g.shape
     base_rgb = np.asarray(design.base_color, dtype=np.float64)
     base_part = PART_BASE
     for k, hexcol in enumerate(design.palette or ()):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -52,11 +53,22 @@ def trace_hits(heights: np.ndarray, rays: ViewRays) -> Hits:
     return Hits(cell=cell, face=face, z=z)
 
 
-def shade(hits: Hits, colors: np.ndarray, segments: tuple = ()) -> np.ndarray:
+def shade(hits: Hits, colors: np.ndarray, segments: tuple = (), bands: Any = None,
+          band_rgb: np.ndarray | None = None) -> np.ndarray:
     """Colour of every hit, shape (N, 3): the bar colour, or the colour of the side segment
-    (design.Segment) that contains the hit point."""
+    (design.Segment) that contains the hit point.
+
+    With ``bands`` (compiler.bands.Bands) and ``band_rgb`` ((P, 3) sRGB, the palette), a
+    hit on a side takes the colour of the band at its height (a band's filament is its
+    colour on all four sides; the top keeps ``colors``), found with one searchsorted, and
+    ``segments`` are not needed (design.band_segments gives the same colours as segments)."""
     flat = np.asarray(colors, np.float64).reshape(-1, 3)
     out = flat[hits.cell]
+    if bands is not None:
+        side = hits.face != FACE_TOP
+        b = bands.side_band(hits.cell[side], hits.z[side])
+        out[side] = np.asarray(band_rgb, np.float64)[bands.index[b]]
+        return out
     if segments:
         nx = colors.shape[1]
         keys = np.array([(s.r * nx + s.c) * 5 + s.face for s in segments], np.int64)
