@@ -42,13 +42,14 @@ VIEW_RENDERS: dict[str, str] = {
     "persp": "{view}-persp.png",
     "lit": "{view}-lit.png",
     "cone": "{view}-cone.png",
+    "pov-lit": "{view}-pov-lit.png",
 }
 
 #: what each render kind is, for messages
 VIEW_RENDER_TITLES: dict[str, str] = {
     "pov": "POV-Ray render", "exact": "exact render", "target": "target image",
     "photo": "photo render", "ideal": "ideal render", "persp": "perspective render",
-    "lit": "lit render", "cone": "cone render",
+    "lit": "lit render", "cone": "cone render", "pov-lit": "POV-Ray lit render",
 }
 
 #: files of each output format (``{name}`` is the design's name)

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from .design import Design
+from .outputs import COLORMAP_PNG, HEIGHTMAP_PNG, RENDERS, SWEEP_GIF, view_render
 from .pngio import save_png, save_rgba_png
 from .viewer import write_viewer
 
@@ -125,10 +126,11 @@ def _view_metrics(metrics: dict) -> dict[str, dict]:
     return {k: v for k, v in (metrics or {}).items() if isinstance(v, dict)}
 
 
-#: the report's images of a view: (caption, file suffix, metrics key of its PSNR or None)
-_CELLS = (("target", "-target", None), ("ideal", "-ideal", "ideal"), ("persp", "-persp", "persp"),
-          ("lit", "-lit", "lit"), ("cone, worst of 4", "-cone", "cone_worst"),
-          ("POV-Ray ideal", "", "pov"), ("POV-Ray lit", "-pov-lit", "pov_lit"), ("photo", "-photo", None))
+#: the report's images of a view: (caption, render kind (outputs.VIEW_RENDERS), metrics key of
+#: its PSNR or None)
+_CELLS = (("target", "target", None), ("ideal", "ideal", "ideal"), ("persp", "persp", "persp"),
+          ("lit", "lit", "lit"), ("cone, worst of 4", "cone", "cone_worst"),
+          ("POV-Ray ideal", "pov", "pov"), ("POV-Ray lit", "pov-lit", "pov_lit"), ("photo", "photo", None))
 
 
 def _view_row(t: Any, m: dict, renders: Path) -> dict[str, Any]:
@@ -136,12 +138,12 @@ def _view_row(t: Any, m: dict, renders: Path) -> dict[str, Any]:
     lit, the cone's worst direction), POV-Ray's ideal and lit renders, the photo; the floor."""
     hgt, wid = t.rgb.shape[:2]
     cells = []
-    for label, suffix, key in _CELLS:
-        fname = f"{t.name}{suffix}.png"
-        if not (renders / fname).exists():
+    for label, kind, key in _CELLS:
+        fname = view_render(t.name, kind)
+        if not (renders.parent / fname).exists():
             cells.append({"label": label, "src": None, "pixelated": False, "mse": None, "psnr": None})
             continue
-        cell: dict[str, Any] = {"label": label, "src": "renders/" + urllib.parse.quote(fname),
+        cell: dict[str, Any] = {"label": label, "src": urllib.parse.quote(fname),
                                 "pixelated": label != "photo", "mse": None, "psnr": None}
         if key and f"mse_{key}" in m:
             cell["mse"] = f"{m[f'mse_{key}']:.5f}"
@@ -221,14 +223,14 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
     import jinja2
 
     out_dir = Path(out_dir)
-    renders = out_dir / "renders"
+    renders = out_dir / RENDERS
     renders.mkdir(parents=True, exist_ok=True)
-    save_png(renders / "heightmap.png", height_image(design.heights))
-    save_png(renders / "colormap.png", design.colors)
+    save_png(out_dir / HEIGHTMAP_PNG, height_image(design.heights))
+    save_png(out_dir / COLORMAP_PNG, design.colors)
     per_view = _view_metrics(metrics)
     rows = []
     for t in targets:
-        save_rgba_png(renders / f"{t.name}-target.png", t.rgb, t.alpha)
+        save_rgba_png(out_dir / view_render(t.name, "target"), t.rgb, t.alpha)
         rows.append(_view_row(t, per_view.get(t.name, {}), renders))
     g, h = design.grid, design.heights
     scale = max(1, round(256 / max(g.nx, g.ny)))
@@ -247,7 +249,7 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
                               for b in (metrics.get("below_floor") or [])),
         maps={"w": g.nx * scale, "h": g.ny * scale, "h_min": f"{h.min():.2f}",
               "h_max": f"{h.max():.2f}"},
-        sweep=(renders / "sweep.gif").exists(), files=files, viewer=viewer,
+        sweep=(out_dir / SWEEP_GIF).exists(), files=files, viewer=viewer,
     )
     path.write_text(html, encoding="utf-8", newline="\n")
     return path

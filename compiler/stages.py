@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from . import outputs
 from . import publish as _publish
 from .color import hex_to_rgb
 from .design import Design, Segment, canonical_json, check_design
@@ -250,7 +251,7 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
     (``renders/<view>-ideal.png``, ``-persp.png``, ``-lit.png``, ``-cone.png``: the cone's worst)."""
     from .render.figures import Surface
 
-    (tmp / "renders").mkdir(exist_ok=True)
+    (tmp / outputs.RENDERS).mkdir(exist_ok=True)
     viewing = spec.viewing
     surface = Surface(design.grid, design.heights, design.colors, design.segments)
     g = design.grid
@@ -266,7 +267,7 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
             assert math.isfinite(figs[f"mse_{f}"]) and 0 <= figs[f"mse_{f}"] <= 1, (t.name, f, figs)
             total[f] += t.weight * figs[f"mse_{f}"]
         for name, im in ims.items():
-            save_png(tmp / "renders" / f"{t.name}-{name}.png", im)
+            save_png(tmp / outputs.view_render(t.name, name), im)
         images[t.name] = ims
         views[t.name] = {k2: json_number(v) for k2, v in figs.items()}
         views[t.name].update({f"{k2.split('_', 1)[0]}_floor_{k2.split('_', 1)[1]}": json_number(v)
@@ -404,8 +405,8 @@ def validate(spec: Spec, design: Design, targets: tuple[ViewTarget, ...], exact:
         else:
             povray[k] = deterministic(v)
     for v in spec.views:
-        png = emitted.scene.parent / "renders" / f"{v.name}.png"
-        assert png.is_file(), f"validate did not write renders/{png.name}"
+        png = emitted.scene.parent / outputs.view_render(v.name, "pov")
+        assert png.is_file(), f"validate did not write {outputs.view_render(v.name, 'pov')}"
     return Validation(views, povray, timings, notes)
 
 
@@ -451,11 +452,11 @@ def report(design: Design, targets: tuple[ViewTarget, ...], optimised: Optimised
 
     metrics = assemble_metrics(optimised, exact, gate, mesh, emitted, validation)
     design = replace(design, metrics=metrics)
-    (tmp / "design.json").write_text(design.to_json(), encoding="utf-8")
-    (tmp / "metrics.json").write_text(canonical_json(metrics), encoding="utf-8")
+    (tmp / outputs.DESIGN_JSON).write_text(design.to_json(), encoding="utf-8")
+    (tmp / outputs.METRICS_JSON).write_text(canonical_json(metrics), encoding="utf-8")
     history = list(getattr(optimised.outcome, "history", []) or [])
     path = write_report(design, targets, metrics, history, tmp)
-    return Reported(metrics, ("design.json", "metrics.json", inside(tmp, Path(path))))
+    return Reported(metrics, (outputs.DESIGN_JSON, outputs.METRICS_JSON, inside(tmp, Path(path))))
 
 
 def publish(request: Request, spec: Spec, tmp: Path, timings: Mapping[str, float],
@@ -470,7 +471,7 @@ def publish(request: Request, spec: Spec, tmp: Path, timings: Mapping[str, float
     memory = {"peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
               "children_peak_rss_mb":
                   round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)}
-    (tmp / "timings.json").write_text(
+    (tmp / outputs.TIMINGS_JSON).write_text(
         canonical_json({"stages_s": stages, "details_s": details,
                         "total_s": round(time.perf_counter() - t_start, 3), "memory": memory}),
         encoding="utf-8")

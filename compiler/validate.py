@@ -34,6 +34,7 @@ from .design import Design
 from .errors import BuildError
 from .geometry import pixel_anchors
 from .metrics import agreement, psnr, weighted_mse
+from .outputs import RENDERS, SWEEP_GIF, view_render
 from .pngio import save_png
 
 #: identifiers that could name, read or write a file (every file name is a string, and these
@@ -338,7 +339,7 @@ def validate(design: Design, targets: tuple, scene: Path,
     """
     opt = {**DEFAULTS, **(options or {})}
     scene = Path(scene)
-    renders = scene.parent / "renders"
+    renders = scene.parent / RENDERS
     renders.mkdir(exist_ok=True)
     s = int(opt["supersample"])
     if s < 1:
@@ -364,7 +365,7 @@ def validate(design: Design, targets: tuple, scene: Path,
                 big = pov.render_temp(wid * ss, hgt * ss, {"VIEW": k, "MODE": mode, **shift}, raw=True)
                 img = box_average(big, ss)
                 del big
-                save_png(renders / (f"{t.name}.png" if figure == "ideal" else f"{t.name}-pov-lit.png"), img)
+                save_png(scene.parent / view_render(t.name, "pov" if figure == "ideal" else "pov-lit"), img)
                 mse = weighted_mse(img, t.rgb, t.alpha)
                 m[f"mse_pov{suffix}"], m[f"psnr_pov{suffix}"] = mse, psnr(mse)
                 m.update({f"{key}{suffix}": val
@@ -397,7 +398,7 @@ def _people_renders(design: Design, main_scene: Path, opt: dict) -> dict[str, fl
         scene.write_text(render_scene(design, geometry="boxes"), encoding="utf-8",
                          newline="\n")
     times: dict[str, float] = {}
-    renders = out_dir / "renders"
+    renders = out_dir / RENDERS
     try:
         with PovRunner(scene, float(opt["timeout_s"]), int(opt["threads"])) as pov:
             if opt["photo"]:
@@ -405,7 +406,7 @@ def _people_renders(design: Design, main_scene: Path, opt: dict) -> dict[str, fl
                 for k, v in enumerate(design.views):
                     img = pov.render_temp(pw, ph, {"VIEW": k, "MODE": 1}, aa=True)
                     # re-encoded: POV-Ray's PNG carries a render date (tIME, tEXt)
-                    save_png(renders / f"{v.name}-photo.png", img)
+                    save_png(out_dir / view_render(v.name, "photo"), img)
                 times["photo_seconds"] = pov.seconds
             if opt["sweep"]:
                 t0 = pov.seconds
@@ -429,7 +430,7 @@ def _sweep(design: Design, pov: PovRunner, renders: Path, opt: dict) -> Path:
         frames.append(Image.fromarray(np.rint(img * 255).astype(np.uint8), "RGB"))
     pal = [fr.quantize(colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
            for fr in frames]
-    out = renders / "sweep.gif"
+    out = renders.parent / SWEEP_GIF
     pal[0].save(out, save_all=True, append_images=pal[1:], duration=int(opt["sweep_ms"]),
                 loop=0, optimize=False)
     return out

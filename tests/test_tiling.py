@@ -536,7 +536,7 @@ def test_time_limit_skips_whole_refine_rounds():
     all its tiles (on no time: each keeps its result only if better), the 7 later rounds of
     the 2 sweeps none, and the design stays complete."""
     p = make_problem(48)
-    limit = 3.0
+    limit = 16.0  # the free pass takes about 3 s on a loaded 2-core machine; each tile gets 1/16
     cfg = OptimizeConfig(3, "draft", limit, {**FAST, "tile_sweeps": 2})
     out = optimize_tiled(p, cfg, tile=12, workers=0, task_fn=_SlowRefine(limit))
     st = out.stats
@@ -545,7 +545,7 @@ def test_time_limit_skips_whole_refine_rounds():
     for r in out.history:
         if r["pass"] == "refine":
             ran.setdefault((r["sweep"], r["round"]), []).append(r["tile"])
-    assert not st["tiles_stopped_by_time"].get("free"), "the free pass should finish well within 3 s"
+    assert not st["tiles_stopped_by_time"].get("free"), "the free pass should finish well within 16 s"
     assert list(ran) == [(1, 0)] and len(ran[(1, 0)]) == 4, ran
     assert st["rounds_skipped"] == 7
     assert out.stopped_by_time and st["cut_passes"] == ["refine", "segments"] and st["segments_skipped"]

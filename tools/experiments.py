@@ -4,8 +4,9 @@
     .venv/bin/python tools/experiments.py --quick --out /tmp/results.md   # small subset, effort draft
     .venv/bin/python tools/experiments.py --only table3,compat --out /tmp/r.md
 
-Every quality number is the exact-render MSE (hard visibility, 4 x 4 rays per pixel, view
-weights equal) of the design as returned; the smooth MSE beside it is the paper's loss (tanh
+Every quality number is the exact-render MSE (hard visibility, area-faithful: 16 x 16
+stratified jittered rays per pixel from a seed no optimiser uses, view weights equal; the ideal
+figure of ../shared/viewing.md) of the design as returned; the smooth MSE beside it is the paper's loss (tanh
 Heaviside, k = 0.1 mm, 2 x 2 rays).  "paper" runs are tools/paper_baseline.py (Adam, k = 0.1 mm,
 with the paper's techniques switched as the column says); "ours" is compiler.optimize.optimize
 with its defaults at an effort level.  Times are CPU seconds of this process (BLAS limited
@@ -18,6 +19,7 @@ are reproducible bit for bit.  A run that raises is reported as an error and the
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import os
@@ -42,7 +44,7 @@ from paper_baseline import K_MM, paper_method  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from compiler.optimize import DEFAULTS, optimize  # noqa: E402
-from compiler.optimize.colors import exact_mse, ls_colors  # noqa: E402
+from compiler.optimize.colors import ls_colors  # noqa: E402
 from compiler.optimize.objective import Objective  # noqa: E402
 from compiler.optimize.schedule import trace_all  # noqa: E402
 from compiler.optimize.segments import fit_segments  # noqa: E402
@@ -93,10 +95,22 @@ def equal_weights(problem: Problem) -> np.ndarray:
 
 
 def measure(problem: Problem, h: np.ndarray, c: np.ndarray, segments: tuple = ()) -> tuple[float, list, float]:
-    """(exact MSE, per-view exact MSE, smooth MSE at k = 0.1 mm; nan with segments)."""
-    fine, coarse = rays_of(problem)
+    """(exact MSE, per-view exact MSE, smooth MSE at k = 0.1 mm; nan with segments).
+
+    The exact MSE is the ideal figure of ../shared/viewing.md, area-faithful: 16 x 16
+    stratified jittered rays per pixel with a seed no optimiser uses (compiler.metrics)."""
+    from compiler.metrics import figures_of, weighted_mse  # noqa: F401
+    from compiler.render.figures import Surface, render_rays
+
+    _, coarse = rays_of(problem)
     w = equal_weights(problem)
-    mse, per = exact_mse(h, c, fine, list(problem.views), w, segments)
+    surf = Surface(problem.grid, h, c, segments)
+    per = []
+    for k, t in enumerate(problem.views):
+        img = render_rays(surf, t.azimuth, t.elevation, *t.alpha.shape, 16,
+                          rng=np.random.default_rng([0x5EED_F16, SEED, k]))
+        per.append(weighted_mse(img, t.rgb, t.alpha))
+    mse = float(np.dot(w, per))
     smooth = math.nan
     if not segments:
         obj = Objective(problem.grid, coarse, list(problem.views), w, problem.h_min, problem.h_max, K_MM, "tanh")
@@ -661,9 +675,71 @@ def sec_scale(st: Study) -> str:
               "|---|---|---|---|---|---|\n" + rows)
 
 
+def sec_hard(st: Study) -> str:
+    """Issue 14: hard specs against their floors, at the three efforts (one run at effort best
+    gives all three: each level's design is the best once its searches had run)."""
+    import hard_cases
+
+    from compiler.metrics import figures_of, floor_colors
+    from compiler.render.figures import Surface
+
+    md = ["## Hard specs against their floors (issue 14)\n\n",
+          "Each case is a 24 x 24 design of 1.25 mm bars for the person of ../shared/viewing.md (cone 5 deg, "
+          "eye at 350 mm, overcast sky), optimised once at effort best with default options (side segments "
+          "on); the draft and normal designs are the best after those levels' searches of the same run (the "
+          "ladder of compiler/optimize/search.py: each level contains the one below, same seeds). Cells: the "
+          "smallest margin over the case's views of the ideal and of the lit figure above the floor (the best "
+          "flat plate), dB, area-faithful (16 x 16 / 8 x 8 jittered rays per pixel, a seed the optimiser "
+          "never used); then the floors' PSNR; the time is the wall time until that level's design existed, "
+          "from one run on this shared machine.\n\n"]
+    rows = []
+    levels = ("draft", "normal", "best")
+    cases_ = hard_cases.cases()[:4] if st.quick else hard_cases.cases()
+    worst_all = []
+    for name, prob in cases_:
+        log(f"hard {name}")
+        try:
+            clock = time.perf_counter()
+            out = optimize(prob, OptimizeConfig(seed=SEED, effort="draft" if st.quick else "best",
+                                                time_limit_s=1800.0, options={}))
+        except Exception:
+            rows.append([name, "error: " + traceback.format_exc(limit=2).strip().splitlines()[-1]] + [""] * 5)
+            continue
+        wall = time.perf_counter() - clock
+        g = prob.grid
+        floor = Surface(g, np.full(g.shape, prob.h_min), floor_colors(prob.views, g))
+        low = [figures_of(floor, t, prob.viewing, SEED, k)[0] for k, t in enumerate(prob.views)]
+        cells = []
+        for level in levels:
+            if level not in out.by_level:
+                cells.append("—")
+                continue
+            h, c, _, segs = out.by_level[level]
+            surf = Surface(g, h, c, segs)
+            figs = [figures_of(surf, t, prob.viewing, SEED, k)[0] for k, t in enumerate(prob.views)]
+            mi = min(f["psnr_ideal"] - lo["psnr_ideal"] for f, lo in zip(figs, low, strict=True))
+            ml = min(f["psnr_lit"] - lo["psnr_lit"] for f, lo in zip(figs, low, strict=True))
+            secs = out.stats.get("level_seconds", {}).get(level, float("nan"))
+            cells.append(f"{mi:+.1f} / {ml:+.1f} ({secs:.0f} s)")
+            if level == levels[-1] or st.quick:
+                worst_all.append((name, mi, ml))
+        floors = " / ".join(f"{lo['psnr_ideal']:.1f}" for lo in low)
+        scores = out.stats.get("level_scores", {})
+        mono = all(scores[a] >= scores[b] for a, b in itertools.pairwise(levels)
+                   if a in scores and b in scores)
+        rows.append([name, str(len(prob.views)), *cells, floors, "yes" if mono else "NO", f"{wall:.0f}"])
+    md.append(table(["case", "views", "draft: ideal / lit margin (time)", "normal", "best",
+                     "floor ideal PSNR per view", "best <= normal <= draft", "wall s"], rows))
+    bad = [(n, a, b) for n, a, b in worst_all if min(a, b) < 3.0]
+    md.append(f"\nCases within 3 dB of their floor in some view at the highest effort run: {len(bad)} of "
+              f"{len(worst_all)}" + ("" if not bad else ": " + "; ".join(f"{n} ({a:+.1f} / {b:+.1f})"
+                                                                          for n, a, b in bad)) + ".\n")
+    return "".join(md)
+
+
 SECTIONS = {"table3": sec_table3, "cmyk": sec_cmyk, "targets": sec_targets, "regularisers": sec_regularisers,
             "heaviside": sec_heaviside, "init": sec_init, "compat": sec_compat, "views": sec_views,
-            "segments": sec_segments, "palette": sec_palette, "scale": sec_scale}
+            "segments": sec_segments, "palette": sec_palette, "scale": sec_scale, "hard": sec_hard}
 
 
 def git_state() -> str:

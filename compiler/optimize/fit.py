@@ -130,6 +130,8 @@ def solve_keys(seen: list[Seen], keys: list[np.ndarray], n_keys: int, terms: lis
         colors[used] = np.asarray(palette, np.float64)[idx[used]]
         return colors, used, idx
     colors[used] = np.clip(num[used] / den[used], 0.0, 1.0)
+    if all(sn.e is None for sn in seen):
+        refine = 0  # no lit term: the gains are all 1 and do not depend on the colours
     for _ in range(refine + 1):
         for ch in range(3):
             a, b = _system(keys, gains, n_keys, terms, ch)

@@ -49,6 +49,9 @@ class Outcome:
     history: list[dict] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
     stopped_by_time: bool = False
+    #: effort level -> (heights, colours, segments, palette indices) of the best design once
+    #: that level's searches had run (the lower levels' results, for studies; not serialised)
+    by_level: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -294,12 +297,17 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
         searches = searches[:1]
     shared.total = sum(s.iters * s.phases * (3 if s.plan == "c2f" else 1) for _, s in searches)
     candidates: list[_Candidate] = []
+    by_level: dict[str, _Candidate] = {}
+    seconds: dict[str, float] = {}
+    t_start = time.monotonic()
     for number, (level, search) in enumerate(searches):
         if shared.stopped:
             break
         candidates.append(_search(shared, search, number, scoring, cfg.seed))
         if searches[min(number + 1, len(searches) - 1)][0] != level or number == len(searches) - 1:
             _rescue(shared, level, candidates, scoring, floor, kinds, cfg.seed, given)
+            by_level[level] = min(candidates, key=lambda cand: cand.score)
+            seconds[level] = time.monotonic() - t_start
     best = min(candidates, key=lambda cand: cand.score)
     h, c, pal_idx, segments = best.heights, best.colors, best.palette_index, best.segments
     if periodic:
@@ -310,7 +318,13 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
              "searches": [{"name": cand.name, "score": cand.score} for cand in candidates],
              "below_floor_scoring": [{"view": problem.views[v].name, "figure": k, "psnr": p, "floor": f}
                                      for v, k, p, f in fails]}
-    return Outcome(h, c, segments, pal_idx, shared.history, stats, shared.stopped)
+    levels = {}
+    for level, cand in by_level.items():
+        lv = (cand.heights, cand.colors, cand.palette_index, cand.segments)
+        levels[level] = _tile_unit(full.grid, *lv) if periodic else lv
+    stats["level_scores"] = {level: cand.score for level, cand in by_level.items()}
+    stats["level_seconds"] = seconds  # wall clock: left out of metrics.json
+    return Outcome(h, c, segments, pal_idx, shared.history, stats, shared.stopped, levels)
 
 
 def _with_given(search: Search, given: dict) -> Search:
