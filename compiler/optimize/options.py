@@ -32,6 +32,9 @@ class Options:
     ``segment_supersample`` (fitting side segments of ``segment_mm``, schedule.segment_length).
     Then ``anneal`` (``anneal_sweeps`` sweeps under the exact loss), ``palette_phases``,
     ``segments`` with ``segment_aware`` height phases (``segment_phases``), ``dither``.
+    ``light_refresh``: the lit terms' sky brightness is recomputed every that many solver
+    iterations (None: once per phase; docs/viewing.md measures that this converges);
+    ``floor_guard``: rescue searches while a view does not beat its floor (search.py).
     Regularisers ``lam_barrier`` and ``lam_neighbour``; ``coarse_images``: box-average the targets on coarse levels.
 
     ``extra`` keeps the keys the optimiser passes through (tiling, ``base_color``).
@@ -66,7 +69,7 @@ class Options:
     phases: int = 3
     anneal: bool = False
     anneal_sweeps: int = 0
-    light_refresh: int | None = 5
+    light_refresh: int | None = None
     floor_guard: bool = True
     extra: dict[str, Any] = field(default_factory=dict)
 
