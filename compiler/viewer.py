@@ -442,7 +442,7 @@ def viewer_data(design: Design, targets: tuple) -> dict[str, Any]:
 
 def write_viewer(design: Design, targets: tuple, out_dir: Path) -> dict[str, Any] | None:
     """Write ``out_dir/viewer/`` and return what the report template needs, or None when
-    three.js is not installed (the report then says so and has no viewer).
+    three.js is not installed or there is no view (the report then has no viewer).
 
     Returns
     -------
@@ -451,7 +451,7 @@ def write_viewer(design: Design, targets: tuple, out_dir: Path) -> dict[str, Any
     (sentences), ``distance`` (text), ``light`` (text), ``lit`` (bool: the sky toggle exists).
     """
     three = find_three()
-    if three is None or not _VIEWER_JS.is_file():
+    if three is None or not _VIEWER_JS.is_file() or not targets:
         return None
     folder = Path(out_dir) / FOLDER
     folder.mkdir(parents=True, exist_ok=True)

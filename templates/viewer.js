@@ -10,8 +10,8 @@
  * irradiance E is baked per vertex by the compiler; lit colour = encode(decode(colour) * E).
  *
  * Controls: a button per view (that view exactly), near eye and sky toggles, a sweep slider
- * through the views, drag to orbit, shift+drag (or right drag) to pan, wheel to zoom,
- * double-click to reset zoom and pan.  window.parallaxViewer exposes the state for tests.
+ * through the views, drag (or the arrow keys) to orbit, shift+drag (or right drag) to pan,
+ * wheel (or + and -) to zoom, double-click (or Home) to return to the view.  window.parallaxViewer exposes the state for tests.
  */
 (function () {
   "use strict";
@@ -350,6 +350,20 @@
       redraw();
     }, { passive: false });
     canvas.addEventListener("dblclick", function () { show(state.last); });
+    // the keyboard: arrows orbit, + and - zoom, Home returns to the view
+    canvas.addEventListener("keydown", function (e) {
+      var keys = { ArrowLeft: [5, 0, 1], ArrowRight: [-5, 0, 1], ArrowUp: [0, 5, 1],
+                   ArrowDown: [0, -5, 1], "+": [0, 0, 1.25], "=": [0, 0, 1.25], "-": [0, 0, 0.8] };
+      if (e.key === "Home") { e.preventDefault(); show(state.last); return; }
+      var k = keys[e.key];
+      if (!k) { return; }
+      e.preventDefault();
+      state.az = ((state.az + k[0]) % 360 + 360) % 360;
+      state.el = Math.min(90, Math.max(1, state.el + k[1]));
+      state.zoom = Math.min(40, Math.max(0.2, state.zoom * k[2]));
+      if (state.view >= 0) { state.view = -1; syncSide(); }
+      redraw();
+    });
 
     api.state = state;
     api.show = show;

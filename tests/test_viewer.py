@@ -230,7 +230,8 @@ def test_report_links_and_valid_html(tmp_path: Path) -> None:
 
 
 class Browser:
-    """Headless Chromium driven over the DevTools protocol on a pipe (fd 3 in, fd 4 out)."""
+    """Headless Chromium driven over the DevTools protocol on a pipe (fd 3 in, fd 4 out; bash
+    moves the pipe there: dash cannot name file descriptors above 9)."""
 
     def __init__(self, profile: Path, log: Path) -> None:
         cmd_r, cmd_w = os.pipe()
@@ -238,7 +239,7 @@ class Browser:
         script = f'exec "$0" "$@" 3<&{cmd_r} 4>&{res_w}'
         self.log = open(log, "wb")
         self.proc = subprocess.Popen(
-            ["/bin/sh", "-c", script, CHROMIUM, *FLAGS, f"--user-data-dir={profile}",
+            ["/bin/bash", "-c", script, CHROMIUM, *FLAGS, f"--user-data-dir={profile}",
              "--remote-debugging-pipe", "about:blank"],
             pass_fds=(cmd_r, res_w), stdin=subprocess.DEVNULL, stdout=self.log, stderr=self.log,
             env={"HOME": str(profile), "PATH": "/usr/bin:/bin"})
@@ -456,9 +457,57 @@ def test_canvas_matches_on_a_non_square_plate(browser: Browser, tmp_path: Path) 
             shown = canvas_at(browser, k, near, lit)
             assert shown.shape[1] * hgt == shown.shape[0] * wid, "the canvas has the view's aspect"
             assert shown.max() <= 128 / 255, "no crack lets the background through"
+            beside = browser.js("document.getElementById('viewer-render').getAttribute('src')")
+            assert beside == f"renders/{v.name}-{kind}.png", "the compiler's render of the mode"
             db = psnr(area_average(shown, wid, hgt), load_render(tmp_path, v.name, kind))
             print(v.name, kind, round(db, 2))
             assert db >= floor, (v.name, kind, db)
+    assert not browser.problems(), browser.problems()
+
+
+@needs_browser
+def test_controls(browser: Browser, tmp_path: Path) -> None:
+    """Buttons, toggles, the sweep, a mouse drag, the wheel and the keys move the camera as
+    the page says; every move redraws."""
+    d, targets = random_design(8)  # views front (270, 45) and side (30, 60)
+    open_viewer(browser, write_report(d, targets, {}, [], tmp_path))
+    state = lambda: browser.js("parallaxViewer.frame().then(() => parallaxViewer.state)")  # noqa: E731
+    status = lambda: browser.js("document.getElementById('viewer-status').textContent")  # noqa: E731
+    browser.js("document.querySelector('button[data-view=\"1\"]').click()")
+    st = state()
+    assert (st["az"], st["el"], st["view"], st["zoom"]) == (30, 60, 1, 1)
+    assert status().startswith("view side exactly: azimuth 30°, elevation 60°, orthographic")
+    browser.js("document.getElementById('viewer-lit').click(); document.getElementById('viewer-near').click()")
+    st = state()
+    assert st["lit"] and st["near"] and "near eye at 350 mm, overcast sky" in status()
+    assert browser.js("document.getElementById('viewer-target').getAttribute('src')") == "renders/side-target.png"
+    # the sweep from front (270) to side (30 = 390): halfway is azimuth 330, elevation 52.5
+    browser.js("const s = document.getElementById('viewer-sweep'); s.value = '50';"
+               "s.dispatchEvent(new Event('input'))")
+    st = state()
+    assert (st["view"], st["az"], st["el"]) == (-1, 330, 52.5)
+    r = browser.js("(() => { const r = document.getElementById('viewer-canvas').getBoundingClientRect();"
+                   " return [r.x + r.width / 2, r.y + r.height / 2]; })()")
+    frames = browser.js("parallaxViewer.frames")
+    for kind, dx, dy, buttons in (("mousePressed", 0, 0, 1), ("mouseMoved", 20, 10, 1),
+                                  ("mouseReleased", 20, 10, 0)):
+        browser.send("Input.dispatchMouseEvent", {"type": kind, "x": r[0] + dx, "y": r[1] + dy,
+                                                  "button": "left", "buttons": buttons,
+                                                  "clickCount": 1}, session=True)
+    st = state()
+    assert (st["az"], st["el"]) == (320, 55.5), st  # 0.5 degree a pixel across, 0.3 down
+    browser.send("Input.dispatchMouseEvent", {"type": "mouseWheel", "x": r[0], "y": r[1],
+                                              "deltaX": 0, "deltaY": -200}, session=True)
+    assert state()["zoom"] > 1
+    browser.js("document.getElementById('viewer-canvas').focus()")
+    browser.send("Input.dispatchKeyEvent", {"type": "keyDown", "key": "ArrowRight", "code": "ArrowRight",
+                                            "windowsVirtualKeyCode": 39}, session=True)
+    assert state()["az"] == 315
+    browser.send("Input.dispatchKeyEvent", {"type": "keyDown", "key": "Home", "code": "Home",
+                                            "windowsVirtualKeyCode": 36}, session=True)
+    st = state()
+    assert (st["view"], st["az"], st["zoom"]) == (1, 30, 1), st
+    assert browser.js("parallaxViewer.frames") > frames
     assert not browser.problems(), browser.problems()
 
 
