@@ -292,11 +292,13 @@ def banded(d: Design, rules: BandRules) -> Design:
     colours and top palette indices derived from the bands.
 
     A design that has no bands yet (the optimiser made side segments) is projected
-    deterministically: per bar and layer, the filament the four sides show most there,
-    banded into runs of at least ``min_band_layers`` layers with the top band in the top
-    colour (``project_bands``).  With ``palette_max``, filaments are dropped one at a time
-    (the one whose loss costs the projection least) until at most that many are used,
-    the base's filament always among them.
+    deterministically: per bar and layer, the filament nearest in colour to what the sides
+    show there (the squared colour distance summed over the sides a view sees: the
+    filament most of them show when they agree), banded into runs of at least
+    ``min_band_layers`` layers with the top band in the top colour (``project_bands``).
+    With ``palette_max``, filaments are dropped one at a time (the one whose loss costs
+    the projection least; faces then take the nearest remaining filament) until at most
+    that many are used, the base's filament always among them.
 
     Parameters
     ----------
@@ -358,6 +360,8 @@ def project_bands(d: Design, rules: BandRules, palette_rgb: np.ndarray, base_k: 
     order = np.argsort(sbar, kind="stable")
     sbar, sface, sz, sk = sbar[order], sface[order], sz[order], sk[order]
     top_w = g.w / rules.layer_mm  # a top counts as much as that many face-layers (its area)
+    # a filament's cost where the sides show others: their squared colour distance
+    dist2 = ((pal[:, None, :] - pal[None, :, :]) ** 2).sum(axis=2)
 
     def solve(allowed: np.ndarray | None) -> tuple[list, float]:
         runs: list = []
@@ -369,9 +373,8 @@ def project_bands(d: Design, rules: BandRules, palette_rgb: np.ndarray, base_k: 
             votes = side_votes(b - a, depth, rules.layer_mm, len(pal), top_k[a:b],
                                sbar[i0:i1] - a, sface[i0:i1], sz[i0:i1, 0], sz[i0:i1, 1],
                                sk[i0:i1])
-            top_cost = np.zeros((b - a, len(pal)))
-            top_cost[np.arange(b - a), top_k[a:b]] = -top_w
-            r, cost = optimal_bands(-votes, layers[a:b], rules.min_band_layers,
+            top_cost = top_w * dist2[top_k[a:b]]
+            r, cost = optimal_bands(votes @ dist2, layers[a:b], rules.min_band_layers,
                                     top_cost=top_cost, top=top_k[a:b] if allowed is None else None,
                                     allowed=allowed)
             runs += r

@@ -420,3 +420,28 @@ def test_tiny_fdm_spec_builds_bands_end_to_end(spec_dir: Path, tmp_path: Path) -
     assert np.allclose(q, np.rint(q))
     assert {"tiny.3mf", "tiny-bambu.3mf", "tiny-color.3mf", "print.md", "tiny.scad"} <= {
         p.name for p in folder.iterdir()}
+
+
+def test_projection_of_band_segments_recovers_the_bands() -> None:
+    """An optimiser that returns a banding as its segments (design.band_segments) and top
+    colours loses nothing in design.quantize's projection: the same bands come back."""
+    for seed in range(3):
+        d = _bands_design(6, seed)
+        q = replace(d, bands=None).quantized(0.2, 4.0, 0.2)
+        np.testing.assert_array_equal(q.bands.start, d.bands.start)
+        np.testing.assert_array_equal(q.bands.index, d.bands.index)
+        np.testing.assert_allclose(q.bands.top, d.bands.top)
+
+
+def test_palette_max_substitutes_the_nearest_filament() -> None:
+    """Dropping a filament repaints its bands in the nearest remaining colour."""
+    pal = ("#ffffff", "#000000", "#f0f0f0", "#2060e0")
+    g = Grid(2.0, 1.0, 2, 1, 1.0)
+    rgb = np.array([hex_to_rgb(p) for p in pal])
+    h = np.array([[1.0, 1.0]])
+    spec = {"printer": {**FDM_SPEC["printer"], "palette": list(pal), "palette_max": 3}}
+    d = Design("m", g, h, rgb[[[2, 1]]], palette=pal, palette_index=np.array([[2, 1]]),
+               segments=(Segment(0, 1, FACE_NY, 0.0, 0.6, tuple(rgb[3]), 3),), spec=spec)
+    q = d.quantized(0.2, 4.0, 0.2)
+    assert q.bands.of_bar(0, 0) == [(0.0, 1.0, 0)]  # light grey -> white (base kept)
+    assert {k for _, _, k in q.bands.of_bar(0, 1)} <= {0, 1, 3}
