@@ -38,6 +38,7 @@ import numpy as np
 from .color import rgb8
 from .design import Design
 from .geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
+from .outputs import view_render
 
 _REPO = Path(__file__).resolve().parents[1]
 _VIEWER_JS = _REPO / "templates" / "viewer.js"
@@ -461,11 +462,9 @@ def write_viewer(design: Design, targets: tuple, out_dir: Path) -> dict[str, Any
     text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
     (folder / "data.js").write_text(f"window.PARALLAX_VIEWER = {text};\n", encoding="utf-8",
                                     newline="\n")
-    renders = Path(out_dir) / "renders"
-
     def link(name: str, kind: str) -> str | None:
-        rel = f"renders/{name}-{kind}.png"
-        return rel if (renders / f"{name}-{kind}.png").is_file() else None
+        rel = view_render(name, kind)  # the one table of output paths
+        return rel if (Path(out_dir) / rel).is_file() else None
 
     views = [{"index": k, "name": v["name"],
               "label": f"{v['name']} ({v['azimuth']:g}\u00b0, {v['elevation']:g}\u00b0)",
