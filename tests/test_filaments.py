@@ -167,3 +167,28 @@ def test_card_cli_writes_a_banded_calibration_print(tmp_path: Path, capsys) -> N
     assert main(["card", str(f), "--out", str(out), "--name", "Bad Name"]) == 2
     assert main(["card", str(tmp_path / "none.csv"), "--out", str(out)]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+def test_translucent_build_from_a_filament_list(spec_dir: Path, tmp_path: Path) -> None:
+    """palette: FILE with translucency: tops are the Beer-Lambert blend of their top band
+    over the band beneath (not palette colours), sides and bands are filaments of the list."""
+    import numpy as np
+
+    from compiler.bands import BandRules, seen_top_colors
+    from compiler.color import hex_to_rgb
+    from compiler.design import Design, check_design
+
+    (spec_dir / "mine.csv").write_text(CSV)
+    f = spec_dir / "tr.yaml"
+    f.write_text(TINY.replace("  dpi: 254\n", "  dpi: 254\n  palette: mine.csv\n"
+                              "  translucency: true\n"))
+    out = tmp_path / "out"
+    assert main(["build", str(f), "--out", str(out), "-q"]) == 0
+    d = Design.from_json((out / "tiny" / "design.json").read_text())
+    check_design(d)
+    rules = BandRules.of_spec(d.spec)
+    assert rules.translucency and rules.td_mm == (1.7, 2.7, 5.5)
+    pal = np.array([hex_to_rgb(p) for p in d.palette])
+    want = seen_top_colors(d.bands, pal, np.array(rules.td_mm), 2)  # base: the white
+    np.testing.assert_allclose(d.colors, np.round(want * 255) / 255, atol=1e-9)
+    assert not np.allclose(d.colors, pal[d.palette_index])
