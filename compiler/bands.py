@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from .color import srgb_decode, srgb_encode
 from .geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
 
 #: the four side faces a band colours
@@ -413,18 +414,6 @@ def side_votes(n_bars: int, depth: int, layer_mm: float, n_palette: int,
     return votes
 
 
-def _decode(c: np.ndarray) -> np.ndarray:
-    """sRGB -> linear light (IEC 61966-2-1; compiler.color has the same once committed)."""
-    c = np.asarray(c, np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def _encode(c: np.ndarray) -> np.ndarray:
-    """Linear light -> sRGB (IEC 61966-2-1)."""
-    c = np.clip(np.asarray(c, np.float64), 0.0, 1.0)
-    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
-
-
 def blend_over(top_rgb: np.ndarray, below_rgb: np.ndarray, thickness_mm: np.ndarray,
                td_mm: np.ndarray) -> np.ndarray:
     """Seen colour of a band of ``thickness_mm`` over an opaque colour (Beer-Lambert).
@@ -438,8 +427,8 @@ def blend_over(top_rgb: np.ndarray, below_rgb: np.ndarray, thickness_mm: np.ndar
     t = np.asarray(thickness_mm, np.float64)
     td = np.maximum(np.asarray(td_mm, np.float64), 1e-9)
     share = TD_TRANSMITTANCE ** (2.0 * t / td)
-    lin = (1.0 - share)[..., None] * _decode(top_rgb) + share[..., None] * _decode(below_rgb)
-    return _encode(lin)
+    lin = (1.0 - share)[..., None] * srgb_decode(top_rgb) + share[..., None] * srgb_decode(below_rgb)
+    return srgb_encode(lin)
 
 
 def seen_top_colors(bands: Bands, palette_rgb: np.ndarray, td_mm: np.ndarray,
