@@ -209,3 +209,36 @@ def test_a_lattice_overfit_is_caught():
     dense = [_figure_psnr(surf, target, 270.0, 40.0, s, "ideal", 200 + s) for s in (8, 12, 16)]
     assert max(dense) - min(dense) <= 0.3, dense
     assert at_lattice - max(dense) > 0.3, (at_lattice, dense)
+
+
+@pytest.mark.parametrize("elevation", [40.0, 27.5, 63.0])
+def test_segment_boundaries_clear_of_every_lattice_row(elevation):
+    """Side segments of the default length w tan(el) / 2 on the grid z = 0, s, 2s, ... put every
+    other boundary exactly where the rays through pixel-row centres meet the sides (POV-Ray's
+    3 x 3 x 3 x 3 supersampler then read two-photos 1.3 dB below the area figure); with
+    segment_phase no sample of any unshifted N x N lattice (N <= 16) comes within 0.1 % of a
+    segment of a boundary, and the grid starting at 0 (negative control) has them on it."""
+    from types import SimpleNamespace
+
+    from compiler.optimize.schedule import segment_phase
+    from compiler.render.figures import Surface, hits_of
+
+    rng = np.random.default_rng(4)
+    g = Grid(10.0, 10.0, 8, 8, 1.0)
+    h = rng.uniform(2.0, 5.0, g.shape)
+    seg = g.w * math.tan(math.radians(elevation)) / 2
+    phase = segment_phase(SimpleNamespace(layer_mm=None), seg)
+    surf = Surface(g, h, np.zeros((8, 8, 3)))
+
+    def closest(phase_mm: float) -> float:
+        worst = math.inf
+        for n in range(1, 17):
+            rays = sample_rays(g, 270.0, elevation, 8, 8, n, shift=(0.0, 0.0))
+            hits = hits_of(surf, rays, float(h.max()))
+            z = hits.z[hits.face != FACE_TOP]
+            t = (z - phase_mm) / seg
+            worst = min(worst, float(np.min(np.abs(t - np.round(t)))))
+        return worst
+
+    assert closest(phase) > 1e-3
+    assert closest(0.0) < 1e-9

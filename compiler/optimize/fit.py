@@ -15,7 +15,6 @@ exact summed error over the rays that see it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +27,7 @@ from ..render.figures import Surface, hits_of
 from ..render.sky import irradiance
 from .colors import box_lsq
 from .lighting import exact_gain
-from .segments import merge_segments
+from .segments import bin_count, bin_range, merge_segments, segment_bins
 from .terms import Term
 
 
@@ -53,12 +52,12 @@ def look(heights: np.ndarray, grid: Grid, terms: list[Term], periodic: bool = Fa
     return out
 
 
-def _keys(hits: Hits, mode: str, seg_mm: float, nbins: int) -> np.ndarray:
+def _keys(hits: Hits, mode: str, seg_mm: float, nbins: int, phase_mm: float = 0.0) -> np.ndarray:
     if mode == "bars":
         return hits.cell
     if mode == "faces":
         return hits.cell * 5 + hits.face
-    zbin = np.where(hits.face == FACE_TOP, 0, np.clip((hits.z // seg_mm).astype(np.int64), 0, nbins - 1))
+    zbin = segment_bins(hits.z, hits.face == FACE_TOP, seg_mm, phase_mm, nbins)
     return (hits.cell * 5 + hits.face) * nbins + zbin
 
 
@@ -160,13 +159,15 @@ def _palette_choice(seen, keys, n_keys, terms, pal: np.ndarray) -> np.ndarray:
 def fit_colors(heights: np.ndarray, colors: np.ndarray, grid: Grid, terms: list[Term],
                seg_mm: float | None = None, palette: np.ndarray | None = None,
                periodic: bool = False, seen: list[Seen] | None = None, quick: bool = False,
+               seg_phase: float = 0.0,
                ) -> tuple[np.ndarray, tuple[Segment, ...], np.ndarray | None]:
     """The exact colour step over the terms.
 
     Without ``seg_mm``, one colour per bar; with it, bar tops and side segments of that
-    length on the grid z = 0, seg_mm, ... (unseen pieces keep the bar colour and are not
-    emitted).  ``quick``: fewer FISTA iterations and one gain refinement (the colour steps
-    inside the descent, warm-started from the last phase's colours).  Returns (bar colours
+    length on the grid z = seg_phase, seg_phase + seg_mm, ... (segments.segment_bins; unseen
+    pieces keep the bar colour and are not emitted).  ``quick``: fewer FISTA iterations and
+    one gain refinement (the colour steps inside the descent, warm-started from the last
+    phase's colours).  Returns (bar colours
     (ny, nx, 3), segments, palette indices (ny, nx) or None).
     """
     iters, refine = (25, 1) if quick else (60, 2)
@@ -179,8 +180,8 @@ def fit_colors(heights: np.ndarray, colors: np.ndarray, grid: Grid, terms: list[
         col, _, idx = solve_keys(seen, keys, n, terms, cur, palette, iters, refine)
         pidx = _bar_palette(col, idx, palette)
         return col.reshape(ny, nx, 3), (), None if pidx is None else pidx.reshape(ny, nx)
-    nbins = max(1, math.ceil(float(np.max(heights)) / seg_mm))
-    keys = [_keys(s.hits, "segments", seg_mm, nbins) for s in seen]
+    nbins = bin_count(float(np.max(heights)), seg_mm, seg_phase)
+    keys = [_keys(s.hits, "segments", seg_mm, nbins, seg_phase) for s in seen]
     start = np.repeat(cur, 5 * nbins, axis=0)
     col, used, idx = solve_keys(seen, keys, n * 5 * nbins, terms, start, palette, iters, refine)
     key = np.arange(n * 5 * nbins)
@@ -197,7 +198,8 @@ def fit_colors(heights: np.ndarray, colors: np.ndarray, grid: Grid, terms: list[
     segs = []
     for k in np.flatnonzero(used & (face != FACE_TOP)):
         cl, zb = int(cell[k]), int(k % nbins)
-        z0, z1 = zb * seg_mm, min((zb + 1) * seg_mm, float(hflat[cl]))
+        z0, z1 = bin_range(zb, seg_mm, seg_phase)
+        z1 = min(z1, float(hflat[cl]))
         if z1 <= z0:
             continue
         segs.append(Segment(cl // nx, cl % nx, int(face[k]), float(z0), float(z1),

@@ -32,7 +32,7 @@ from .init import initial_heights, level_shapes, upsample
 from .lighting import LightTable, slot_gains
 from .objective import Objective
 from .options import Options, resolve_options
-from .schedule import coarse_targets, k_schedule, quantize, reduce_repeat, segment_length
+from .schedule import coarse_targets, k_schedule, quantize, reduce_repeat, segment_length, segment_phase
 from .search import ORDER, RESCUES, Search, floor_failures, ladder
 from .solvers import solve
 from .terms import Term, make_terms
@@ -168,11 +168,13 @@ def _segment_aware(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term])
     opts, problem = run.opts, run.problem
     grid = problem.grid
     seg_mm = segment_length(problem, opts.segment_mm)
+    phase = segment_phase(problem, seg_mm)
     one_per_face = float(problem.h_max) + 1.0
 
     def seg_loss(heights, colors):
         seen = look(heights, grid, scoring, run.periodic)
-        top, segs, _ = fit_colors(heights, colors, grid, scoring, seg_mm, periodic=run.periodic, seen=seen)
+        top, segs, _ = fit_colors(heights, colors, grid, scoring, seg_mm, periodic=run.periodic, seen=seen,
+                                  seg_phase=phase)
         return _score(run, scoring, heights, top, segs, seen)
 
     start = seg_loss(h, c)
@@ -412,12 +414,11 @@ def _final_colours(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term])
     full_colour = c
     dense = run.terms(grid, opts.segment_supersample)
     segments: tuple[Segment, ...] = ()
-    c, segments, pal_idx = fit_colors(h, c, grid, dense, segment_length(problem, opts.segment_mm)
-                                      if opts.segments else None, pal, run.periodic)
+    seg_mm = segment_length(problem, opts.segment_mm) if opts.segments else None
+    phase = segment_phase(problem, seg_mm) if seg_mm else 0.0
+    c, segments, pal_idx = fit_colors(h, c, grid, dense, seg_mm, pal, run.periodic, seg_phase=phase)
     if pal is not None and opts.dither:
-        ideal = fit_colors(h, full_colour, grid, dense,
-                           segment_length(problem, opts.segment_mm) if opts.segments else None,
-                           None, run.periodic)[0]
+        ideal = fit_colors(h, full_colour, grid, dense, seg_mm, None, run.periodic, seg_phase=phase)[0]
         c, pal_idx = _dither(run, h, c, pal_idx, ideal, scoring, segments)
     return c, segments, pal_idx
 

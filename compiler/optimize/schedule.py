@@ -90,6 +90,26 @@ def segment_length(problem: Problem, segment_mm: float | None = None) -> float:
     return length
 
 
+#: where the side segment grid starts, as a fraction of its length (segment_phase)
+SEGMENT_PHASE = 0.381966
+
+
+def segment_phase(problem: Problem, length: float) -> float:
+    """Where the side segment grid starts above the anchor plane, mm.
+
+    With the default length w tan(el) / 2, a grid starting at z = 0 puts every other boundary
+    exactly where the rays through pixel-row centres meet the sides at that elevation
+    (z = (n + 1/2) w tan(el)): a measure-zero line for the area figure, but a whole row of
+    samples of any regular lattice with an odd count per pixel (a 3 x 3 or 9 x 9
+    supersampler) lands on it and takes whichever colour its rounding picks.  Starting the
+    grid at 0.382 of a length (1 - 1/golden ratio, far from every small fraction) keeps the
+    boundaries clear of all lattice rows; on a layer grid the start is a whole layer."""
+    phase = SEGMENT_PHASE * length
+    if problem.layer_mm:
+        return problem.layer_mm * round(phase / problem.layer_mm)
+    return phase
+
+
 def quantize(h: np.ndarray, layer: float, h_min: float, h_max: float) -> np.ndarray:
     """Heights rounded to multiples of the layer height, kept inside [h_min, h_max]."""
     lo = math.ceil(h_min / layer - 1e-9) * layer

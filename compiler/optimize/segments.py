@@ -2,9 +2,10 @@
 
 With heights fixed, every ray of every view sees one top or one point of one side face.
 Each side face is cut into vertical segments of length ``seg`` (at least the printer's
-resolution 25.4 / dpi and one layer), on a grid z = 0, seg, 2 seg, ... above the anchor
-plane; a segment's colour is the weighted mean of the targets over the rays that hit it
-(the least-squares optimum under the per-ray loss, as in colors.py), and a top's colour
+resolution 25.4 / dpi and one layer) with boundaries z = phase + seg, phase + 2 seg, ... above
+the anchor plane (schedule.segment_phase keeps them clear of the heights where a regular
+lattice of rays meets the sides); a segment's colour is the weighted mean of the targets over
+the rays that hit it (the least-squares optimum under the per-ray loss, as in colors.py), and a top's colour
 likewise.  Faces and segments no ray sees keep the bar's colour and are not emitted.
 With a palette every top and segment takes the palette entry of least summed squared error.
 """
@@ -21,6 +22,26 @@ from ..problem import ViewTarget
 from ..render.exact import trace_hits
 from ..render.rays import ViewRays
 from .colors import box_lsq, pixel_system, ray_targets
+
+
+def segment_bins(z: np.ndarray, top: np.ndarray, seg_mm: float, phase_mm: float, nbins: int
+                 ) -> np.ndarray:
+    """Segment index of each hit (0 for tops): bin 1 is [0, phase + seg) (never shorter than a
+    segment), bin b > 1 is [phase + (b - 1) seg, phase + b seg)."""
+    b = np.floor((z - phase_mm) / seg_mm).astype(np.int64) + 1
+    return np.where(top, 0, np.clip(b, 1, nbins - 1))
+
+
+def bin_count(hmax: float, seg_mm: float, phase_mm: float) -> int:
+    """Number of segment bins that cover [0, hmax]."""
+    return max(2, math.ceil(max(0.0, hmax - phase_mm) / seg_mm) + 1)
+
+
+def bin_range(zb: int, seg_mm: float, phase_mm: float) -> tuple[float, float]:
+    """[z0, z1) of segment bin zb (segment_bins)."""
+    if zb <= 1:
+        return 0.0, float(phase_mm + seg_mm)
+    return float(phase_mm + (zb - 1) * seg_mm), float(phase_mm + zb * seg_mm)
 
 
 def _choose(num: np.ndarray, den: np.ndarray, palette: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -41,6 +62,7 @@ def fit_segments(
     weights: np.ndarray,
     seg_mm: float,
     palette: np.ndarray | None = None,
+    seg_phase: float = 0.0,
 ) -> tuple[np.ndarray, tuple[Segment, ...], np.ndarray | None]:
     """Top colours (ny, nx, 3), side segments, and top palette indices (or None).
 
@@ -50,12 +72,13 @@ def fit_segments(
     colors : ndarray (ny, nx, 3), current bar colours (kept for unseen tops).
     rays_list, targets, weights : the views (weights sum to 1).
     seg_mm : float, segment length in mm (>= printer resolution and layer height).
+    seg_phase : float, mm, where the segment grid starts (segment_bins).
     palette : ndarray (P, 3) or None.
     """
     ny, nx = heights.shape
     n = ny * nx
     hmax = float(heights.max())
-    nbins = max(1, math.ceil(hmax / seg_mm))
+    nbins = bin_count(hmax, seg_mm, seg_phase)
     nkeys = n * 5 * nbins
     den = np.zeros(nkeys)
     num = np.zeros((nkeys, 3))
@@ -63,7 +86,7 @@ def fit_segments(
     for rays, target, wv in zip(rays_list, targets, weights, strict=True):
         hits = trace_hits(heights, rays)
         rgb, wr = ray_targets(rays, target, wv)
-        zbin = np.where(hits.face == FACE_TOP, 0, np.clip((hits.z // seg_mm).astype(np.int64), 0, nbins - 1))
+        zbin = segment_bins(hits.z, hits.face == FACE_TOP, seg_mm, seg_phase, nbins)
         key = (hits.cell * 5 + hits.face) * nbins + zbin
         keys.append(key)
         den += np.bincount(key, weights=wr, minlength=nkeys)
@@ -95,8 +118,8 @@ def fit_segments(
     hflat = heights.ravel()
     for i in np.flatnonzero(~tops):
         cl = int(cell[i])
-        z0 = float(zb[i] * seg_mm)
-        z1 = float(min((zb[i] + 1) * seg_mm, hflat[cl]))
+        z0, z1 = bin_range(int(zb[i]), seg_mm, seg_phase)
+        z1 = min(z1, float(hflat[cl]))
         if z1 <= z0:
             continue
         segs.append(Segment(cl // nx, cl % nx, int(face[i]), z0, z1,

@@ -274,7 +274,7 @@ def solve_segments(task: dict) -> dict:
     Every colour key of a core bar is fitted from the rays that hit it, and all of those
     rays are kept by the core mask, so the core's segments equal the whole plate's.
     """
-    from ..schedule import segment_length
+    from ..schedule import segment_length, segment_phase
     from ..segments import fit_segments
 
     t0 = time.monotonic()
@@ -291,7 +291,9 @@ def solve_segments(task: dict) -> dict:
         # fit_segments' pixel least squares fails on a face that only zero-weight rays see
         # (a key with no equation): give those pixels a negligible weight instead
         views = [replace(v, alpha=np.where(v.alpha > 0, v.alpha, _EPS_ALPHA)) for v in prob.views]
-        c_new, segs, pidx = fit_segments(h, c, dense, views, wts, segment_length(prob), prob.palette)
+        seg_mm = segment_length(prob)
+        c_new, segs, pidx = fit_segments(h, c, dense, views, wts, seg_mm, prob.palette,
+                                         segment_phase(prob, seg_mm))
         R0, C0 = task["origin"]
         res["c"] = c_new[r0:r1, c0:c1].copy()
         res["pidx"] = None if pidx is None else pidx[r0:r1, c0:c1].copy()
