@@ -77,7 +77,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     common = _Parser(add_help=False)
     g = common.add_mutually_exclusive_group()
-    g.add_argument("-q", "--quiet", action="store_true", help="only errors")
+    g.add_argument("-q", "--quiet", action="store_true", help="no progress and no summary: only warnings and errors")
     g.add_argument("-v", "--verbose", action="store_true", help="stage-by-stage log, tracebacks")
     common.add_argument("--allow-outside", action="store_true",
                         help="read images outside each spec's folder (as allow_outside: true)")

@@ -261,9 +261,13 @@ def test_out_is_a_file(spec_dir: Path, tmp_path: Path) -> None:
 def test_progress_silent_without_tty(spec_dir: Path, tmp_path: Path) -> None:
     r = run_cli("build", str(spec_dir / "tiny.yaml"), "--out", str(tmp_path / "o"))
     assert r.returncode == 0, r.stderr
-    assert r.stderr == "" and r.stdout.startswith("built ")
+    assert r.stdout.startswith("built ")
+    # no bar; only whole warning lines (tiny's repeating 4 x 4 unit cannot show its random
+    # front image, and the build may say that a view does not beat its floor)
+    assert "\r" not in r.stderr and all(ln.startswith("tiny: ") for ln in r.stderr.splitlines()), r.stderr
     r = run_cli("build", str(spec_dir / "tiny.yaml"), "--out", str(tmp_path / "o"), "-q")
-    assert r.returncode == 0 and r.stdout == "" and r.stderr == ""
+    assert r.returncode == 0 and r.stdout == "", r.stdout
+    assert all(ln.startswith("tiny: ") and "floor" in ln for ln in r.stderr.splitlines()), r.stderr
 
 
 def test_progress_bar_on_tty() -> None:
