@@ -1,16 +1,20 @@
 """The one table of every file a build writes into ``out/<name>/``, relative to that folder.
 
 Every derived output path is named here: the fixed files (design.json, metrics.json,
-timings.json, report.html, the maps and the sweep), one file (or two) per output format, the
-per-filament STLs and, per view, its renders (``renders/<view>.png`` and
+timings.json, report.html, the maps and the sweep), the report's 3D viewer
+(``viewer/three.min.js``, ``viewer/viewer.js``, ``viewer/data.js``), one file (or two) per
+output format, the per-filament STLs, a banded design's slicer projects and ``print.md``
+(docs/outputs-fdm.md) and, per view, its renders (``renders/<view>.png`` and
 ``renders/<view>-<kind>.png``).  View names are free text within ``[a-z0-9_-]+``, so two of
 them can derive the same path (a view ``sun-exact`` next to ``sun``, or a view ``heightmap``);
-``collisions`` finds every such pair and the spec loader refuses the spec naming both.
+``collisions`` finds every such pair and the spec loader refuses the spec naming both.  Only
+renders are named after views, and they all live in ``renders/``: the viewer's files and the
+design-named files at the top level cannot collide with them.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 DESIGN_JSON = "design.json"
 METRICS_JSON = "metrics.json"
@@ -30,6 +34,18 @@ FIXED: dict[str, str] = {
     HEIGHTMAP_PNG: "the height map",
     COLORMAP_PNG: "the colour map",
     SWEEP_GIF: "the sweep animation",
+}
+
+#: the report's 3D viewer (compiler/viewer.py): written when three.js is installed and the
+#: design has a view
+VIEWER = "viewer"
+THREE_JS = f"{VIEWER}/three.min.js"
+VIEWER_JS = f"{VIEWER}/viewer.js"
+VIEWER_DATA_JS = f"{VIEWER}/data.js"
+VIEWER_FILES: dict[str, str] = {
+    THREE_JS: "the viewer's copy of three.js",
+    VIEWER_JS: "the viewer's script",
+    VIEWER_DATA_JS: "the viewer's data",
 }
 
 #: per-view renders: kind -> file name pattern inside renders/ ("pov" is POV-Ray's render)
@@ -62,10 +78,26 @@ FORMAT_FILES: dict[str, tuple[str, ...]] = {
     "pov": ("{name}.pov",),
 }
 
-#: one closed solid per filament with a palette (k = palette index, hex = "rrggbb")
+#: one closed solid per filament with a palette (hex = "rrggbb"; k = palette index, or for a
+#: banded design, printer.process fdm, the filament's slot t: printing.slots, extruder T t)
 FILAMENT_STL = "{name}-{k}-{hex}.stl"
 #: formats that also write the per-filament STLs
 FILAMENT_FORMATS = ("3mf", "stl")
+
+#: a banded design's 3MF per slicer family (emit.threemf.emit_banded); the PrusaSlicer
+#: project is FORMAT_FILES["3mf"]'s file
+FAMILY_FILES: dict[str, str] = {
+    "PrusaSlicer": "{name}.3mf",
+    "Bambu Studio / OrcaSlicer": "{name}-bambu.3mf",
+    "full colour (PolyJet, viewers)": "{name}-color.3mf",
+}
+#: a banded design's print sheet (compiler/printing.py), written by the 3mf emitter or, when
+#: only stl is asked for, the stl one
+PRINT_MD = "print.md"
+#: formats whose emitters write a banded design's FAMILY_FILES ...
+FAMILY_FORMATS = ("3mf",)
+#: ... and print.md
+PRINT_FORMATS = ("3mf", "stl")
 
 
 def view_render(view: str, kind: str = "pov") -> str:
@@ -80,28 +112,52 @@ def format_files(name: str, fmt: str) -> tuple[str, ...]:
 
 
 def filament_stl(name: str, k: int, hex_colour: str) -> str:
-    """The STL of filament ``k`` of colour ``hex_colour`` ("#rrggbb" or "rrggbb")."""
+    """The STL of filament ``k`` (palette index, or a banded design's slot) of colour
+    ``hex_colour`` ("#rrggbb" or "rrggbb")."""
     return FILAMENT_STL.format(name=name, k=int(k), hex=hex_colour.lstrip("#").lower())
 
 
+def family_files(name: str) -> dict[str, str]:
+    """A banded design's 3MF per slicer family ("PrusaSlicer" -> ``cat.3mf``, ...)."""
+    return {fam: p.format(name=name) for fam, p in FAMILY_FILES.items()}
+
+
 def build_outputs(name: str, views: Iterable[str], outputs: Iterable[str] = tuple(FORMAT_FILES),
-                  palette: Iterable[str] | None = None) -> list[tuple[str, str]]:
+                  palette: Sequence[str] | None = None, fdm: bool = False,
+                  slots: Sequence[int] | None = None) -> list[tuple[str, str]]:
     """Every (path, owner) a build may write, in table order; owners are phrases for
-    messages ("the exact render of view 'sun'").  Paths may repeat: see ``collisions``."""
-    out = list(FIXED.items())
+    messages ("the exact render of view 'sun'").  Paths may repeat: see ``collisions``.
+
+    ``fdm``: the design is banded (``printer.process: fdm`` with a palette): its 3MF per
+    slicer family and print.md, and its filament STLs named by slot.  ``slots``: palette
+    indices in slot order (``printing.slots`` of the design); without them, palette order
+    stands in (the same number of names: a build knows its slots only once designed).
+    """
+    out = list(FIXED.items()) + list(VIEWER_FILES.items())
     for v in views:
         out += [(view_render(v, kind), f"the {VIEW_RENDER_TITLES[kind]} of view '{v}'")
                 for kind in VIEW_RENDERS]
     outputs = tuple(outputs)
     for fmt in outputs:
         out += [(p, f"the {fmt} output") for p in format_files(name, fmt)]
+    banded = fdm and palette is not None
+    if banded and any(f in FAMILY_FORMATS for f in outputs):
+        out += [(p, f"the {fam} project") for fam, p in family_files(name).items()
+                if p not in format_files(name, "3mf")]
+    if banded and any(f in PRINT_FORMATS for f in outputs):
+        out.append((PRINT_MD, "the print sheet"))
     if palette is not None and any(f in FILAMENT_FORMATS for f in outputs):
-        out += [(filament_stl(name, k, c), f"filament {k}'s STL") for k, c in enumerate(palette)]
+        if banded:
+            order = list(range(len(palette))) if slots is None else list(slots)
+            out += [(filament_stl(name, t, palette[k]), f"slot {t}'s STL")
+                    for t, k in enumerate(order)]
+        else:
+            out += [(filament_stl(name, k, c), f"filament {k}'s STL") for k, c in enumerate(palette)]
     return out
 
 
 def collisions(name: str, views: Iterable[str], outputs: Iterable[str] = tuple(FORMAT_FILES),
-               palette: Iterable[str] | None = None) -> list[tuple[str, str, str]]:
+               palette: Sequence[str] | None = None, fdm: bool = False) -> list[tuple[str, str, str]]:
     """(path, first owner, second owner) for every path two outputs of a build would share.
 
     Every format and every render kind counts, whether or not this build writes it, so that
@@ -109,7 +165,7 @@ def collisions(name: str, views: Iterable[str], outputs: Iterable[str] = tuple(F
     """
     seen: dict[str, str] = {}
     found = []
-    for path, owner in build_outputs(name, views, outputs, palette):
+    for path, owner in build_outputs(name, views, outputs, palette, fdm):
         if path in seen:
             found.append((path, seen[path], owner))
         else:

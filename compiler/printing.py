@@ -23,12 +23,12 @@ import numpy as np
 
 from .bands import BandRules, slot_order
 from .color import hex_to_rgb
+from .outputs import PRINT_MD
 
 #: PLA, g / mm^3 (for the purge estimate)
 PLA_DENSITY = 1.24e-3
 #: 1.75 mm filament: mm^3 per mm of filament
 FILAMENT_MM2 = math.pi * (1.75 / 2) ** 2
-PRINT_MD = "print.md"
 
 
 def base_index(design: Any) -> int:

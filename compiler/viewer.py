@@ -38,7 +38,7 @@ import numpy as np
 from .color import rgb8
 from .design import Design
 from .geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
-from .outputs import view_render
+from .outputs import THREE_JS, VIEWER, VIEWER_DATA_JS, VIEWER_JS, view_render
 
 _REPO = Path(__file__).resolve().parents[1]
 _VIEWER_JS = _REPO / "templates" / "viewer.js"
@@ -47,8 +47,8 @@ THREE_JS_PATHS = (
     Path("/usr/share/javascript/three/three.min.js"),  # Debian libjs-three
     _REPO / "node_modules" / "three" / "build" / "three.min.js",  # npm install three
 )
-#: the viewer's folder inside out/<name>/
-FOLDER = "viewer"
+#: the viewer's folder inside out/<name>/ (outputs.VIEWER_FILES are its files)
+FOLDER = VIEWER
 #: designs with more bars are shown decimated
 MAX_BARS = 256 * 256
 #: sky cells per bar width by design size: (most bars, cells); 1 above.  Measured on random
@@ -454,24 +454,24 @@ def write_viewer(design: Design, targets: tuple, out_dir: Path) -> dict[str, Any
     three = find_three()
     if three is None or not _VIEWER_JS.is_file() or not targets:
         return None
-    folder = Path(out_dir) / FOLDER
-    folder.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(three, folder / "three.min.js")
-    shutil.copyfile(_VIEWER_JS, folder / "viewer.js")
+    out = Path(out_dir)
+    (out / FOLDER).mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(three, out / THREE_JS)
+    shutil.copyfile(_VIEWER_JS, out / VIEWER_JS)
     data = viewer_data(design, targets)
     text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    (folder / "data.js").write_text(f"window.PARALLAX_VIEWER = {text};\n", encoding="utf-8",
-                                    newline="\n")
+    (out / VIEWER_DATA_JS).write_text(f"window.PARALLAX_VIEWER = {text};\n", encoding="utf-8",
+                                      newline="\n")
     def link(name: str, kind: str) -> str | None:
         rel = view_render(name, kind)  # the one table of output paths
-        return rel if (Path(out_dir) / rel).is_file() else None
+        return rel if (out / rel).is_file() else None
 
     views = [{"index": k, "name": v["name"],
               "label": f"{v['name']} ({v['azimuth']:g}\u00b0, {v['elevation']:g}\u00b0)",
               **{kind: link(v["name"], kind) for kind in ("target", "ideal", "persp", "lit")}}
              for k, v in enumerate(data["views"])]
     dist = data["distance_mm"]
-    return {"three": f"{FOLDER}/three.min.js", "script": f"{FOLDER}/viewer.js",
-            "data": f"{FOLDER}/data.js", "views": views, "notes": data["notes"],
+    return {"three": THREE_JS, "script": VIEWER_JS, "data": VIEWER_DATA_JS, "views": views,
+            "notes": data["notes"],
             "distance": "no near eye (viewing.distance_mm: inf)" if dist is None else f"{dist:g} mm",
             "near": dist is not None, "light": data["light"], "sweep_max": 100 * len(views)}

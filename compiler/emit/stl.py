@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ..outputs import filament_stl, format_files
 from ..spec.language import NAME_RE
 
 _HEX_RE = re.compile(r"#?[0-9a-fA-F]{6}")
@@ -95,12 +96,12 @@ def read_stl(data: bytes) -> tuple[np.ndarray, np.ndarray]:
 
 
 def filament_stl_name(name: str, index: int, hex_colour: str) -> str:
-    """``<name>-<k>-<rrggbb>.stl`` with the name and colour re-validated."""
+    """``<name>-<k>-<rrggbb>.stl`` (outputs.filament_stl) with the name and colour re-validated."""
     if not NAME_RE.fullmatch(name):
         raise ValueError(f"design name {name!r} does not match [a-z0-9_-]+")
     if not _HEX_RE.fullmatch(hex_colour):
         raise ValueError(f"palette colour {hex_colour!r} is not #rrggbb")
-    return f"{name}-{int(index)}-{hex_colour.lstrip('#').lower()}.stl"
+    return filament_stl(name, index, hex_colour)
 
 
 def stl_paths(ctx: Any) -> tuple[Path, dict[int, Path]]:
@@ -111,7 +112,8 @@ def stl_paths(ctx: Any) -> tuple[Path, dict[int, Path]]:
     extruder t + 1; other designs' by palette index."""
     d = ctx.design
     out = Path(ctx.out_dir)
-    whole = out / f"{filament_stl_name(d.name, 0, '000000')[: -len('-0-000000.stl')]}.stl"
+    filament_stl_name(d.name, 0, "000000")  # re-validates the name
+    whole = out / format_files(d.name, "stl")[0]
     if not d.palette:
         return whole, {}
     if d.bands is not None:

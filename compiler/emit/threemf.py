@@ -41,6 +41,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from ..color import rgb8
+from ..outputs import family_files, format_files
 from ..spec.language import HEX_RE, NAME_RE
 
 #: names of the slicer metadata parts
@@ -48,9 +49,6 @@ PRUSA_CONFIG = "Metadata/Slic3r_PE_model.config"
 PRUSA_PRINT_CONFIG = "Metadata/Slic3r_PE.config"
 BAMBU_CONFIG = "Metadata/model_settings.config"
 BAMBU_PROJECT = "Metadata/project_settings.config"
-#: the banded design's files per slicer family (``{name}`` is the design's name)
-FAMILY_FILES = {"PrusaSlicer": "{name}.3mf", "Bambu Studio / OrcaSlicer": "{name}-bambu.3mf",
-                "full colour (PolyJet, viewers)": "{name}-color.3mf"}
 #: nozzle temperature written into the projects (PLA)
 PLA_TEMPERATURE = 210
 
@@ -350,7 +348,7 @@ def emit(ctx: Any) -> list[Path]:
     d = ctx.design
     if d.bands is not None and d.palette:
         return emit_banded(ctx)
-    path = Path(ctx.out_dir) / f"{d.name}.3mf"
+    path = Path(ctx.out_dir) / format_files(d.name, "3mf")[0]
     # with "stl" among the spec's outputs, EMITTERS["stl"] writes them (once)
     listed = "stl" in (d.spec.get("outputs") or ())
     stls = bool(ctx.options.get("3mf_stl", not listed))
@@ -536,7 +534,7 @@ def emit_banded(ctx: Any) -> list[Path]:
 
         for _, part in split_by_palette(ctx.mesh()):
             check_mesh(part, pieces=None)
-    files = {fam: pat.format(name=d.name) for fam, pat in FAMILY_FILES.items()}
+    files = family_files(d.name)  # the one table of output paths
     listed = "stl" in (d.spec.get("outputs") or ())
     stls = bool(ctx.options.get("3mf_stl", not listed))
     sink = StlSink(ctx) if stls else None

@@ -581,7 +581,8 @@ def _read_validate(rd: NodeReader, node: yaml.Node | None) -> dict[str, Any]:
 
 def _check_outputs(rd: NodeReader, spec: Spec, views_node: yaml.Node) -> None:
     """Refuse view names whose renders would overwrite another output (compiler.outputs)."""
-    clashes = collisions(spec.name, [v.name for v in spec.views], OUTPUTS, spec.printer.palette)
+    clashes = collisions(spec.name, [v.name for v in spec.views], OUTPUTS, spec.printer.palette,
+                         spec.printer.fdm)
     if not clashes:
         return
     path, first, second = clashes[0]
