@@ -141,8 +141,11 @@ def fsync_tree(root: Path) -> None:
 
 
 def dependencies(spec: Spec) -> tuple[Path, ...]:
-    """Files a build depends on: the spec, its images, the templates."""
+    """Files a build depends on: the spec, its images, the filament list its palette comes
+    from (``palette: FILE`` or ``{from: FILE, max: K}``), the templates."""
     deps = [Path(spec.file)] + [v.image for v in spec.views if v.image is not None]
+    if spec.printer.palette_file is not None:
+        deps.append(Path(spec.printer.palette_file))
     if TEMPLATES.is_dir():
         deps += sorted(p for p in TEMPLATES.iterdir() if p.is_file())
     seen: dict[str, Path] = {}

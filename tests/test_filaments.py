@@ -192,3 +192,44 @@ def test_translucent_build_from_a_filament_list(spec_dir: Path, tmp_path: Path) 
     want = seen_top_colors(d.bands, pal, np.array(rules.td_mm), 2)  # base: the white
     np.testing.assert_allclose(d.colors, np.round(want * 255) / 255, atol=1e-9)
     assert not np.allclose(d.colors, pal[d.palette_index])
+
+
+@pytest.mark.parametrize("palette", ["mine.csv", "{from: mine.csv, max: 2}"])
+def test_the_filament_list_is_a_make_dependency(spec_dir: Path, tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch,
+                                                palette: str) -> None:
+    """The depfile names the filament list, so editing it rebuilds (GNU make, when installed:
+    up to date after the build, out of date once the list changes); a spec without one
+    lists no filament file (negative control)."""
+    import os
+    import shutil
+    import subprocess
+    import time
+
+    from compiler.publish import dependencies, write_depfile
+    from compiler.spec import load_spec
+
+    (spec_dir / "mine.csv").write_text(CSV)
+    f = spec_dir / "p.yaml"
+    f.write_text(TINY.replace("  dpi: 254\n", f"  dpi: 254\n  palette: {palette}\n"))
+    deps = dependencies(load_spec(f))
+    assert (spec_dir / "mine.csv").resolve() in {d.resolve() for d in deps}
+    plain = dependencies(load_spec(spec_dir / "tiny.yaml"))
+    assert not [d for d in plain if d.name == "mine.csv"]
+    monkeypatch.chdir(tmp_path)
+    write_depfile("dep.mk", "stamp", deps)
+    text = Path("dep.mk").read_text()
+    rel = os.path.relpath(spec_dir / "mine.csv")
+    assert f"  {rel}" in text and f"\n{rel}:\n" in text, text
+    if shutil.which("make") is None:
+        return
+    Path("Makefile").write_text("stamp:\n\ttouch stamp\n-include dep.mk\n")
+
+    def make(*a: str) -> int:
+        return subprocess.run(["make", "--no-print-directory", *a], capture_output=True,
+                              check=False).returncode
+
+    assert make() == 0 and make("-q") == 0, "up to date after the build"
+    t = time.time() + 5
+    os.utime(spec_dir / "mine.csv", (t, t))
+    assert make("-q") == 1, "the edited filament list is seen"
