@@ -122,7 +122,9 @@ def summary(design: Any, rules: BandRules) -> dict[str, Any]:
     }
 
 
-def _filament_names(design: Any) -> dict[str, str]:
+def filament_names(design: Any) -> dict[str, str]:
+    """Colour "#rrggbb" -> "Brand Name (Type)" of every filament the palette file named (empty
+    for a palette of colours).  The text is the user's file's: escape it where it is shown."""
     fils = ((design.spec or {}).get("printer") or {}).get("filaments") or []
     out = {}
     for f in fils:
@@ -131,6 +133,26 @@ def _filament_names(design: Any) -> dict[str, str]:
             text = f"{text} ({f['type']})" if text else f["type"]
         out[f["color"]] = text
     return out
+
+
+def layer_runs(lay: Layers) -> list[dict[str, Any]]:
+    """Runs of consecutive layers that print the same slots with the same changes, from the
+    bed up: ``layers`` ("1" or "3-7", 1-based), ``top`` (mm, text, of the run's last layer),
+    ``slots`` (1-based slot numbers, text, "-" for none), ``changes`` (int, per layer),
+    ``each`` (bool: a run of several layers with changes; ``changes`` is per layer)."""
+    runs = []
+    i = 0
+    while i < len(lay.tools):
+        j = i
+        while (j + 1 < len(lay.tools) and lay.tools[j + 1] == lay.tools[i]
+               and lay.changes[j + 1] == lay.changes[i]):
+            j += 1
+        runs.append({"layers": f"{i + 1}" if i == j else f"{i + 1}-{j + 1}",
+                     "top": f"{float(lay.top[j]):.4g}",
+                     "slots": ", ".join(str(t + 1) for t in lay.tools[i]) or "-",
+                     "changes": int(lay.changes[i]), "each": bool(j > i and lay.changes[i])})
+        i = j + 1
+    return runs
 
 
 def print_md(design: Any, rules: BandRules, files: dict[str, str]) -> str:
@@ -145,7 +167,7 @@ def print_md(design: Any, rules: BandRules, files: dict[str, str]) -> str:
     """
     s = summary(design, rules)
     lay = layer_tools(design, rules)
-    names = _filament_names(design)
+    names = filament_names(design)
     lines = [f"# Printing {design.name}", "",
              f"A {len(s['slots'])}-filament print in {s['bands']} bands on "
              f"{design.grid.nx} x {design.grid.ny} bars "
@@ -175,17 +197,9 @@ def print_md(design: Any, rules: BandRules, files: dict[str, str]) -> str:
               f"({s['purge_mm3'] / FILAMENT_MM2 / 1000:.2f} m of 1.75 mm filament), plus the "
               "slicer's wipe tower", "", "Colour changes per layer (from the bed up):", "",
               "| layers | top (mm) | slots printed | changes |", "|---|---|---|---|"]
-    i = 0
-    while i < len(lay.tools):
-        j = i
-        while (j + 1 < len(lay.tools) and lay.tools[j + 1] == lay.tools[i]
-               and lay.changes[j + 1] == lay.changes[i]):
-            j += 1
-        span = f"{i + 1}" if i == j else f"{i + 1}-{j + 1}"
-        slots_txt = ", ".join(str(t + 1) for t in lay.tools[i]) or "-"
-        lines.append(f"| {span} | {float(lay.top[j]):.4g} | {slots_txt} | {int(lay.changes[i])}"
-                     + (" each" if j > i and lay.changes[i] else "") + " |")
-        i = j + 1
+    for run in layer_runs(lay):
+        lines.append(f"| {run['layers']} | {run['top']} | {run['slots']} | {run['changes']}"
+                     + (" each" if run["each"] else "") + " |")
     if rules.translucency:
         lines += ["", "Tops are designed as seen through their top band (translucency on): "
                   "print with the filaments whose TD the palette file gives."]

@@ -14,9 +14,22 @@ from typing import Any
 
 import numpy as np
 
+from .bands import BandRules
 from .design import Design
-from .outputs import COLORMAP_PNG, HEIGHTMAP_PNG, RENDERS, SWEEP_GIF, view_render
+from .outputs import (
+    COLORMAP_PNG,
+    HEIGHTMAP_PNG,
+    PRINT_MD,
+    RENDERS,
+    REPORT_HTML,
+    SWEEP_GIF,
+    family_files,
+    filament_stl,
+    view_render,
+)
 from .pngio import save_png, save_rgba_png
+from .printing import filament_names, layer_runs, layer_tools, summary
+from .spec.language import HEX_RE
 from .viewer import write_viewer
 
 _TEMPLATE = Path(__file__).resolve().parents[1] / "templates" / "report.html.tmpl"
@@ -203,6 +216,37 @@ def _info(design: Design, metrics: dict) -> list[tuple[str, str]]:
     return info
 
 
+def _print_section(design: Design, out_dir: Path) -> dict[str, Any] | None:
+    """The report's Print section of a banded design (printing.summary: slots, layers,
+    colour changes, purge; links to print.md, the slicer projects and the slot STLs that were
+    written), or None for a full-colour or PolyJet design.  Filament names are the user's
+    text: the template escapes them."""
+    rules = BandRules.of_spec(design.spec)
+    if design.bands is None or not design.palette or rules is None:
+        return None
+    s = summary(design, rules)
+    names = filament_names(design)
+
+    def link(rel: str) -> str | None:
+        return urllib.parse.quote(rel) if (out_dir / rel).is_file() else None
+
+    slots = []
+    for row in s["slots"]:
+        stl = filament_stl(design.name, row["slot"] - 1, row["color"])
+        slots.append({**row, "swatch": row["color"] if HEX_RE.fullmatch(row["color"]) else None,
+                      "name": names.get(row["color"]), "stl": stl, "stl_href": link(stl)})
+    projects = [{"family": fam, "file": f, "href": link(f)} for fam, f in family_files(design.name).items()]
+    printer = (design.spec or {}).get("printer") or {}
+    return {
+        **s, "slots": slots, "runs": layer_runs(layer_tools(design, rules)),
+        "nozzle_mm": f"{rules.nozzle_mm:g}", "layer": f"{rules.layer_mm:g}",
+        "first_layer": f"{rules.first_layer_mm:g}", "min_band_mm": f"{rules.min_band_mm:g}",
+        "per_change_mm3": f"{rules.purge_mm3:g}", "purge": f"{s['purge_mm3']:g}",
+        "purge_g": f"{s['purge_g']:g}", "palette_from": printer.get("palette_from"),
+        "print_md": link(PRINT_MD), "projects": [p for p in projects if p["href"]],
+    }
+
+
 def write_report(design: Design, targets: tuple, metrics: dict, history: list[dict],
                  out_dir: Path) -> Path:
     """Write ``out_dir/report.html`` (and its images in ``out_dir/renders/``).
@@ -238,7 +282,7 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
         loader=jinja2.FileSystemLoader(str(_TEMPLATE.parent)), autoescape=True,
         undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
     )
-    path = out_dir / "report.html"
+    path = out_dir / REPORT_HTML
     viewer = write_viewer(design, targets, out_dir)
     # list files before writing the page, then add the page itself
     files = _files(out_dir)
@@ -250,6 +294,7 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
         maps={"w": g.nx * scale, "h": g.ny * scale, "h_min": f"{h.min():.2f}",
               "h_max": f"{h.max():.2f}"},
         sweep=(out_dir / SWEEP_GIF).exists(), files=files, viewer=viewer,
+        printing=_print_section(design, out_dir),
     )
     path.write_text(html, encoding="utf-8", newline="\n")
     return path
