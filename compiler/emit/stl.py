@@ -1,6 +1,7 @@
 """Binary STL: ``<name>.stl`` of the whole mesh and, with a palette, one closed solid per
 filament ``<name>-<k>-<rrggbb>.stl`` (k = palette index; a banded design's by slot, k = t of
-extruder T t), for slicers that want separate files (names from compiler.outputs).  Bytes are deterministic (fixed header, float32 little-endian, no timestamps).
+extruder T t), for slicers that want separate files (names from compiler.outputs).  Bytes are
+deterministic (fixed header, float32 little-endian, no timestamps).
 """
 
 from __future__ import annotations
