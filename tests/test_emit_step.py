@@ -3,7 +3,9 @@
 Read back: one product, solid count, solid names, sRGB colours within 1/255, split-face
 segment colours, bounding boxes and length unit (mm); two writes (same process and a fresh
 one) give identical bytes and the header has the fixed timestamp; a design over
-``step_max_solids`` raises ``Skipped``.
+``step_max_solids`` raises ``Skipped``.  The text writer (the default) is equivalent to
+OCCT's: a segment-rich design written by both reads back into the same solids, names,
+colours per solid and per face, face counts, volumes and bounding boxes.
 No reference files: nothing to regenerate.  Designs are at most 12 x 12 bars so CI
 stays fast (about a second each).
 """
@@ -20,7 +22,7 @@ import pytest
 
 from compiler.design import Design, Segment
 from compiler.emit import EmitContext, Skipped
-from compiler.geometry import FACE_NY, FACE_PX, Grid
+from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 
 pytest.importorskip("OCP")
 pytestmark = pytest.mark.step
@@ -47,6 +49,32 @@ def make_design(n: int = 6, seed: int = 0, palette: bool = False, segments: bool
         )
     return Design("steptest", grid, heights, colors, segments=segs, palette=pal,
                   palette_index=pidx, base_color=(0.9, 0.9, 0.8))
+
+
+def make_rich_design(n: int = 7, seed: int = 3) -> Design:
+    """Segment-rich n x n design: most bars carry 1..6 segments on random faces (overlapping,
+    touching, reaching the top or the base), some colours repeat and some are pure white or
+    black (OCCT writes white as a pre-defined colour)."""
+    rng = np.random.default_rng(seed)
+    grid = Grid(0.8 * n, 0.8 * n, n, n, 1.0)
+    heights = np.round(rng.uniform(0.3, 3.0, (n, n)), 4)
+    colors = rng.uniform(0, 1, (n, n, 3))
+    colors[0, 0], colors[0, 1], colors[1, 0] = (1, 1, 1), (0, 0, 0), colors[2, 2]
+    faces = (FACE_PX, FACE_NX, FACE_PY, FACE_NY)
+    segs = []
+    for r in range(n):
+        for c in range(n):
+            h = float(heights[r, c])
+            for _ in range(int(rng.integers(0, 7))):
+                z0 = float(rng.choice([0.0, rng.uniform(0, h)]))
+                z1 = float(rng.choice([h, rng.uniform(z0, h)]))
+                if z1 - z0 < 1e-3:
+                    continue
+                color = (1.0, 1.0, 1.0) if rng.random() < 0.1 else tuple(rng.uniform(0, 1, 3))
+                segs.append(Segment(r, c, int(rng.choice(faces)), z0, z1, color))
+    segs.append(Segment(n - 1, n - 1, FACE_PX, 0.0, float(heights[n - 1, n - 1]), (0, 0, 0)))
+    return Design("steprich", grid, heights, colors, segments=tuple(segs),
+                  base_color=(1.0, 1.0, 1.0))
 
 
 @pytest.fixture(params=["xcaf", "text"])
@@ -129,9 +157,10 @@ def read_step(path: Path) -> dict:
         solid = ex.Current()
         sub = TDF_Label()
         assert shapes.FindSubShape(part, solid, sub), "solid without its own label"
-        faces = []
+        faces, n_faces = [], 0
         fx = TopExp_Explorer(solid, TopAbs_FACE)
         while fx.More():
+            n_faces += 1
             fc = color_of(fx.Current())
             if fc is not None:
                 faces.append((bbox(fx.Current()), fc))
@@ -141,7 +170,8 @@ def read_step(path: Path) -> dict:
         props = GProp_GProps()
         BRepGProp.VolumeProperties_s(solid, props)
         solids[key] = {"color": color_of(solid), "bbox": bbox(solid), "faces": faces,
-                       "volume": props.Mass(), "valid": BRepCheck_Analyzer(solid).IsValid()}
+                       "n_faces": n_faces, "volume": props.Mass(),
+                       "valid": BRepCheck_Analyzer(solid).IsValid()}
         ex.Next()
     return {"name": name(part), "solids": solids, "bbox": bbox(part_shape)}
 
@@ -243,13 +273,54 @@ def test_too_many_solids_is_skipped(tmp_path: Path) -> None:
     assert write(d, tmp_path, step_max_solids=37).exists()
 
 
-def test_text_writer_template_equals_generic_path() -> None:
+def test_text_writer_reads_back_as_the_occt_file(tmp_path: Path) -> None:
+    """The default writer is equivalent to OCCT's: same solids, names, colours per solid and
+    per face (with each coloured face's bounding box), face counts, volumes and boxes."""
+    d = make_rich_design()
+    assert len(d.segments) > 3 * d.grid.nx * d.grid.ny
+    default = write(d, tmp_path / "default")
+    text = write(d, tmp_path / "text", step_writer="text")
+    assert default.read_bytes() == text.read_bytes(), "the default writer is not 'text'"
+    occt = read_step(write(d, tmp_path / "xcaf", step_writer="xcaf"))
+    ours = read_step(text)
+    assert ours["name"] == occt["name"] == "steprich"
+    np.testing.assert_allclose(ours["bbox"], occt["bbox"], atol=1e-9)
+    assert sorted(ours["solids"]) == sorted(occt["solids"])
+    assert len(ours["solids"]) == d.grid.nx * d.grid.ny + 1
+    n_coloured = 0
+    for key, a in ours["solids"].items():
+        b = occt["solids"][key]
+        assert a["valid"] and b["valid"], key
+        assert a["n_faces"] == b["n_faces"], key
+        np.testing.assert_allclose(a["color"], b["color"], atol=1e-6, err_msg=key)
+        np.testing.assert_allclose(a["bbox"], b["bbox"], atol=1e-9, err_msg=key)
+        assert a["volume"] == pytest.approx(b["volume"], rel=1e-12), key
+
+        def faces(s: dict) -> list:
+            return sorted((tuple(np.round(bb, 9).ravel()), tuple(np.round(col, 6)))
+                          for bb, col in s["faces"])
+
+        fa, fb = faces(a), faces(b)
+        assert len(fa) == len(fb), key
+        for (ba, ca), (bb, cb) in zip(fa, fb, strict=True):
+            np.testing.assert_allclose(ba, bb, atol=1e-8, err_msg=key)
+            np.testing.assert_allclose(ca, cb, atol=1e-6, err_msg=key)
+        n_coloured += len(fa)
+    assert n_coloured > 2 * d.grid.nx * d.grid.ny  # the comparison saw many segment faces
+
+
+@pytest.mark.parametrize("zs", [[1.0, 2.25], [1.0, 1.5, 2.25], [0.0, 0.1, 0.2, 1.0, 3.5]])
+def test_text_writer_template_equals_generic_path(zs: list[float]) -> None:
     from compiler.emit.step.text import _Text
 
     generic, templated = _Text(100), _Text(100)
-    generic.split_box("bar_1_2", 0.5, 1.0, 1.0, 1.5, [1.0, 2.25])
-    templated.box("bar_1_2", 0.5, 1.0, 1.0, 1.5, 1.0, 2.25)
+    expected = generic.split_box("bar_1_2", 0.5, 1.0, 1.0, 1.5, zs)
+    assert templated.templated_box("bar_1_2", 0.5, 1.0, 1.0, 1.5, zs) == expected
     assert templated.lines == ["\n".join(generic.lines)] and templated.next == generic.next
+    if len(zs) == 2:
+        boxed = _Text(100)
+        assert boxed.box("bar_1_2", 0.5, 1.0, 1.0, 1.5, *zs) == expected[0]
+        assert boxed.lines == templated.lines
 
 
 def test_no_ocp_import_at_module_level() -> None:

@@ -1,6 +1,7 @@
 """STEP output, ``<name>.step``: coloured named solids (one ``bar_<r>_<c>`` box per bar, side
-faces split where segments colour them) written by OCCT's XCAF (``xcaf``, the default) or
-as the same entities in text (``text``, about 10 times faster at 128 x 128)."""
+faces split where segments colour them) written as text from per-box templates (``text``,
+the default: 10 to 40 times faster, no OCCT needed) or by OCCT's XCAF (``xcaf``); both files
+read back into the same solids, names, colours, faces and volumes (tests/test_emit_step.py)."""
 
 from __future__ import annotations
 
@@ -17,9 +18,9 @@ def emit(ctx: Any) -> list[Path]:
     Parameters
     ----------
     ctx : EmitContext, uses ``design``, ``out_dir``, ``options["step_max_solids"]``
-        (int, default `DEFAULT_MAX_SOLIDS`) and ``options["step_writer"]`` (``"xcaf"``,
-        the default: OCCT's STEPCAFControl_Writer; ``"text"``: `write_step_text`, the same
-        entities written by this module, about 10 times faster at 128 x 128).
+        (int, default `DEFAULT_MAX_SOLIDS`) and ``options["step_writer"]`` (``"text"``,
+        the default: `write_step_text`, the entities OCCT would write, written from templates,
+        10 to 40 times faster; ``"xcaf"``: OCCT's STEPCAFControl_Writer).
 
     Returns
     -------
@@ -33,7 +34,7 @@ def emit(ctx: Any) -> list[Path]:
     design: Design = ctx.design
     options = ctx.options or {}
     limit = int(options.get("step_max_solids", DEFAULT_MAX_SOLIDS))
-    writer = options.get("step_writer", "xcaf")
+    writer = options.get("step_writer", "text")
     if writer not in ("xcaf", "text"):
         raise ValueError(f"step_writer must be 'xcaf' or 'text', got {writer!r}")
     n = solid_count(design)

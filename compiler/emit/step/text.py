@@ -5,20 +5,25 @@ heights, so its B-rep is a fixed pattern of planar faces (150 entities for a pla
 The layout copies what OCCT 8 writes (AP214 ``AUTOMOTIVE_DESIGN``, one product whose
 SHAPE_REPRESENTATION holds MANIFOLD_SOLID_BREPs named ``base`` and ``bar_<r>_<c>``, one
 MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION of STYLED_ITEMs with sRGB
-COLOUR_RGB, OVER_RIDING_STYLED_ITEMs for segment faces, millimetres).  Plain bars are
-filled into a ``%``-template made once from a sentinel box, which is what makes it fast;
+COLOUR_RGB, OVER_RIDING_STYLED_ITEMs for segment faces, millimetres).  Every box is filled
+into a ``%``-template made once per slab count from a sentinel box, which is what makes it
+fast, and the solids are streamed to the file (the header is written first from the planned
+entity counts), so memory does not grow with the file.  This is the default writer:
 ``tests/test_emit_step.py`` reads every file back with OCCT (validity, volume, colours,
-names, units).
+names, units) and checks that it reads back exactly as OCCT's own file of the same design.
 """
 
 from __future__ import annotations
 
 import functools
+import itertools
+import operator
 import os
 import re
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -116,30 +121,67 @@ class _Text:
     def box(self, name: str, x0: float, y0: float, x1: float, y1: float, z0: float,
             z1: float) -> int:
         """Same entities as ``split_box(name, x0, y0, x1, y1, [z0, z1])``, from a template."""
-        template, slots, count = _box_template()
-        values = (x0, y0, x1, y1, z0, z1, x1 - x0, y1 - y0, z1 - z0)
-        texts = [_real(v) for v in values]
+        return self.templated_box(name, x0, y0, x1, y1, [z0, z1])[0]
+
+    def templated_box(self, name: str, x0: float, y0: float, x1: float, y1: float,
+                      zs: list[float]) -> tuple[int, dict[tuple[int, int], int]]:
+        """Same entities and result as `split_box`, filled into `_box_template(len(zs) - 1)`."""
+        tpl = _box_template(len(zs) - 1)
+        values = [x0, y0, x1, y1, x1 - x0, y1 - y0, *zs,
+                  *(b - a for a, b in itertools.pairwise(zs))]
         base = self.next
-        args = tuple(base + v if kind == 0 else (texts[v] if kind == 1 else name)
-                     for kind, v in slots)
-        self.lines.append(template % args)
-        self.next += count
-        return base + count - 1
+        # the slots' values in one list (ids, numbers, name), picked in slot order in C
+        args = (tpl.ids + base).tolist() + [_real(v) for v in values] + [name]
+        self.lines.append(tpl.text % tpl.pick(args))
+        self.next += tpl.count
+        return base + tpl.count - 1, {k: base + v for k, v in tpl.sides.items()}
+
+    def flush(self, fh: Any) -> None:
+        """Write the lines so far to the text file ``fh`` and forget them."""
+        if self.lines:
+            fh.write("\n".join(self.lines))
+            fh.write("\n")
+            self.lines.clear()
 
 
-@functools.lru_cache(maxsize=1)
-def _box_template() -> tuple[str, tuple[tuple[int, int], ...], int]:
-    """``%``-template of one box's entities: (text, slots, entity count).
+#: sentinel numbers of `_box_template`: x0, y0, x1, y1, then x1 - x0, y1 - y0; the heights
+#: and their differences follow from `_sentinel_zs` (every number's text is unique)
+_SENTINELS_XY = (1001.5, 1002.5, 8002.75, 8004.75, 7001.25, 7002.25)
 
-    Made by writing a box with sentinel numbers and turning each entity reference into a
-    ``%d`` slot (kind 0, relative id), each sentinel into ``%s`` (kind 1: x0, y0, x1, y1,
-    z0, z1, then the three edge lengths) and the name into ``%s`` (kind 2).
+
+def _sentinel_zs(n: int) -> list[float]:
+    """n + 1 ascending sentinel heights whose n differences are distinct (1000 + k / 8)."""
+    zs = [30000.5]
+    for k in range(n):
+        zs.append(zs[-1] + 1000.0 + 0.125 * (k + 1))
+    return zs
+
+
+class _Template(NamedTuple):
+    """The entities of a box with n slabs as a ``%``-template (see `_box_template`)."""
+
+    text: str
+    ids: np.ndarray  # relative entity id of each reference slot, in slot order
+    pick: Callable[[list[Any]], tuple[Any, ...]]  # [*ids, *numbers, name] -> slot values
+    count: int  # entities
+    sides: dict[tuple[int, int], int]  # (side j, slab i) -> relative id of its ADVANCED_FACE
+
+
+@functools.lru_cache(maxsize=64)
+def _box_template(n: int = 1) -> _Template:
+    """``%``-template of the entities of a box with n slabs.
+
+    Made by writing such a box with sentinel numbers and turning each entity reference into
+    a ``%d`` slot (a relative id), each sentinel into ``%s`` (one of x0, y0, x1, y1,
+    x1 - x0, y1 - y0, the n + 1 heights, the n slab heights) and the name into ``%s``.
     """
-    sentinels = (1001.5, 1002.5, 8002.75, 8004.75, 1005.5, 8008.75, 7001.25, 7002.25, 7003.25)
+    zs = _sentinel_zs(n)
+    sentinels = (*_SENTINELS_XY, *zs, *(b - a for a, b in itertools.pairwise(zs)))
     probe = _Text(0)
-    probe.split_box("NAME", *sentinels[:4], [sentinels[4], sentinels[5]])
+    _, sides = probe.split_box("NAME", *_SENTINELS_XY[:4], zs)
     text = "\n".join(probe.lines).replace("%", "%%")
     lookup = {_real(v): i for i, v in enumerate(sentinels)}
+    assert len(lookup) == len(sentinels), "sentinel numbers must have distinct texts"
     token = re.compile(r"#(\d+)|(?<=[(,])(" + "|".join(re.escape(k) for k in lookup)
                        + r")(?=[,)])|'NAME'")
     slots: list[tuple[int, int]] = []
@@ -155,41 +197,60 @@ def _box_template() -> tuple[str, tuple[tuple[int, int], ...], int]:
         return "'%s'"
 
     template = token.sub(repl, text)
-    return template, tuple(slots), probe.next
+    ids = [v for kind, v in slots if kind == 0]
+    where = {0: 0, 1: len(ids), 2: len(ids) + len(sentinels)}
+    order, k = [], 0
+    for kind, v in slots:
+        order.append(k if kind == 0 else where[kind] + v)
+        k += kind == 0
+    return _Template(template, np.array(ids, dtype=np.int64), operator.itemgetter(*order),
+                     probe.next, sides)
 
 
-def _solids(t: _Text, design: Design) -> tuple[list[tuple[int, Any]], list[tuple[int, int, Any]]]:
-    """The base and one box per bar (side faces split at segment heights) written into ``t``:
-    (solid id, colour) per solid, and (face id, solid index, colour) per segment face."""
+def _bar_zs(h: float, segs: list[Segment], base: float) -> list[float]:
+    """Heights (mm above z = 0) where the side faces of a bar of height h are split."""
+    if not segs:
+        return [base, base + h]
+    cuts = {0.0, h} | {min(max(float(z), 0.0), h) for s in segs for z in (s.z0, s.z1)}
+    zs = sorted(cuts)
+    return [base + z for i, z in enumerate(zs) if i == 0 or z - zs[i - 1] > 1e-9]
+
+
+def _plan(design: Design) -> list[tuple[str, tuple[float, float, float, float], list[float], Any,
+                                        list[Segment]]]:
+    """(name, (x0, y0, x1, y1), split heights, colour, segments) of the base and every bar."""
     g = design.grid
-    base = g.base
     heights = np.asarray(design.heights, dtype=np.float64)
     colors = np.asarray(design.colors, dtype=np.float64)
     segs_of: dict[tuple[int, int], list[Segment]] = {}
     for s in design.segments:
         segs_of.setdefault((s.r, s.c), []).append(s)
-    solids: list[tuple[int, Any]] = []
-    face_colors: list[tuple[int, int, Any]] = []
-    solid_id, _ = t.split_box("base", 0.0, 0.0, g.size_x, g.size_y, [0.0, base])
-    solids.append((solid_id, design.base_color))
+    plan = [("base", (0.0, 0.0, g.size_x, g.size_y), [0.0, g.base], design.base_color, [])]
     for r in range(g.ny):
         for c in range(g.nx):
-            x0, y0, x1, y1 = bar_rect(g, r, c)
-            h = float(heights[r, c])
             segs = segs_of.get((r, c), [])
-            if not segs:
-                solids.append((t.box(f"bar_{r}_{c}", x0, y0, x1, y1, base, base + h),
-                               colors[r, c]))
-                continue
-            cuts = {0.0, h} | {min(max(float(z), 0.0), h) for s in segs for z in (s.z0, s.z1)}
-            zs = sorted(cuts)
-            zs = [base + z for i, z in enumerate(zs) if i == 0 or z - zs[i - 1] > 1e-9]
-            solid_id, sides = t.split_box(f"bar_{r}_{c}", x0, y0, x1, y1, zs)
-            for (j, i), fid in sides.items():
-                rgb = segment_color(segs, _SIDE_FACES[j], 0.5 * (zs[i] + zs[i + 1]) - base)
-                if rgb is not None:
-                    face_colors.append((fid, len(solids), rgb))
-            solids.append((solid_id, colors[r, c]))
+            plan.append((f"bar_{r}_{c}", bar_rect(g, r, c),
+                         _bar_zs(float(heights[r, c]), segs, g.base), colors[r, c], segs))
+    return plan
+
+
+def _solids(t: _Text, design: Design, plan: list | None = None, fh: Any = None
+            ) -> tuple[list[tuple[int, Any]], list[tuple[int, int, Any]]]:
+    """The base and one box per bar (side faces split at segment heights) written into ``t``
+    (and on to ``fh`` as they are made, when given): (solid id, colour) per solid, and
+    (face id, solid index, colour) per segment face."""
+    base = design.grid.base
+    solids: list[tuple[int, Any]] = []
+    face_colors: list[tuple[int, int, Any]] = []
+    for name, (x0, y0, x1, y1), zs, rgb, segs in (_plan(design) if plan is None else plan):
+        solid_id, sides = t.templated_box(name, x0, y0, x1, y1, zs)
+        for (j, i), fid in sides.items() if segs else ():
+            col = segment_color(segs, _SIDE_FACES[j], 0.5 * (zs[i] + zs[i + 1]) - base)
+            if col is not None:
+                face_colors.append((fid, len(solids), col))
+        solids.append((solid_id, rgb))
+        if fh is not None and len(t.lines) >= 256:
+            t.flush(fh)
     return solids, face_colors
 
 
@@ -212,7 +273,7 @@ def _presentation(t: _Text, solids: list[tuple[int, Any]], face_colors: list[tup
     styles: dict[tuple[int, int, int], int] = {}
 
     def psa(rgb: Any) -> int:
-        key = tuple(round(float(v) * 1e6) for v in np.clip(rgb, 0.0, 1.0))
+        key = tuple(round(min(max(float(v), 0.0), 1.0) * 1e6) for v in rgb)
         if key not in styles:
             col = t.add("COLOUR_RGB('',{},{},{})".format(*(_real(k * 1e-6) for k in key)))
             fill_colour = t.add(f"FILL_AREA_STYLE_COLOUR('',#{col})")
@@ -230,7 +291,7 @@ def _presentation(t: _Text, solids: list[tuple[int, Any]], face_colors: list[tup
     return ctx
 
 
-def _header(design: Design, solids: list[tuple[int, Any]], ctx: int) -> list[str]:
+def _header(design: Design, solid_ids: list[int], ctx: int) -> list[str]:
     """The fixed header and the product entities #1..#14."""
     from ... import __version__
 
@@ -249,7 +310,7 @@ def _header(design: Design, solids: list[tuple[int, Any]], ctx: int) -> list[str
         f"#7 = PRODUCT('{design.name}','{design.name}','',(#8));",
         "#8 = PRODUCT_CONTEXT('',#2,'mechanical');",
         "#9 = PRODUCT_DEFINITION_CONTEXT('part definition',#2,'design');",
-        f"#10 = SHAPE_REPRESENTATION('',(\n    {_wrap([11] + [s for s, _ in solids])}),#{ctx});",
+        f"#10 = SHAPE_REPRESENTATION('',(\n    {_wrap([11, *solid_ids])}),#{ctx});",
         "#11 = AXIS2_PLACEMENT_3D('',#12,#13,#14);",
         "#12 = CARTESIAN_POINT('',(0.,0.,0.));",
         "#13 = DIRECTION('',(0.,0.,1.));",
@@ -275,13 +336,24 @@ def write_step_text(design: Design, path: Path, stats: dict[str, float] | None =
     t0 = time.perf_counter()
     if not (np.all(np.isfinite(design.heights)) and np.all(np.isfinite(design.colors))):
         raise ValueError("non-finite heights or colours cannot be written to STEP")
-    t = _Text(15)
-    solids, face_colors = _solids(t, design)
-    ctx = _presentation(t, solids, face_colors)
-    text = "\n".join(_header(design, solids, ctx) + t.lines + ["ENDSEC;", "END-ISO-10303-21;", ""])
+    # every solid's entity count is known from its template, so the header (which lists the
+    # solids and the context id after them) is written first and the solids streamed after it
+    plan = _plan(design)
+    ids, nxt = [], 15
+    for _, _, zs, _, _ in plan:
+        nxt += _box_template(len(zs) - 1).count
+        ids.append(nxt - 1)
     tmp = Path(path).with_name(f".{Path(path).name}.{os.getpid()}.tmp")
     try:
-        tmp.write_bytes(text.encode("ascii"))
+        with open(tmp, "w", encoding="ascii", newline="\n") as fh:
+            fh.write("\n".join(_header(design, ids, nxt)) + "\n")
+            t = _Text(15)
+            solids, face_colors = _solids(t, design, plan, fh)
+            assert [sid for sid, _ in solids] == ids, "solid ids differ from the plan"
+            ctx = _presentation(t, solids, face_colors)
+            assert ctx == nxt, f"context id {ctx}, planned {nxt}"
+            t.lines += ["ENDSEC;", "END-ISO-10303-21;"]
+            t.flush(fh)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

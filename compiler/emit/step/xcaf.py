@@ -14,10 +14,10 @@ It is one product on purpose: OCCT writes one colour presentation per top-level 
 the order of a hash map keyed by memory address, so several parts would give unstable
 bytes.
 
-Two writers produce this content: `write_step` (default, ``step_writer="xcaf"``) through
-OCCT's STEPCAFControl_Writer, and `compiler.emit.step.text.write_step_text` (``step_writer="text"``), which writes
-the same entities as text from a per-box template without OCCT, about 10 times faster at
-128 x 128; the tests read both back with OCCT.
+Two writers produce this content: `write_step` (``step_writer="xcaf"``) through OCCT's
+STEPCAFControl_Writer, and `compiler.emit.step.text.write_step_text` (``step_writer="text"``,
+the default), which writes the same entities as text from per-box templates without OCCT,
+10 to 40 times faster; the tests read both back with OCCT and compare them solid by solid.
 
 The header's FILE_NAME is fixed (name, ``1970-01-01T00:00:00``, empty author and
 organisation, ``Parallax <version>``), so the same design gives the same bytes.
