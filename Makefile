@@ -15,7 +15,7 @@ SPECS := $(wildcard specs/*.yaml)
 BUILT := $(patsubst specs/%.yaml,out/.stamps/%,$(SPECS))
 PYTEST_ARGS ?=
 
-.PHONY: all setup test test-fast bench bench-render bench-scale bench-mesh experiments lint sz clean help
+.PHONY: all setup test test-fast bench bench-render bench-scale bench-mesh bench-build experiments lint sz clean help
 
 all: $(BUILT) ## compile every specs/*.yaml into out/<name>/ (only what changed)
 
@@ -51,11 +51,15 @@ test: setup ## run the whole test suite (installs what it needs first)
 test-fast: setup ## fast tests only (no external programs, no slow builds)
 	$(PY) -m pytest -q -m "not slow and not povray and not openscad and not prusaslicer and not step and not chromium"
 
-bench: bench-render bench-scale bench-mesh ## all benchmarks (about 30 minutes)
+bench: bench-render bench-scale bench-mesh ## all benchmarks (about 45 minutes; bench-build last, alone)
+	$(MAKE) --no-print-directory bench-build
 
 bench-render: setup ## renderer vs JAX -> bench/results.json and bench/results.md
 	$(PY) -m pip install -q -e '.[bench]'
 	$(PY) bench/bench_render.py --out bench/results.json
+
+bench-build: setup ## whole builds (example specs, 64^2 and 128^2 four-view photos): time + memory per stage -> a section of bench/results.md, bench/results.json
+	$(PY) bench/bench_build.py --out bench/results.json
 
 bench-scale: setup ## tiled optimisation vs grid size and workers -> bench/scale.json, docs/scale.md
 	$(PY) bench/bench_scale.py --out bench/scale.json --md docs/scale.md
