@@ -61,7 +61,7 @@ def _keys(hits: Hits, mode: str, seg_mm: float, nbins: int, phase_mm: float = 0.
     return (hits.cell * 5 + hits.face) * nbins + zbin
 
 
-def _row_weights(t: Term) -> tuple[np.ndarray, float]:
+def row_weights(t: Term) -> tuple[np.ndarray, float]:
     """Per-pixel sqrt weights of a term's rows in the least-squares system, and 1 / s^2."""
     a = t.target.alpha.ravel()
     wsum = float(a.sum())
@@ -76,7 +76,7 @@ def _system(keys: list[np.ndarray], gains: list[np.ndarray], n_keys: int, terms:
     rows, cols, vals, rhs = [], [], [], []
     off = 0
     for key, g, t in zip(keys, gains, terms, strict=True):
-        sw, inv = _row_weights(t)
+        sw, inv = row_weights(t)
         px = np.arange(key.size) // (t.origin.s * t.origin.s)
         keep = (key >= 0) & (sw[px] > 0)
         rows.append(px[keep] + off)
@@ -94,7 +94,7 @@ def _means(keys, gains, n_keys, terms) -> tuple[np.ndarray, np.ndarray]:
     den = np.zeros((n_keys, 3))
     num = np.zeros((n_keys, 3))
     for key, g, t in zip(keys, gains, terms, strict=True):
-        sw, inv = _row_weights(t)
+        sw, inv = row_weights(t)
         ss = t.origin.s * t.origin.s
         wr = np.repeat(sw * sw, ss) * inv
         tgt = np.repeat(t.target.rgb.reshape(-1, 3), ss, axis=0)
@@ -144,7 +144,7 @@ def _palette_choice(seen, keys, n_keys, terms, pal: np.ndarray) -> np.ndarray:
     """Per key, the palette colour of least exact weighted squared error over its rays."""
     cost = np.zeros((n_keys, len(pal)))
     for s, key, t in zip(seen, keys, terms, strict=True):
-        sw, inv = _row_weights(t)
+        sw, inv = row_weights(t)
         ss = t.origin.s * t.origin.s
         wr = np.repeat(sw * sw, ss) * inv
         tgt = np.repeat(t.target.rgb.reshape(-1, 3), ss, axis=0)

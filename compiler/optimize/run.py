@@ -21,11 +21,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ..design import Segment
+from ..bands import BandRules
+from ..design import Segment, band_segments, nearest_index
 from ..geometry import Grid
 from ..metrics import floor_colors
 from ..problem import OptimizeConfig, Problem
 from .anneal import anneal_heights
+from .bandopt import choose_filaments, fit_bands_pixel
 from .colors import blur_mse, dither_palette
 from .fit import exact_loss, fit_colors, look
 from .init import initial_heights, level_shapes, upsample
@@ -416,11 +418,34 @@ def _final_colours(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term])
     segments: tuple[Segment, ...] = ()
     seg_mm = segment_length(problem, opts.segment_mm) if opts.segments else None
     phase = segment_phase(problem, seg_mm) if seg_mm else 0.0
+    rules = BandRules.of_spec({"printer": opts.extra["fdm"]}) if opts.extra.get("fdm") else None
+    if rules is not None and pal is not None:
+        return _final_bands(run, h, full_colour, dense, rules)
     c, segments, pal_idx = fit_colors(h, c, grid, dense, seg_mm, pal, run.periodic, seg_phase=phase)
     if pal is not None and opts.dither:
         ideal = fit_colors(h, full_colour, grid, dense, seg_mm, None, run.periodic, seg_phase=phase)[0]
         c, pal_idx = _dither(run, h, c, pal_idx, ideal, scoring, segments)
     return c, segments, pal_idx
+
+
+def _final_bands(run: _Run, h: np.ndarray, c: np.ndarray, dense: list[Term], rules: BandRules):
+    """Filament bands for the final heights (bandopt.py: the filaments of ``palette_max`` chosen
+    first, the base's among them), as top colours, the bands' side segments and top indices."""
+    pal = np.asarray(run.problem.palette, np.float64)
+    seen = look(h, run.problem.grid, dense, run.periodic)
+    allowed = None
+    if rules.palette_max and rules.palette_max < len(pal):
+        base = run.opts.extra.get("base_color")
+        keep = () if base is None else (int(nearest_index(pal, np.asarray(base, np.float64))),)
+        chosen = choose_filaments(h, run.problem.grid, dense, pal, int(rules.palette_max), rules, keep,
+                                  run.periodic, seen)
+        allowed = np.zeros(len(pal), bool)
+        allowed[chosen] = True
+    bands, info = fit_bands_pixel(h, run.problem.grid, dense, pal, rules, c, run.periodic, allowed, seen=seen)
+    top = bands.top_index()
+    colors = pal[top.reshape(-1)].reshape(*h.shape, 3)
+    run.report("bands", 0, float("nan"), info["loss"][-1])
+    return colors, band_segments(bands, pal, colors), top.reshape(h.shape)
 
 
 def _dither(run: _Run, h, c, idx, ideal, scoring: list[Term], segments=()):
