@@ -360,7 +360,7 @@ def test_tiled_segments_match_whole_plate_fit():
     number of FISTA steps, whose progress depends on the system's size), which also couples
     the faces one pixel's rays see, and a tile sees only part of a halo face's pixels.
     """
-    from compiler.optimize.schedule import segment_length
+    from compiler.optimize.schedule import segment_length, segment_phase
     from compiler.optimize.segments import fit_segments
     from compiler.optimize.tiled.driver import PlateState, segment_task, tile_task
     from compiler.optimize.tiled.solve import solve_measure, solve_segments
@@ -371,7 +371,8 @@ def test_tiled_segments_match_whole_plate_fit():
     c = rng.random((*p.grid.shape, 3))
     w = np.array([v.weight for v in p.views]) / sum(v.weight for v in p.views)
     dense = trace_all(p, p.grid, 4, False)
-    c_ref, segs_ref, _ = fit_segments(h, c, dense, list(p.views), w, segment_length(p))
+    seg = segment_length(p)
+    c_ref, segs_ref, _ = fit_segments(h, c, dense, list(p.views), w, seg, seg_phase=segment_phase(p, seg))
     plan = plan_tiles(p, 10)
     state = PlateState(h.copy(), c.copy(), None)
     totals = [float(v.alpha.sum()) for v in p.views]
