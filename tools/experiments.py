@@ -422,6 +422,43 @@ def sec_targets(st: Study) -> str:
     return "".join(md)
 
 
+#: the figures docs/results.md published before issue 13 (compiler 5dbac7d): the exact MSE at the
+#: fixed 4 x 4 lattice of sample rays the optimiser was tuned on, not an area-faithful figure
+PREVIOUS = {("black/white", "normal"): 0.0413, ("black/white", "best"): 0.0445,
+            ("random/random2", "normal"): 0.0232, ("random/random2", "best"): 0.0228,
+            ("black/random", "normal"): 0.0275, ("black/random", "best"): 0.0267,
+            ("black/stripes", "normal"): 3.9e-34, ("black/stripes", "best"): 0.0,
+            ("random/stripes", "normal"): 0.0286, ("random/stripes", "best"): 0.0271,
+            ("black/white h8", "normal"): 0.0117, ("black/white h8", "best"): 0.0168,
+            ("black/white h16", "normal"): 3.3e-33, ("black/white h16", "best"): 2.8e-33,
+            ("cmyk", "ours normal"): 0.1143, ("cmyk", "ours best"): 0.1079,
+            ("cmyk", "ours normal + segments (defaults)"): 0.0351}
+
+
+def sec_changed(st: Study) -> str:
+    """Which published figures changed since the lattice measure was replaced, and by how much."""
+    res = getattr(st, "table3", None)
+    rows = []
+    for (name, what), old in PREVIOUS.items():
+        if name == "cmyk":
+            r = next((r for r in getattr(st, "cmyk_runs", []) if r.label == what), None)
+        else:
+            r = None if res is None else res.get((name, "ours", what))
+        if r is None or r.error:
+            continue
+        rows.append([name, what, f4(old), f4(r.mse), f"{r.mse - old:+.4f}"])
+    if not rows:
+        return ""
+    return ("## Figures that changed (issue 13)\n\n"
+            "Before issue 13 this page (compiler 5dbac7d) reported the exact MSE at the fixed 4 x 4 lattice of rays "
+            "per pixel that the optimiser was tuned on; every figure here is now area-faithful (above).  Both the "
+            "measure and the optimiser changed in between (jittered samples re-drawn every phase, the effort ladder, "
+            "the floor guard), so a difference mixes the two; the old figures were optimistic where a design had "
+            "been fitted to the lattice (black/stripes and the h16 case: 0 at the lattice, not in the area).  The "
+            "old mean ratio to the issue's paper figures was 0.73, now the figure of the targets section.\n\n"
+            + table(["case", "ours", "published before (4 x 4 lattice)", "this run (area-faithful)", "change"], rows))
+
+
 def verdict(r: Run, bound: float | None) -> str:
     """Met / missed against an upper bound on the exact MSE."""
     if bound is None or r.error:
@@ -737,7 +774,8 @@ def sec_hard(st: Study) -> str:
     return "".join(md)
 
 
-SECTIONS = {"table3": sec_table3, "cmyk": sec_cmyk, "targets": sec_targets, "regularisers": sec_regularisers,
+SECTIONS = {"table3": sec_table3, "cmyk": sec_cmyk, "targets": sec_targets,
+            "changed": sec_changed, "regularisers": sec_regularisers,
             "heaviside": sec_heaviside, "init": sec_init, "compat": sec_compat, "views": sec_views,
             "segments": sec_segments, "palette": sec_palette, "scale": sec_scale, "hard": sec_hard}
 
