@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bands import BandRules, Bands, bands_of_runs, layer_counts, optimal_bands
+from .bands import BandRules, Bands, bands_of_runs, layer_counts, optimal_bands, select_subset
 from .geometry import FACE_TOP
 
 
@@ -150,26 +150,7 @@ def choose_palette(stats: BandStats, filaments_rgb: np.ndarray, k: int, rules: B
                                 allowed=allowed)
         return float(cost.sum()) + stats.sq
 
-    chosen = sorted(set(keep))
-    while len(chosen) < min(k, n):
-        best = min((loss([*chosen, c]), c) for c in range(n) if c not in chosen)
-        chosen = sorted([*chosen, best[1]])
-    current = loss(chosen)
-    improved = True
-    while improved:
-        improved = False
-        for out in [c for c in chosen if c not in keep]:
-            for cand in range(n):
-                if cand in chosen:
-                    continue
-                trial = sorted([*(c for c in chosen if c != out), cand])
-                value = loss(trial)
-                if value < current - 1e-15:
-                    chosen, current, improved = trial, value, True
-                    break
-            if improved:
-                break
-    return chosen, current
+    return select_subset(loss, n, k, keep)
 
 
 def nominal_palette(targets: list, filaments_rgb: np.ndarray, k: int,

@@ -25,6 +25,7 @@ Heights are mm above the anchor plane (geometry.md), z = 0 at the base plate's t
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -486,3 +487,31 @@ def check_bands(bands: Bands, heights: np.ndarray, top_index: np.ndarray | None,
         lone = np.repeat(counts == 1, counts)
         thin = thick < rules.min_band_mm - 1e-6
         assert not np.any(thin & ~lone), f"a band thinner than {rules.min_band_layers} layers"
+
+
+def select_subset(loss: Callable[[list[int]], float], n: int, k: int,
+                  keep: tuple[int, ...] = ()) -> tuple[list[int], float]:
+    """The ``k`` of ``n`` items (sorted indices) of least ``loss(members)``, ``keep`` among
+    them: greedy forward selection from ``keep``, then exchanges of one member for one
+    non-member while the loss drops (first improvement).  Deterministic.  Returns
+    (members, loss)."""
+    chosen = sorted(set(keep))
+    while len(chosen) < min(k, n):
+        best = min((loss([*chosen, c]), c) for c in range(n) if c not in chosen)
+        chosen = sorted([*chosen, best[1]])
+    current = loss(chosen)
+    improved = True
+    while improved:
+        improved = False
+        for out in [c for c in chosen if c not in keep]:
+            for cand in range(n):
+                if cand in chosen:
+                    continue
+                trial = sorted([*(c for c in chosen if c != out), cand])
+                value = loss(trial)
+                if value < current - 1e-15:
+                    chosen, current, improved = trial, value, True
+                    break
+            if improved:
+                break
+    return chosen, current

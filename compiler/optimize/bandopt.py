@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..bands import BandRules, Bands, bands_of_runs, layer_counts, optimal_bands
+from ..bands import BandRules, Bands, bands_of_runs, layer_counts, optimal_bands, select_subset
 from ..color import srgb_decode, srgb_encode
 from ..geometry import FACE_TOP, Grid
 from .fit import Seen, look, row_weights, solve_keys
@@ -329,23 +329,4 @@ def choose_filaments(heights: np.ndarray, grid: Grid, terms: list[Term], filamen
                              allowed=allowed)
         return float(c.sum())
 
-    chosen = sorted(set(keep))
-    while len(chosen) < min(k, len(fil)):
-        best = min((loss([*chosen, c]), c) for c in range(len(fil)) if c not in chosen)
-        chosen = sorted([*chosen, best[1]])
-    current = loss(chosen)
-    improved = True
-    while improved:
-        improved = False
-        for out in [c for c in chosen if c not in keep]:
-            for cand in range(len(fil)):
-                if cand in chosen:
-                    continue
-                trial = sorted([*(c for c in chosen if c != out), cand])
-                value = loss(trial)
-                if value < current - 1e-15:
-                    chosen, current, improved = trial, value, True
-                    break
-            if improved:
-                break
-    return chosen
+    return select_subset(loss, len(fil), k, keep)[0]
