@@ -142,12 +142,18 @@ def fsync_tree(root: Path) -> None:
 
 def dependencies(spec: Spec) -> tuple[Path, ...]:
     """Files a build depends on: the spec, its images, the filament list its palette comes
-    from (``palette: FILE`` or ``{from: FILE, max: K}``), the templates."""
+    from (``palette: FILE`` or ``{from: FILE, max: K}``), the templates, and the machine's
+    three.js that the report's viewer copies (so upgrading it rebuilds the reports)."""
+    from .viewer import find_three
+
     deps = [Path(spec.file)] + [v.image for v in spec.views if v.image is not None]
     if spec.printer.palette_file is not None:
         deps.append(Path(spec.printer.palette_file))
     if TEMPLATES.is_dir():
         deps += sorted(p for p in TEMPLATES.iterdir() if p.is_file())
+    three = find_three()
+    if three is not None:
+        deps.append(three)
     seen: dict[str, Path] = {}
     for d in deps:
         seen.setdefault(str(d), d)

@@ -216,6 +216,13 @@ def test_the_filament_list_is_a_make_dependency(spec_dir: Path, tmp_path: Path,
     assert (spec_dir / "mine.csv").resolve() in {d.resolve() for d in deps}
     plain = dependencies(load_spec(spec_dir / "tiny.yaml"))
     assert not [d for d in plain if d.name == "mine.csv"]
+    # the three.js the viewer copies is a prerequisite too (and only when there is one)
+    three = tmp_path / "three.min.js"
+    three.write_text("// three\n")
+    monkeypatch.setenv("PARALLAX_THREE_JS", str(three))
+    assert three.resolve() in dependencies(load_spec(f))
+    monkeypatch.setenv("PARALLAX_THREE_JS", str(tmp_path / "missing.js"))
+    assert not [d for d in dependencies(load_spec(f)) if d.name in ("three.min.js", "missing.js")]
     monkeypatch.chdir(tmp_path)
     write_depfile("dep.mk", "stamp", deps)
     text = Path("dep.mk").read_text()
