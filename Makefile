@@ -14,6 +14,8 @@ APT_FILES := /usr/share/javascript/three/three.min.js:libjs-three
 SPECS := $(wildcard specs/*.yaml)
 BUILT := $(patsubst specs/%.yaml,out/.stamps/%,$(SPECS))
 PYTEST_ARGS ?=
+# pytest processes (pytest-xdist): one per core; TEST_JOBS=0 runs in this process
+TEST_JOBS ?= auto
 
 .PHONY: all setup test test-fast bench bench-render bench-scale bench-mesh bench-build experiments lint sz clean help
 
@@ -46,10 +48,10 @@ $(STAMP): pyproject.toml
 	@touch $@
 
 test: setup ## run the whole test suite (installs what it needs first)
-	$(PY) -m pytest -q $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist worksteal $(PYTEST_ARGS)
 
 test-fast: setup ## fast tests only (no external programs, no slow builds)
-	$(PY) -m pytest -q -m "not slow and not povray and not openscad and not prusaslicer and not step and not chromium"
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist worksteal -m "not slow and not povray and not openscad and not prusaslicer and not step and not chromium"
 
 bench: bench-render bench-scale bench-mesh ## all benchmarks (about 45 minutes; bench-build last, alone)
 	$(MAKE) --no-print-directory bench-build
