@@ -44,7 +44,8 @@ def agreement(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
 
     Returns
     -------
-    dict: ``agree_psnr`` (PSNR of one against the other), ``agree_mad`` (mean |a - b| over
+    dict: ``agree_db`` (PSNR of one against the other, dB; its key does not say psnr, which
+        metrics.json keeps for figures against the target), ``agree_mad`` (mean |a - b| over
         pixels and channels), ``agree_frac_2_255`` and ``agree_frac_4_255`` (shares of pixels
         whose largest channel difference is within 2/255 and 4/255), ``agree_max``.
     """
@@ -52,7 +53,7 @@ def agreement(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
     diff = np.abs(a - b)
     worst = diff.max(axis=2)
     return {
-        "agree_psnr": psnr(float(np.mean(diff * diff))),
+        "agree_db": psnr(float(np.mean(diff * diff))),
         "agree_mad": float(diff.mean()),
         "agree_frac_2_255": float(np.mean(worst <= 2.0 / 255.0 + 1e-12)),
         "agree_frac_4_255": float(np.mean(worst <= 4.0 / 255.0 + 1e-12)),

@@ -170,10 +170,10 @@ def _view_row(t: Any, m: dict, renders: Path) -> dict[str, Any]:
         "cone": (f"cone mean {m['psnr_cone']:.2f} dB, worst {m['psnr_cone_worst']:.2f} dB"
                  if "psnr_cone" in m else None),
         "floor": f"floor (best flat plate): {floor} dB" if floor else None,
-        "agree": (f"POV-Ray vs exact: ideal {m['agree_psnr']:.1f} dB, lit {m['agree_psnr_lit']:.1f} dB "
+        "agree": (f"POV-Ray vs exact: ideal {m['agree_db']:.1f} dB, lit {m['agree_db_lit']:.1f} dB "
                   f"apart ({100 * m['agree_frac_4_255']:.1f}% / {100 * m['agree_frac_4_255_lit']:.1f}% of "
                   f"pixels within 4/255; independent area sampling)"
-                  if "agree_psnr_lit" in m else None),
+                  if "agree_db_lit" in m else None),
         "img_w": int(wid * max(1, round(256 / max(wid, hgt)))),
     }
 

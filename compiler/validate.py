@@ -445,8 +445,8 @@ def validate(design: Design, targets: tuple, scene: Path,
     Returns
     -------
     dict
-        ``{"views": {name: {mse_pov, psnr_pov, mse_pov_lit, psnr_pov_lit, agree_psnr,
-        agree_mad, agree_frac_4_255, agree_max, agree_psnr_lit, ..., width, height,
+        ``{"views": {name: {mse_pov, psnr_pov, mse_pov_lit, psnr_pov_lit, agree_db,
+        agree_mad, agree_frac_4_255, agree_max, agree_db_lit, ..., width, height,
         supersample, pov_seconds}}, "povray": {"seconds", "supersample", "version",
         "photo_seconds", "sweep_seconds"}}``.  Writes ``renders/<view>.png`` (POV-Ray, ideal),
         ``renders/<view>-pov-lit.png``, ``renders/<view>-photo.png`` and

@@ -410,7 +410,7 @@ def test_every_example_spec_agrees(tmp_path):
         metrics = json.loads((res.out_dir / "metrics.json").read_text())
         design = Design.from_json((res.out_dir / "design.json").read_text())
         assert dense_disagreements(design, load_targets(load_spec(spec)), metrics["views"]) == []
-        if "agree_psnr" in next(iter(metrics["views"].values())):
+        if "agree_db" in next(iter(metrics["views"].values())):
             for name, v in metrics["views"].items():
                 assert abs(v["psnr_pov"] - v["psnr_ideal"]) <= 0.5, (spec.name, name, v)
                 assert abs(v["psnr_pov_lit"] - v["psnr_lit"]) <= 0.5, (spec.name, name, v)

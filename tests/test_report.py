@@ -60,8 +60,8 @@ def make_build(tmp: Path, photo: bool = True) -> tuple[Design, tuple, dict, list
             a = rng.integers(0, 256, (6, 8, 3) if suffix != "-photo" else (48, 64, 3))
             Image.fromarray(a.astype(np.uint8), "RGB").save(renders / f"{v.name}{suffix}.png")
         metrics["views"][v.name] = {"mse_ideal": 0.0123, "psnr_ideal": 19.1, "mse_pov": 0.0124,
-                                    "psnr_pov": 19.07, "agree_mad": 0.001, "agree_psnr": 41.0,
-                                    "agree_frac_4_255": 0.999, "agree_psnr_lit": 39.5,
+                                    "psnr_pov": 19.07, "agree_mad": 0.001, "agree_db": 41.0,
+                                    "agree_frac_4_255": 0.999, "agree_db_lit": 39.5,
                                     "agree_frac_4_255_lit": 0.98, "mse_lit": 0.02, "psnr_lit": 16.99,
                                     "mse_persp": 0.013, "psnr_persp": 18.86, "mse_cone": 0.015,
                                     "psnr_cone": 18.24, "mse_cone_worst": 0.02, "psnr_cone_worst": 16.99,
