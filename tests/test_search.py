@@ -118,3 +118,59 @@ def test_a_build_names_what_is_below_its_floor(spec_dir: Path, tmp_path: Path) -
         assert v[f"psnr_{b['figure']}"] < v[f"psnr_floor_{b['figure']}"] + 1.0
     (spec_dir / "g.yaml").write_text(text + "quality: {below_floor: fail}\n")
     assert main(["build", str(spec_dir / "g.yaml"), "--out", str(tmp_path / "b"), "-q"]) == 1
+
+
+def _cmyk_repeat(n: int = 16, unit: int = 4) -> Problem:
+    cols = [(0.0, 0.68, 0.94), (0.93, 0.0, 0.55), (1.0, 0.95, 0.0), (0.0, 0.0, 0.0)]
+    views = tuple(ViewTarget.of(f"v{i}", az, 30.0, np.broadcast_to(np.array(c), (n, n, 3)).copy(),
+                                np.ones((n, n)))
+                  for i, (az, c) in enumerate(zip((0.0, 90.0, 180.0, 270.0), cols, strict=True)))
+    return Problem(Grid(n * 1.25, n * 1.25, n, n, 1.0), 0.3, 2.0, views, repeat=(unit, unit),
+                   viewing=Viewing())
+
+
+def test_the_border_strip_of_a_repeating_design_is_optimised_with_the_plate():
+    """A repeating unit's periodic solution is wrong within a ray's reach of the plate's edge:
+    the border pass re-optimises that strip on the whole plate, keeps the interior as tiled,
+    and is kept only when the whole plate's exact loss drops; the independent ideal figure
+    (another seed) agrees that the plate got better.  Without the option nothing changes."""
+    from compiler.metrics import figures_of
+    from compiler.optimize.run import border_width
+    from compiler.render.figures import Surface
+
+    p = _cmyk_repeat()
+    plain = optimize(p, OptimizeConfig(0, "draft", 600.0, {}))
+    bordered = optimize(p, OptimizeConfig(0, "draft", 600.0, {"border_pass": True}))
+    assert "border" not in plain.stats
+    rec = bordered.stats["border"]
+    assert rec["kept"] and rec["after"] < rec["before"], rec
+    b = border_width(p)
+    assert b == rec["width"] and 0 < b < 8
+    inner = (slice(b, 16 - b), slice(b, 16 - b))
+    np.testing.assert_array_equal(bordered.heights[inner], plain.heights[inner])
+    np.testing.assert_array_equal(bordered.colors[inner], plain.colors[inner])
+    assert not np.array_equal(bordered.heights, plain.heights) or \
+        not np.array_equal(bordered.colors, plain.colors)
+
+    def ideal(out) -> float:
+        surf = Surface(p.grid, out.heights, out.colors, out.segments)
+        return float(np.mean([figures_of(surf, t, p.viewing, 7, k)[0]["mse_ideal"]
+                              for k, t in enumerate(p.views)]))
+
+    assert ideal(bordered) < ideal(plain)
+
+
+def test_the_border_pass_is_asked_for_when_the_whole_plate_fits(spec_dir: Path) -> None:
+    from compiler.spec import load_spec, load_targets, to_problem
+    from compiler.spec.language import full_plate_cells, ray_counts
+
+    spec = load_spec(spec_dir / "tiny.yaml")
+    assert to_problem(spec, load_targets(spec))[1].options["border_pass"] is True
+    unit, full = ray_counts(spec)[0], full_plate_cells(spec)
+    assert unit < full
+    (spec_dir / "small.yaml").write_text(TINY + f"limits: {{ray_cells: {(unit + full) // 2}}}\n")
+    small = load_spec(spec_dir / "small.yaml")
+    assert to_problem(small, load_targets(small))[1].options["border_pass"] is False
+    (spec_dir / "flat.yaml").write_text(TINY.replace("repeat:\n  unit: [4, 4]\n", ""))
+    flat = load_spec(spec_dir / "flat.yaml")
+    assert "border_pass" not in to_problem(flat, load_targets(flat))[1].options

@@ -737,8 +737,12 @@ def sec_hard(st: Study) -> str:
         log(f"hard {name}")
         try:
             clock = time.perf_counter()
+            # a repeating design gets the border pass a spec's build would give it (the whole
+            # plate of these cases fits limits.ray_cells); the draft and normal columns are
+            # those levels' unit solutions tiled, without it
+            opts = {"border_pass": True} if prob.repeat else {}
             out = optimize(prob, OptimizeConfig(seed=SEED, effort="draft" if st.quick else "best",
-                                                time_limit_s=1800.0, options={}))
+                                                time_limit_s=1800.0, options=opts))
         except Exception:
             rows.append([name, "error: " + traceback.format_exc(limit=2).strip().splitlines()[-1]] + [""] * 5)
             continue

@@ -14,6 +14,7 @@ the problem, the options and the seed; the only wall-clock input is the safety c
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -72,6 +73,7 @@ class _Run:
     step: int = 0
     total: int = 1
     stopped: bool = False
+    border: dict | None = None  # the border pass's record (repeating units)
 
     def report(self, stage: str, level: int, loss: float, exact: float) -> None:
         rec = {"stage": stage, "level": level, "step": self.step, "total": self.total,
@@ -274,7 +276,7 @@ class _Candidate:
 
 
 #: seed streams of the scoring set and of the rescue searches (search k uses stream k)
-_SCORING_STREAM, _RESCUE_STREAM = 1_000_000, 2_000_000
+_SCORING_STREAM, _RESCUE_STREAM, _BORDER_STREAM = 1_000_000, 2_000_000, 3_000_000
 
 
 def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], None] | None) -> Outcome:
@@ -316,6 +318,9 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
     h, c, pal_idx, segments = best.heights, best.colors, best.palette_index, best.segments
     if periodic:
         h, c, pal_idx, segments = _tile_unit(full.grid, h, c, pal_idx, segments)
+        if opts.extra.get("border_pass") and not shared.stopped:
+            h, c, pal_idx, segments = _border_pass(full, opts, weights, cfg.seed, deadline, progress,
+                                                   h, c, pal_idx, segments, shared)
     fails = floor_failures(best.per_term, floor, kinds)
     stats = {"nfev": shared.nfev, "options": _jsonable(opts.as_dict()), "stopped_by_time": shared.stopped,
              "chosen": best.name, "segments": len(segments), "score": best.score,
@@ -326,6 +331,8 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
     for level, cand in by_level.items():
         lv = (cand.heights, cand.colors, cand.palette_index, cand.segments)
         levels[level] = _tile_unit(full.grid, *lv) if periodic else lv
+    if shared.border is not None:
+        stats["border"] = shared.border
     stats["level_scores"] = {level: cand.score for level, cand in by_level.items()}
     stats["level_seconds"] = seconds  # wall clock: left out of metrics.json
     return Outcome(h, c, segments, pal_idx, shared.history, stats, shared.stopped, levels)
@@ -389,16 +396,18 @@ def _search(shared: _Run, search: Search, number: int, scoring: list[Term], seed
     return _Candidate(search.name, h, c, segments, pal_idx, float(total), list(per))
 
 
-def _anneal(run: _Run, scoring: list[Term], h: np.ndarray, c: np.ndarray, level: int):
-    """The paper's annealing of heights under the exact loss of the unlit terms; kept only if
-    the exact loss of every term (lit ones included) improves."""
+def _anneal(run: _Run, scoring: list[Term], h: np.ndarray, c: np.ndarray, level: int,
+            free: np.ndarray | None = None, sweeps: int | None = None):
+    """The paper's annealing of heights under the exact loss of the unlit terms (of the bars
+    ``free``, flat indices, or all); kept only if the exact loss of every term (lit ones
+    included) improves."""
     problem, grid = run.problem, run.problem.grid
     unlit = [t for t in scoring if not t.lit] or scoring
     w = np.array([t.weight for t in unlit])
     h_a, c_a, ann = anneal_heights(h, c, [t.rays for t in unlit], [t.target for t in unlit],
                                    w / w.sum(), problem.h_min, problem.h_max, run.rng,
-                                   sweeps=run.opts.anneal_sweeps, deadline=run.deadline,
-                                   palette=problem.palette)
+                                   sweeps=run.opts.anneal_sweeps if sweeps is None else sweeps,
+                                   deadline=run.deadline, palette=problem.palette, free=free)
     run.nfev += ann["proposals"]
     run.stopped = run.stopped or ann["stopped"]
     c_a = fit_colors(h_a, c_a, grid, scoring, periodic=run.periodic)[0]
@@ -470,6 +479,63 @@ def _tile_unit(grid, h: np.ndarray, c: np.ndarray, pal_idx: np.ndarray | None, s
     pal_idx = np.tile(pal_idx, (ty, tx)) if pal_idx is not None else None
     segments = tuple(replace(sg, r=sg.r + a * uy, c=sg.c + b * ux)
                      for a in range(ty) for b in range(tx) for sg in segments)
+    return h, c, pal_idx, segments
+
+
+#: annealing sweeps over the border strip's bars (at least; more when the effort anneals more)
+BORDER_SWEEPS = 2
+
+
+def border_width(problem: Problem) -> int:
+    """Bars from the plate's edge within which a repeating unit's periodic solution is wrong:
+    the farthest a ray reaches across bars (h_max / tan(el - cone), the lowest view), plus one."""
+    g = problem.grid
+    cone = problem.viewing.cone_deg
+    els = [max(v.elevation - cone, 1.0) for v in problem.views if v.elevation < 90]
+    if not els:
+        return 1
+    reach = problem.h_max / math.tan(math.radians(min(els)))
+    return min(max(g.nx, g.ny), math.ceil(reach / g.w) + 1)
+
+
+def _border_pass(full: Problem, opts: Options, weights: np.ndarray, seed: int, deadline: float,
+                 progress, h, c, pal_idx, segments, shared: _Run):
+    """The plate's border strip under a repeating unit, optimised as part of the whole plate.
+
+    The unit's periodic solution assumes periodic neighbours; within ``border_width`` bars of
+    the edge the plate ends instead.  On the whole plate (non-periodic rays, its own jittered
+    terms) the border bars' heights are annealed and their colours and segments re-fitted with
+    the interior fixed; the result is kept only if the whole plate's exact loss is lower.  A
+    plate that is all border (no interior) keeps the tiled unit: the spec asked for the unit
+    tiled over the grid, and the border pass only mends its edge.
+    """
+    g = full.grid
+    run = _Run(full, opts, weights, False, np.random.default_rng([seed, _BORDER_STREAM]), deadline, progress)
+    scoring = run.terms(g, opts.final_supersample)
+    b = border_width(full)
+    rows, cols = np.indices(g.shape)
+    mask = (rows < b) | (cols < b) | (rows >= g.ny - b) | (cols >= g.nx - b)
+    if mask.all() or not mask.any():
+        # no interior: nothing of the unit would be left (spec.md: the unit is tiled)
+        return h, c, pal_idx, segments
+    before = exact_loss(h, c, g, scoring, segments, False)[0]
+    h_b, c_b = _anneal(run, scoring, h, c, 0, free=np.flatnonzero(mask),
+                       sweeps=max(opts.anneal_sweeps, BORDER_SWEEPS))
+    if full.layer_mm:
+        h_b = quantize(h_b, full.layer_mm, full.h_min, full.h_max)
+    h_b = np.where(mask, h_b, h)
+    c_f, segs_f, idx_f = _final_colours(run, h_b, c_b, scoring)
+    c_b = np.where(mask[..., None], c_f, c)
+    idx_b = None if pal_idx is None or idx_f is None else np.where(mask, idx_f, pal_idx)
+    segs_b = tuple(sg for sg in segments if not mask[sg.r, sg.c]) + \
+        tuple(sg for sg in segs_f if mask[sg.r, sg.c])
+    after = exact_loss(h_b, c_b, g, scoring, segs_b, False)[0]
+    shared.nfev += run.nfev
+    shared.stopped = shared.stopped or run.stopped
+    shared.report("border", 0, float("nan"), min(before, after))
+    shared.border = {"width": b, "before": float(before), "after": float(after), "kept": bool(after < before)}
+    if after < before:
+        return h_b, c_b, idx_b, tuple(sorted(segs_b, key=lambda sg: (sg.r, sg.c, sg.face, sg.z0)))
     return h, c, pal_idx, segments
 
 

@@ -1083,6 +1083,15 @@ def cells_per_ray(spec: Spec, v: ViewSpec) -> int:
     return k if spec.repeat else min(k, g.nx + g.ny + 1)
 
 
+def full_plate_cells(spec: Spec) -> int:
+    """Optimiser ray cells of the whole plate (a repeating design's border pass: every view's
+    whole sample grid, non-periodic rays)."""
+    s = spec.render.supersample
+    g = spec.grid
+    return sum(math.prod(spec.view_shape(v)) * s * s * min(cells_per_ray(spec, v), g.nx + g.ny + 1)
+               for v in spec.views)
+
+
 def ray_counts(spec: Spec) -> tuple[int, int]:
     """(optimiser ray cells, render rays): the rays the optimiser traces at once times the
     bars each crosses (limits.ray_cells), and the rays of the exact metrics and POV-Ray renders
@@ -1168,6 +1177,10 @@ def to_problem(spec: Spec, targets: tuple) -> tuple:
     if spec.printer.fdm:
         # the band rules (compiler.bands.BandRules.of_spec reads this same dict)
         options["fdm"] = spec.printer.to_dict()
+    if spec.repeat:
+        # the whole plate's border strip is optimised after the unit when the whole plate's
+        # rays fit the same bound as the unit's share (limits.ray_cells)
+        options["border_pass"] = full_plate_cells(spec) <= spec.limits.ray_cells
     cfg = OptimizeConfig(seed=spec.optimize.seed, effort=spec.optimize.effort,
                          time_limit_s=spec.optimize.time_limit_s, options=options)
     return problem, cfg
