@@ -142,6 +142,9 @@ def test_the_border_strip_of_a_repeating_design_is_optimised_with_the_plate():
     plain = optimize(p, OptimizeConfig(0, "draft", 600.0, {}))
     bordered = optimize(p, OptimizeConfig(0, "draft", 600.0, {"border_pass": True}))
     assert "border" not in plain.stats
+    top = bordered.by_level["draft"]  # the highest level run is the result, border pass included
+    np.testing.assert_array_equal(top[0], bordered.heights)
+    np.testing.assert_array_equal(top[1], bordered.colors)
     rec = bordered.stats["border"]
     assert rec["kept"] and rec["after"] < rec["before"], rec
     b = border_width(p)

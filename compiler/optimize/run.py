@@ -333,6 +333,9 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
         levels[level] = _tile_unit(full.grid, *lv) if periodic else lv
     if shared.border is not None:
         stats["border"] = shared.border
+        if by_level and by_level[max(by_level, key=ORDER.index)] is best:
+            # the highest level's design is the result, border pass included
+            levels[max(by_level, key=ORDER.index)] = (h, c, pal_idx, segments)
     stats["level_scores"] = {level: cand.score for level, cand in by_level.items()}
     stats["level_seconds"] = seconds  # wall clock: left out of metrics.json
     return Outcome(h, c, segments, pal_idx, shared.history, stats, shared.stopped, levels)
