@@ -177,3 +177,32 @@ def test_the_border_pass_is_asked_for_when_the_whole_plate_fits(spec_dir: Path) 
     (spec_dir / "flat.yaml").write_text(TINY.replace("repeat:\n  unit: [4, 4]\n", ""))
     flat = load_spec(spec_dir / "flat.yaml")
     assert "border_pass" not in to_problem(flat, load_targets(flat))[1].options
+
+
+def test_the_border_pass_keeps_the_units_filaments(monkeypatch):
+    """An FDM design limited to K filaments of a longer list: the border pass bands the border
+    with the filaments the tiled unit uses (it never chooses filaments for the whole plate), so
+    the plate uses at most K."""
+    from compiler.optimize import run as run_mod
+
+    chosen_on = []
+    real = run_mod.choose_filaments
+
+    def spy(h, *a, **k):
+        chosen_on.append(h.shape)
+        return real(h, *a, **k)
+
+    monkeypatch.setattr(run_mod, "choose_filaments", spy)
+    p = _cmyk_repeat()
+    pal = np.array([(0.0, 0.68, 0.94), (0.93, 0.0, 0.55), (1.0, 0.95, 0.0), (0.0, 0.0, 0.0),
+                    (1.0, 1.0, 1.0), (0.5, 0.5, 0.5)])
+    from dataclasses import replace
+
+    p = replace(p, palette=pal, layer_mm=0.2, h_min=0.4)
+    fdm = {"process": "fdm", "palette": ["#" + "".join(f"{int(v * 255):02x}" for v in c) for c in pal],
+           "layer_mm": 0.2, "palette_max": 2}
+    out = optimize(p, OptimizeConfig(0, "draft", 600.0, {"border_pass": True, "fdm": fdm}))
+    assert "border" in out.stats
+    assert chosen_on and (16, 16) not in chosen_on, chosen_on
+    used = set(np.unique(out.palette_index)) | {s.palette_index for s in out.segments if s.palette_index >= 0}
+    assert len(used) <= 2, used

@@ -419,10 +419,12 @@ def _anneal(run: _Run, scoring: list[Term], h: np.ndarray, c: np.ndarray, level:
     return (h_a, c_a) if after < before else (h, c)
 
 
-def _final_colours(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term]):
+def _final_colours(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term],
+                   filaments: tuple[int, ...] | None = None):
     """The exact colour step for the final heights, then side segments fitted on a dense
     jittered set (and dithering of a palette): returns (top colours, segments, palette
-    indices or None)."""
+    indices or None).  ``filaments`` fixes the filaments an FDM design's bands may use
+    (default: ``palette_max`` of them chosen here)."""
     opts, problem = run.opts, run.problem
     grid, pal = problem.grid, problem.palette
     full_colour = c
@@ -432,7 +434,7 @@ def _final_colours(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term])
     phase = segment_phase(problem, seg_mm) if seg_mm else 0.0
     rules = BandRules.of_spec({"printer": opts.extra["fdm"]}) if opts.extra.get("fdm") else None
     if rules is not None and pal is not None:
-        return _final_bands(run, h, full_colour, dense, rules)
+        return _final_bands(run, h, full_colour, dense, rules, filaments)
     c, segments, pal_idx = fit_colors(h, c, grid, dense, seg_mm, pal, run.periodic, seg_phase=phase)
     if pal is not None and opts.dither:
         ideal = fit_colors(h, full_colour, grid, dense, seg_mm, None, run.periodic, seg_phase=phase)[0]
@@ -440,13 +442,17 @@ def _final_colours(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term])
     return c, segments, pal_idx
 
 
-def _final_bands(run: _Run, h: np.ndarray, c: np.ndarray, dense: list[Term], rules: BandRules):
+def _final_bands(run: _Run, h: np.ndarray, c: np.ndarray, dense: list[Term], rules: BandRules,
+                 filaments: tuple[int, ...] | None = None):
     """Filament bands for the final heights (bandopt.py: the filaments of ``palette_max`` chosen
     first, the base's among them), as top colours, the bands' side segments and top indices."""
     pal = np.asarray(run.problem.palette, np.float64)
     seen = look(h, run.problem.grid, dense, run.periodic)
     allowed = None
-    if rules.palette_max and rules.palette_max < len(pal):
+    if filaments is not None:
+        allowed = np.zeros(len(pal), bool)
+        allowed[list(filaments)] = True
+    elif rules.palette_max and rules.palette_max < len(pal):
         base = run.opts.extra.get("base_color")
         keep = () if base is None else (int(nearest_index(pal, np.asarray(base, np.float64))),)
         chosen = choose_filaments(h, run.problem.grid, dense, pal, int(rules.palette_max), rules, keep,
@@ -527,7 +533,10 @@ def _border_pass(full: Problem, opts: Options, weights: np.ndarray, seed: int, d
     if full.layer_mm:
         h_b = quantize(h_b, full.layer_mm, full.h_min, full.h_max)
     h_b = np.where(mask, h_b, h)
-    c_f, segs_f, idx_f = _final_colours(run, h_b, c_b, scoring)
+    # the border may use only the filaments the tiled unit uses (palette_max holds for the plate)
+    used = None if pal_idx is None else tuple(sorted(
+        {int(i) for i in np.unique(pal_idx)} | {sg.palette_index for sg in segments if sg.palette_index >= 0}))
+    c_f, segs_f, idx_f = _final_colours(run, h_b, c_b, scoring, used)
     c_b = np.where(mask[..., None], c_f, c)
     idx_b = None if pal_idx is None or idx_f is None else np.where(mask, idx_f, pal_idx)
     segs_b = tuple(sg for sg in segments if not mask[sg.r, sg.c]) + \
