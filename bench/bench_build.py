@@ -61,6 +61,11 @@ allow_outside: true
 # --- child: one build, measured per stage ----------------------------------------------------
 
 
+
+def _stage_cells(stages: dict, key: str, fmt: str) -> list[str]:
+    """One table row's cells: each of COLUMNS' stage figure ``key`` formatted, "-" if absent."""
+    return [fmt.format(stages[c][key]) if c in stages else "-" for c in COLUMNS]
+
 def _hwm_mb() -> float:
     with open("/proc/self/status") as f:
         for line in f:
@@ -213,7 +218,7 @@ def markdown(records: list[dict[str, Any]], meta: dict[str, Any]) -> list[str]:
              "|---|---|---:|" + "---:|" * (len(COLUMNS) + 4)]
     for r in builds:
         st = r["stages"]
-        cells = [f"{st[c]['wall_s']:.1f}" if c in st else "-" for c in COLUMNS]
+        cells = _stage_cells(st, "wall_s", "{:.1f}")
         other = sum(v["wall_s"] for k, v in st.items() if k not in COLUMNS)
         cpu = sum(v["cpu_s"] + v["children_cpu_s"] for v in st.values())
         rc = "" if r["rc"] == 0 else f" (exit {r['rc']})"
@@ -228,7 +233,7 @@ def markdown(records: list[dict[str, Any]], meta: dict[str, Any]) -> list[str]:
               "|---|" + "---:|" * (len(COLUMNS) + 4)]
     for r in builds:
         st = r["stages"]
-        cells = [f"{st[c]['peak_rss_mb']:.0f}" if c in st else "-" for c in COLUMNS]
+        cells = _stage_cells(st, "peak_rss_mb", "{:.0f}")
         lines.append(f"| {r['name']} | " + " | ".join(cells)
                      + f" | {r['povray_peak_rss_mb']:.0f} | **{r['peak_rss_mb']:.0f}** | "
                      f"{r['peak_with_povray_mb']:.0f} | {r['out_bytes'] / 2**20:.0f} MB |")
