@@ -12,10 +12,10 @@ each in a fresh process, and writes
   earlier such section is replaced), with the issue's targets marked met / MISSED.
 
 Each build runs in ``bench_build.py --child SPEC OUT RESULT``, which wraps
-``compiler.pipeline.run_stage`` (behaviour unchanged) to record per stage the wall time,
+``compiler.build.pipeline.run_stage`` (behaviour unchanged) to record per stage the wall time,
 the process CPU time (own and of finished children), the peak resident set of the build
 process during the stage (VmHWM, reset through ``/proc/self/clear_refs`` before each stage)
-and the largest POV-Ray process (``compiler.validate.PovRunner.max_rss_mb``, sampled from
+and the largest POV-Ray process (``compiler.validate.povrun.PovRunner.max_rss_mb``, sampled from
 /proc: ``getrusage`` of a child exec'd from a large parent reports the parent's peak, which
 is what ``timings.json``'s ``children_peak_rss_mb`` shows), then runs ``python -m compiler
 build``'s own entry point.  Before the builds a small warm-up build fills numba's on-disk
@@ -91,16 +91,16 @@ def child(spec: str, out_root: str, result: str) -> int:
     """Build ``spec`` into ``out_root`` with the CLI's entry point, measuring every stage."""
     t_start = time.perf_counter()
     load_start = os.getloadavg()
-    import compiler.pipeline as pipeline
-    from compiler import validate
+    import compiler.build.pipeline as pipeline
     from compiler.__main__ import main
+    from compiler.validate import povrun
 
     stages: dict[str, dict[str, float]] = {}
     run_stage = pipeline.run_stage
 
     def measured(b: Any, stage: Any) -> Any:
         _reset_hwm()
-        validate.PovRunner.max_rss_mb = 0.0
+        povrun.PovRunner.max_rss_mb = 0.0
         cpu0, kids0 = _cpu()
         t0 = time.perf_counter()
         try:
@@ -109,7 +109,7 @@ def child(spec: str, out_root: str, result: str) -> int:
             cpu1, kids1 = _cpu()
             stages[stage.name] = {"wall_s": time.perf_counter() - t0, "cpu_s": cpu1 - cpu0,
                                   "children_cpu_s": kids1 - kids0, "peak_rss_mb": _hwm_mb(),
-                                  "povray_peak_rss_mb": validate.PovRunner.max_rss_mb}
+                                  "povray_peak_rss_mb": povrun.PovRunner.max_rss_mb}
 
     pipeline.run_stage = measured
     t_build = time.perf_counter()

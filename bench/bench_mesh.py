@@ -38,8 +38,8 @@ def make_design(n: int):
     """n x n bars of 0.25 mm, heights uniform in 0.2..1 mm, random colours, segments."""
     import numpy as np
 
-    from compiler.design import Design, Segment
-    from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
+    from compiler.model.design import Design, Segment
+    from compiler.model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 
     rng = np.random.default_rng(n)
     h = rng.uniform(0.2, 1.0, (n, n))

@@ -98,7 +98,7 @@ def worker(cfg: dict) -> dict:
     import numpy as np
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from compiler.geometry import Grid
+    from compiler.model.geometry import Grid
     from compiler.render.rays import trace_view
     from compiler.render.smooth import render_smooth, render_smooth_vjp
 
@@ -218,7 +218,7 @@ def compile_probe() -> dict:
 
     t0 = time.perf_counter()
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from compiler.geometry import Grid
+    from compiler.model.geometry import Grid
     from compiler.render.faces import render_faces, render_faces_vjp
     from compiler.render.rays import trace_view
     from compiler.render.smooth import render_smooth, render_smooth_vjp

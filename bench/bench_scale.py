@@ -48,8 +48,8 @@ def make_problem(n: int):
     from the front and from behind at 45 degrees (one pixel per bar)."""
     from PIL import Image
 
-    from compiler.geometry import Grid
-    from compiler.problem import Problem, ViewTarget
+    from compiler.model.geometry import Grid
+    from compiler.model.problem import Problem, ViewTarget
 
     def img(name: str) -> np.ndarray:
         im = Image.open(REPO / "specs" / "images" / name).convert("RGB")
@@ -68,9 +68,9 @@ def one(n: int, workers: int, tile: int, effort: str, options: dict) -> dict:
     import dask
     from dask.distributed import Client, LocalCluster
 
+    from compiler.model.problem import OptimizeConfig
     from compiler.optimize.tiled.cluster import DASK_CONFIG, SINGLE_THREAD_ENV
     from compiler.optimize.tiled.driver import optimize_tiled
-    from compiler.problem import OptimizeConfig
 
     problem = make_problem(n)
     cfg = OptimizeConfig(0, effort, 3600.0, dict(options))

@@ -53,9 +53,9 @@ def band_errors(design_h, design_c, segments, problem, n: int) -> dict[str, floa
 def main() -> None:
     from bench_scale import make_problem
 
+    from compiler.model.problem import OptimizeConfig
     from compiler.optimize import optimize
     from compiler.optimize.tiled.driver import optimize_tiled
-    from compiler.problem import OptimizeConfig
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=128)

@@ -160,7 +160,7 @@ def _usage_problem(args: argparse.Namespace) -> str | None:
         return "build: --depfile and --stamp need exactly one SPEC"
     if not args.out.strip():
         return "build: --out is empty (name the output folder, e.g. --out out)"
-    from .outputs import make_problem
+    from .model.outputs import make_problem
 
     for flag, value in (("--depfile", args.depfile), ("--stamp", args.stamp)):
         if value is None:
@@ -203,7 +203,7 @@ def _twin_error(s: Any, other: str) -> SpecError:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    from .pipeline import compile_spec, touch_stamp, write_depfile
+    from .build.pipeline import compile_spec, touch_stamp, write_depfile
 
     problem = _usage_problem(args)
     if problem:
@@ -259,7 +259,7 @@ def _make_files(args: argparse.Namespace, res: Any, write_depfile: Any, touch_st
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    from .pipeline import prepare
+    from .build.pipeline import prepare
 
     worst = EXIT_OK
     names: dict[str, str] = {}
@@ -280,8 +280,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_card(args: argparse.Namespace) -> int:
-    from .bands import BandRules
-    from .card import write_card
+    from .fdm.bands import BandRules
+    from .fdm.card import write_card
 
     if not (0 < args.layer_mm <= 1 and 0 < args.swatch_mm <= 100 and args.steps <= 16):
         _err("error: --layer-mm must be in (0, 1], --swatch-mm in (0, 100], --steps at most 16")

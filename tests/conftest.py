@@ -182,7 +182,7 @@ def fake_backends(monkeypatch: pytest.MonkeyPatch) -> types.SimpleNamespace:
         "compiler.emit": types.SimpleNamespace(
             EMITTERS={f: emitter(f) for f in ("scad", "step", "3mf", "obj", "pov")},
             EmitContext=EmitContext, Skipped=Skipped),
-        "compiler.validate": types.SimpleNamespace(validate=validate),
+        "compiler.validate.views": types.SimpleNamespace(validate=validate),
     }
     import compiler
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from compiler.geometry import Grid
+from compiler.model.geometry import Grid
 from compiler.render import smooth
 from compiler.render.rays import trace_view
 from compiler.render.smooth import DETERMINISTIC, render_smooth, render_smooth_vjp

@@ -18,15 +18,15 @@ import itertools
 import numpy as np
 import pytest
 
-from compiler.bandfit import band_stats, fit_bands
-from compiler.bands import BandRules, check_bands
-from compiler.design import band_segments
-from compiler.geometry import Grid
+from compiler.fdm.bandfit import band_stats, fit_bands
+from compiler.fdm.bands import BandRules, check_bands
+from compiler.model.design import band_segments
+from compiler.model.geometry import Grid
+from compiler.model.problem import Problem, ViewTarget
+from compiler.model.viewing import IDEAL, Viewing
 from compiler.optimize.bandopt import choose_filaments, fit_bands_pixel
 from compiler.optimize.fit import exact_loss
 from compiler.optimize.terms import make_terms
-from compiler.problem import Problem, ViewTarget
-from compiler.viewing import IDEAL, Viewing
 
 RULES = BandRules(layer_mm=0.2, min_band_layers=2)
 BW = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])

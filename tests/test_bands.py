@@ -1,4 +1,4 @@
-"""The band model of multi-filament FDM prints (compiler/bands.py, design.banded, bandfit)
+"""The band model of multi-filament FDM prints (compiler/fdm/bands.py, design.banded, bandfit)
 and its meshes: the band DP against brute force, JSON round trips, the projection of
 segment designs, band solids closed and tiling the volume, no zero-area triangles.
 No references to regenerate: expectations are computed in the tests."""
@@ -15,7 +15,7 @@ import pytest
 from conftest import TINY
 
 from compiler.__main__ import main
-from compiler.bands import (
+from compiler.fdm.bands import (
     BandRules,
     Bands,
     blend_over,
@@ -23,10 +23,10 @@ from compiler.bands import (
     optimal_bands,
     slot_order,
 )
-from compiler.color import hex_to_rgb
-from compiler.design import Design, Segment, banded, check_design
-from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 from compiler.mesh import build_mesh, zero_area_triangles
+from compiler.model.color import hex_to_rgb
+from compiler.model.design import Design, Segment, banded, check_design
+from compiler.model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 from compiler.spec import parse_spec
 
 PALETTE = ("#ffffff", "#000000", "#e02020", "#2060e0")
@@ -331,7 +331,7 @@ def test_banded_3mf_families_stls_and_print_md(tmp_path: Path) -> None:
     import json
     import zipfile
 
-    from compiler.printing import layer_tools, slots
+    from compiler.fdm.printing import layer_tools, slots
 
     d = _bands_design(6, 2)
     paths = _emit(d, tmp_path)

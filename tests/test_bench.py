@@ -2,7 +2,7 @@
 bench/results.md and its specs.
 
 - the ``--child`` driver builds a tiny spec through the CLI's entry point and records every
-  stage of ``compiler.pipeline.STAGES`` (wall, CPU, peak resident set) and timings.json;
+  stage of ``compiler.build.pipeline.STAGES`` (wall, CPU, peak resident set) and timings.json;
 - the markdown section replaces an earlier one and keeps the renderer tables before it, and
   marks the issue's targets met / MISSED;
 - the four-view photo specs of bench/specs/ load (images, views, default outputs).
@@ -34,8 +34,7 @@ allow_outside: true
 
 
 def test_child_records_every_stage(tmp_path: Path) -> None:
-    from compiler import pipeline
-
+    from compiler.build import pipeline
     spec = tmp_path / "benchtiny.yaml"
     spec.write_text(TINY.replace("IMAGE", str(ROOT / "specs/images/sun.png")))
     result = tmp_path / "result.json"
@@ -79,7 +78,7 @@ def test_section_replaces_the_last_one_and_keeps_the_renderer_tables(tmp_path: P
 
 @pytest.mark.parametrize("n", [64, 128])
 def test_bench_specs_load(n: int) -> None:
-    from compiler.pipeline import prepare
+    from compiler.build.pipeline import prepare
 
     spec, targets = prepare(ROOT / f"bench/specs/photo4-{n}.yaml")
     assert spec.name == f"photo4-{n}" and (spec.grid.nx, spec.grid.ny) == (n, n)

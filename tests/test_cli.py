@@ -19,9 +19,10 @@ import numpy as np
 import pytest
 from conftest import REPO, TINY, run_cli, tree_hashes
 
-from compiler import __version__, pipeline, stages
+from compiler import __version__
 from compiler.__main__ import main
-from compiler.design import Design
+from compiler.build import pipeline, stages
+from compiler.model.design import Design
 
 
 def _build(spec: Path, out: Path, *extra: str) -> int:
@@ -273,7 +274,7 @@ def test_progress_silent_without_tty(spec_dir: Path, tmp_path: Path) -> None:
 def test_progress_bar_on_tty() -> None:
     import io
 
-    from compiler.progress import Progress
+    from compiler.build.progress import Progress
 
     buf = io.StringIO()
     p = Progress("x", enabled=True, stream=buf)

@@ -21,7 +21,6 @@ import numpy as np
 import pytest
 from test_mesh import independent_edge_check, random_design
 
-from compiler.color import hex_to_rgb
 from compiler.emit import EMITTERS, EmitContext, Skipped
 from compiler.emit.stl import read_stl
 from compiler.emit.threemf import BAMBU_CONFIG, PRUSA_CONFIG
@@ -32,6 +31,7 @@ from compiler.mesh import (
     design_volume,
     split_by_palette,
 )
+from compiler.model.color import hex_to_rgb
 
 
 def read_3mf(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -364,7 +364,7 @@ def test_streamed_whole_mesh_is_meshed_once_and_replayed(tmp_path, monkeypatch, 
 
     import compiler.mesh.build as mesh_mod
     from compiler.mesh.stream import MeshSpool
-    from compiler.problem import View
+    from compiler.model.problem import View
 
     d = random_design(np.random.default_rng(14), 9, 11, palette=palette, checker=True,
                       n_segments=15, name="sp")

@@ -22,10 +22,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from compiler.design import Design, Segment
 from compiler.emit import EmitContext
 from compiler.emit.scad import bar_pieces, emit, fmt, render_scad
-from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
+from compiler.model.design import Design, Segment
+from compiler.model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 
 GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
 HAVE_OPENSCAD = shutil.which("openscad") is not None and shutil.which("xvfb-run") is not None

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compiler.design import Design, Segment
 from compiler.emit import EmitContext, Skipped
-from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
+from compiler.model.design import Design, Segment
+from compiler.model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 
 pytest.importorskip("OCP")
 pytestmark = pytest.mark.step

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compiler.design import Segment
-from compiler.geometry import Grid
+from compiler.model.design import Segment
+from compiler.model.geometry import Grid
 from compiler.render.exact import render_exact
 from compiler.render.faces import face_blend_fwd, face_blend_vjp, render_faces, render_faces_vjp, side_fwd, side_vjp
 from compiler.render.rays import trace_view

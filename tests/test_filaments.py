@@ -1,4 +1,4 @@
-"""The user's filament lists (compiler/filaments.py) and palettes drawn from them: HueForge /
+"""The user's filament lists (compiler/fdm/filaments.py) and palettes drawn from them: HueForge /
 AutoForge CSV and JSON read with their field names, owned-only filtering, duplicates; a
 table of bad files, one defect each, exit status 2 naming the file, line, column and field;
 ``palette: FILE`` and ``palette: {from: FILE, max: K}`` in specs; ``compiler card``.
@@ -14,7 +14,7 @@ from conftest import TINY
 
 from compiler.__main__ import main
 from compiler.errors import SpecError
-from compiler.filaments import read_filaments
+from compiler.fdm.filaments import read_filaments
 from compiler.spec import parse_spec
 
 CSV = """\
@@ -149,7 +149,7 @@ def test_palette_file_outside_the_spec_folder_needs_allow_outside(spec_dir: Path
 
 
 def test_card_cli_writes_a_banded_calibration_print(tmp_path: Path, capsys) -> None:
-    from compiler.design import Design, check_design
+    from compiler.model.design import Design, check_design
 
     f = tmp_path / "mine.csv"
     f.write_text(CSV)
@@ -174,9 +174,9 @@ def test_translucent_build_from_a_filament_list(spec_dir: Path, tmp_path: Path) 
     over the band beneath (not palette colours), sides and bands are filaments of the list."""
     import numpy as np
 
-    from compiler.bands import BandRules, seen_top_colors
-    from compiler.color import hex_to_rgb
-    from compiler.design import Design, check_design
+    from compiler.fdm.bands import BandRules, seen_top_colors
+    from compiler.model.color import hex_to_rgb
+    from compiler.model.design import Design, check_design
 
     (spec_dir / "mine.csv").write_text(CSV)
     f = spec_dir / "tr.yaml"
@@ -206,7 +206,7 @@ def test_the_filament_list_is_a_make_dependency(spec_dir: Path, tmp_path: Path,
     import subprocess
     import time
 
-    from compiler.publish import dependencies, write_depfile
+    from compiler.build.publish import dependencies, write_depfile
     from compiler.spec import load_spec
 
     (spec_dir / "mine.csv").write_text(CSV)

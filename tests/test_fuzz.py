@@ -32,8 +32,8 @@ from PIL import Image
 from test_info import good_design, mutated_design
 from test_spec import mutated, valued
 
+from compiler.build.pipeline import prepare
 from compiler.errors import SpecError
-from compiler.pipeline import prepare
 from compiler.spec.designcheck import read_design, summary
 
 SECONDS = float(os.environ.get("PARALLAX_FUZZ_SECONDS", "60"))

@@ -8,7 +8,7 @@
 - A single tall bar seen from the four axis azimuths shows exactly its top and the side
   facing the viewer, at the heights the ray equations give.
 - Rays entering the heightfield through the footprint's side see the plate's outer faces.
-Plus the frame helpers in compiler/geometry.py (view_dir, pixel anchors, bar boxes).
+Plus the frame helpers in compiler/model/geometry.py (view_dir, pixel anchors, bar boxes).
 No reference files; everything is computed from the formulas in geometry.md.
 """
 
@@ -21,7 +21,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from compiler.geometry import (
+from compiler.model.geometry import (
     FACE_NX,
     FACE_NY,
     FACE_PX,

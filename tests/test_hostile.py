@@ -9,7 +9,7 @@
 - Depfiles: GNU make reads a depfile naming a file with each character make treats
   specially, sees it change and survives its deletion; the characters it cannot read are
   refused at ``check`` (finding 4).
-- Output names: the one table in compiler/outputs.py (finding 3).
+- Output names: the one table in compiler/model/outputs.py (finding 3).
 - Quantised designs, and (slow) the same bytes under two OpenBLAS kernels (finding 11).
 
 No references to regenerate: the expectations are in the tables.
@@ -31,12 +31,12 @@ import pytest
 from conftest import REPO, TINY, run_cli
 from PIL import Image
 
-from compiler import outputs
 from compiler.__main__ import main
-from compiler.design import Design, Segment, quantize
+from compiler.build.pipeline import write_depfile
 from compiler.errors import SpecError, printable
-from compiler.geometry import FACE_PX, Grid
-from compiler.pipeline import write_depfile
+from compiler.model import outputs
+from compiler.model.design import Design, Segment, quantize
+from compiler.model.geometry import FACE_PX, Grid
 from compiler.spec import load_spec, parse_spec
 from compiler.spec.language import ray_counts
 

@@ -16,8 +16,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from compiler.__main__ import main
-from compiler.design import Design
 from compiler.errors import SpecError
+from compiler.model.design import Design
 from compiler.spec.designcheck import read_design, schema
 
 
@@ -31,9 +31,9 @@ def good_design() -> dict:
     """A real design.json (8 x 8 bars, two views, segments, full colour)."""
     import numpy as np
 
-    from compiler.design import Segment
-    from compiler.geometry import FACE_PX, Grid
-    from compiler.problem import View
+    from compiler.model.design import Segment
+    from compiler.model.geometry import FACE_PX, Grid
+    from compiler.model.problem import View
 
     g = Grid(8, 8, 8, 8, 1.0)
     rng = np.random.default_rng(0)

@@ -27,7 +27,7 @@ import numba
 import numpy as np
 import pytest
 
-from compiler.geometry import Grid
+from compiler.model.geometry import Grid
 from compiler.render import faces, smooth, smooth_nb
 from compiler.render.rays import trace_view
 from compiler.render.smooth import DETERMINISTIC

@@ -181,7 +181,7 @@ def test_no_private_names_imported_across_modules() -> None:
 
 
 def test_pipeline_is_the_stage_list() -> None:
-    n = len((PKG / "pipeline.py").read_text().splitlines())
+    n = len((PKG / "build" / "pipeline.py").read_text().splitlines())
     assert n <= MAX_PIPELINE_LINES, f"pipeline.py has {n} lines"
 
 

@@ -25,9 +25,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from compiler.color import hex_to_rgb
-from compiler.design import Design, Segment
-from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 from compiler.mesh import (
     StreamCheck,
     build_mesh,
@@ -37,6 +34,9 @@ from compiler.mesh import (
     iter_mesh,
     split_by_palette,
 )
+from compiler.model.color import hex_to_rgb
+from compiler.model.design import Design, Segment
+from compiler.model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 
 PALETTE = ("#ffffff", "#000000", "#00aeef", "#ec008c")
 

@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compiler.geometry import Grid
+from compiler.model.geometry import Grid
+from compiler.model.problem import OptimizeConfig, Problem, ViewTarget
 from compiler.optimize import optimize
 from compiler.optimize.anneal import anneal_heights
 from compiler.optimize.colors import best_colors, exact_mse
@@ -16,7 +17,6 @@ from compiler.optimize.init import INITS, initial_heights, level_shapes
 from compiler.optimize.objective import Objective, barrier, neighbour
 from compiler.optimize.schedule import trace_all
 from compiler.optimize.segments import fit_segments
-from compiler.problem import OptimizeConfig, Problem, ViewTarget
 from compiler.render.exact import render_exact
 
 # one place for the finite-difference settings of this file

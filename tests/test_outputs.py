@@ -1,4 +1,4 @@
-"""The one table of output paths (compiler/outputs.py) covers every file a build writes.
+"""The one table of output paths (compiler/model/outputs.py) covers every file a build writes.
 
 - The table itself: a banded design (``printer.process: fdm``) adds its Bambu / Orca and
   full-colour 3MFs and print.md, and names its filament STLs by slot; the viewer's three files
@@ -23,11 +23,11 @@ from pathlib import Path
 import pytest
 from conftest import REPO, TINY
 
-from compiler import outputs
 from compiler.__main__ import main
-from compiler.design import Design
-from compiler.printing import slots
-from compiler.viewer import find_three
+from compiler.fdm.printing import slots
+from compiler.model import outputs
+from compiler.model.design import Design
+from compiler.report.viewer import find_three
 
 #: every format but step (build123d is optional, and its table entry is one fixed name)
 FORMATS = "[scad, 3mf, stl, obj, pov]"

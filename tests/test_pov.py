@@ -1,6 +1,6 @@
 """POV-Ray scene and validation: the independent ray tracer sees what the exact renderer sees.
 
-Checks compiler/emit/pov.py and compiler/validate.py:
+Checks compiler/emit/pov.py and compiler/validate/views.py:
 
 - the scene text is numbers only (no #include, no file I/O directives), deterministic, and
   its validation camera sends pixel (i, j)'s ray exactly along geometry.md's line p + t d;
@@ -27,17 +27,18 @@ import time
 import numpy as np
 import pytest
 
-from compiler.design import Design, Segment
+from compiler.build.metrics import agreement, weighted_mse
 from compiler.emit import EmitContext
 from compiler.emit.pov import camera_vectors, emit, render_scene, write_scene
 from compiler.errors import BuildError
-from compiler.geometry import FACE_PX, Grid, pixel_anchors, view_dir
-from compiler.metrics import agreement, weighted_mse
-from compiler.problem import View, ViewTarget
+from compiler.model.design import Design, Segment
+from compiler.model.geometry import FACE_PX, Grid, pixel_anchors, view_dir
+from compiler.model.problem import View, ViewTarget
 from compiler.render.exact import render_exact
 from compiler.render.rays import trace_view
-from compiler.validate import DEFAULTS, PovRunner, box_average, sweep_path
-from compiler.validate import validate as validate_scene
+from compiler.validate.povrun import PovRunner
+from compiler.validate.views import DEFAULTS, box_average, sweep_path
+from compiler.validate.views import validate as validate_scene
 
 needs_povray = pytest.mark.skipif(shutil.which("povray") is None, reason="POV-Ray not installed")
 
@@ -68,7 +69,7 @@ def validate(design: Design, targets: tuple[ViewTarget, ...], folder, options: d
     lit figures on POV-Ray's validation lattice (the same rays, so the two must agree to 8-bit
     rounding), and validate; each view's figures gain ``mse_exact`` of that exact render."""
     from compiler.render.figures import Surface, render_rays
-    from compiler.validate import LATTICE_SHIFT
+    from compiler.validate.views import LATTICE_SHIFT
 
     scene = folder / f"{design.name}.pov"
     if not scene.exists():
@@ -167,7 +168,7 @@ def test_emit_context(tmp_path):
     "box { 0, 1 pigment { image_map { png chr(120) } } }",
 ])
 def test_check_scene_refuses_file_access(tmp_path, line):
-    from compiler.validate import check_scene
+    from compiler.validate.povrun import check_scene
 
     d = random_design(np.random.default_rng(6))
     good = write_scene(d, tmp_path)
@@ -238,7 +239,7 @@ def test_segments_are_visible_in_povray(tmp_path):
     without = render_exact(h, colors, rays)
     assert np.abs(with_seg - without).max() > 0.5  # the segment shows in this view
     from compiler.render.figures import Surface, render_rays
-    from compiler.validate import LATTICE_SHIFT
+    from compiler.validate.views import LATTICE_SHIFT
 
     # the target: the exact render on POV-Ray's validation lattice (3 x 3, shifted)
     same = render_rays(Surface(g, h, colors, d.segments), 0.0, 30.0, *hw, 3, shift=LATTICE_SHIFT)
@@ -359,9 +360,9 @@ def test_diagonal_views_agree_with_the_shifted_lattice(tmp_path):
 def dense_disagreements(design: Design, targets, views: dict, seed: int = 4242, s: int = 24) -> list:
     """Figures of metrics.json (``views``) that an independent dense estimate (s x s jittered
     rays per pixel, another seed) does not reproduce within 0.3 dB: [(view, figure, got, dense)]."""
-    from compiler.metrics import psnr as psnr_of
+    from compiler.build.metrics import psnr as psnr_of
+    from compiler.model.viewing import Viewing
     from compiler.render.figures import Surface, figure_images
-    from compiler.viewing import Viewing
 
     surf = Surface(design.grid, design.heights, design.colors, design.segments)
     vw = (design.spec or {}).get("viewing") or {}
@@ -392,7 +393,7 @@ def test_every_example_spec_agrees(tmp_path):
     import json
     from pathlib import Path
 
-    from compiler.pipeline import QualityError, compile_spec
+    from compiler.build.pipeline import QualityError, compile_spec
     from compiler.spec import load_spec, load_targets
 
     src = Path(__file__).resolve().parents[1] / "specs"
@@ -432,7 +433,7 @@ def test_the_dense_check_catches_a_lattice_overfit():
                                 [t], np.ones(1), 0.05)
     d = Design("over", g, h, top, views=(t.view,), segments=segs)
     lattice = render_view(h, top, g, 270.0, 40.0, 5.0, 8, 8, 4, segs)
-    from compiler.metrics import psnr as psnr_of
+    from compiler.build.metrics import psnr as psnr_of
 
     claimed = psnr_of(weighted_mse(lattice, t.rgb, t.alpha))
     views = {"v": {f"psnr_{f}": claimed for f in ("ideal", "cone", "persp", "lit")}}
@@ -511,7 +512,7 @@ def test_box_average_of_8bit_values_equals_the_float_average():
     ("#declare Q = 1; // str( in a line comment", False),
 ])
 def test_check_scene_comments(tmp_path, tail, refused):
-    from compiler.validate import check_scene
+    from compiler.validate.povrun import check_scene
 
     d = random_design(np.random.default_rng(6))
     good = write_scene(d, tmp_path)

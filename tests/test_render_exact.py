@@ -22,7 +22,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from compiler.geometry import Grid
+from compiler.model.geometry import Grid
 from compiler.render.exact import render_exact, trace_hits
 from compiler.render.rays import trace_view
 from compiler.render.reference import RefHits, render_reference, render_reference_tile
@@ -203,7 +203,7 @@ def test_grazing_elevation_stays_bounded():
     (137.5, 90.0, None, 1)])
 def test_render_view_in_row_blocks_is_bit_identical(az, el, res, s):
     """render_view (blocks of image rows, bounded memory) = one whole-view trace."""
-    from compiler.design import Segment
+    from compiler.model.design import Segment
     from compiler.render.exact import render_exact, render_view
 
     rng = np.random.default_rng(3)

@@ -1,13 +1,13 @@
 """report.html: complete, self-contained, and it loads in a browser.
 
-Checks compiler/report.py and templates/report.html.tmpl on a random small design with
+Checks compiler/report/page.py and templates/report.html.tmpl on a random small design with
 synthetic renders (so only the ``chromium`` test needs an external program):
 
 - every view has target | exact | POV-Ray | photo with MSE/PSNR, the curves are inline SVG,
   the height and colour maps, grid facts, triangle counts and the file list are present;
 - every ``src``/``href`` is a relative link to a file that exists (no network, nothing
   outside the build folder), and names are HTML-escaped;
-- a banded design (``printer.process: fdm``) has a Print section (compiler/printing.py's
+- a banded design (``printer.process: fdm``) has a Print section (compiler/fdm/printing.py's
   summary: slots in slot order with colour swatches and filament names, layers, colour
   changes, purge; links to print.md, the slicer 3MFs and the slot STLs the emitter wrote),
   with hostile filament names and a hostile filament-file name escaped, and the page passes
@@ -33,10 +33,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from compiler.design import Design
-from compiler.geometry import Grid
-from compiler.problem import View, ViewTarget
-from compiler.report import curve_plot, height_image, write_report
+from compiler.model.design import Design
+from compiler.model.geometry import Grid
+from compiler.model.problem import View, ViewTarget
+from compiler.report.page import curve_plot, height_image, write_report
 
 CHROMIUM = "/usr/bin/chromium"
 
@@ -136,9 +136,9 @@ FILAMENTS = [
 def banded_build(tmp: Path, polyjet: bool = False) -> tuple[Design, tuple]:
     """A 4 x 3 banded design of three filaments, base white (palette entry 1, so slot order
     is not palette order), with its 3MF projects, STLs and print.md written into ``tmp``."""
-    from compiler.bands import BandRules, Bands
-    from compiler.design import banded
     from compiler.emit import EMITTERS, EmitContext
+    from compiler.fdm.bands import BandRules, Bands
+    from compiler.model.design import banded
 
     pal = tuple(f["color"] for f in FILAMENTS)
     printer = {"process": "polyjet" if polyjet else "fdm", "palette": list(pal), "layer_mm": 0.2,
@@ -173,8 +173,8 @@ def banded_build(tmp: Path, polyjet: bool = False) -> tuple[Design, tuple]:
 
 
 def test_print_section_of_a_banded_design(tmp_path):
-    from compiler.bands import BandRules
-    from compiler.printing import slots, summary
+    from compiler.fdm.bands import BandRules
+    from compiler.fdm.printing import slots, summary
 
     d, targets = banded_build(tmp_path)
     html = write_report(d, targets, {}, [], tmp_path).read_text()

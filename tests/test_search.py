@@ -20,12 +20,12 @@ import numpy as np
 import pytest
 from conftest import TINY
 
-from compiler.geometry import Grid
-from compiler.metrics import psnr
+from compiler.build.metrics import psnr
+from compiler.model.geometry import Grid
+from compiler.model.problem import OptimizeConfig, Problem, ViewTarget
+from compiler.model.viewing import Viewing
 from compiler.optimize import optimize
 from compiler.optimize import search as search_mod
-from compiler.problem import OptimizeConfig, Problem, ViewTarget
-from compiler.viewing import Viewing
 
 
 def _problem(kind: str, n: int = 8, viewing: Viewing | None = None) -> Problem:
@@ -134,7 +134,7 @@ def test_the_border_strip_of_a_repeating_design_is_optimised_with_the_plate():
     the border pass re-optimises that strip on the whole plate, keeps the interior as tiled,
     and is kept only when the whole plate's exact loss drops; the independent ideal figure
     (another seed) agrees that the plate got better.  Without the option nothing changes."""
-    from compiler.metrics import figures_of
+    from compiler.build.metrics import figures_of
     from compiler.optimize.run import border_width
     from compiler.render.figures import Surface
 
@@ -164,7 +164,8 @@ def test_the_border_strip_of_a_repeating_design_is_optimised_with_the_plate():
 
 
 def test_the_border_pass_is_asked_for_when_the_whole_plate_fits(spec_dir: Path) -> None:
-    from compiler.spec import load_spec, load_targets, to_problem
+    from compiler.build.problem import to_problem
+    from compiler.spec import load_spec, load_targets
     from compiler.spec.language import full_plate_cells, ray_counts
 
     spec = load_spec(spec_dir / "tiny.yaml")

@@ -28,11 +28,11 @@ import numpy as np
 import pytest
 from test_mesh import PALETTE
 
-from compiler.color import hex_to_rgb
-from compiler.design import Design
 from compiler.emit import EMITTERS, EmitContext
-from compiler.geometry import Grid
 from compiler.mesh import design_volume
+from compiler.model.color import hex_to_rgb
+from compiler.model.design import Design
+from compiler.model.geometry import Grid
 
 pytestmark = [
     pytest.mark.prusaslicer,
@@ -141,8 +141,8 @@ def test_palette_3mf_uses_every_extruder(tmp_path, writer):
 
 def _banded(n: int = 16, seed: int = 0) -> Design:
     """A banded 4-filament design (bars as stacks of filament bands, 0.2 mm layers)."""
-    from compiler.bands import BandRules, Bands
-    from compiler.design import banded
+    from compiler.fdm.bands import BandRules, Bands
+    from compiler.model.design import banded
 
     rng = np.random.default_rng(seed)
     layers = rng.integers(2, 16, (n, n))
@@ -189,8 +189,8 @@ def test_banded_project_slices_as_it_opens(tmp_path, writer):
     """The PrusaSlicer project carries its print settings: sliced with no option but -o, the
     G-code changes tools on every layer exactly as the bands say (printing.layer_tools: the
     slots of the layer, starting with the layer below's last), with all four extruders."""
-    from compiler.bands import BandRules
-    from compiler.printing import layer_tools
+    from compiler.fdm.bands import BandRules
+    from compiler.fdm.printing import layer_tools
 
     d = _banded()
     path = EMITTERS["3mf"](EmitContext(d, tmp_path, options=WRITERS[writer]))[0]
@@ -217,7 +217,7 @@ def test_banded_project_slices_as_it_opens(tmp_path, writer):
 
 
 def test_calibration_card_slices(tmp_path):
-    from compiler.card import write_card
+    from compiler.fdm.card import write_card
 
     f = tmp_path / "mine.csv"
     f.write_text("Brand,Color,TD\nA,#ffffff,5\nB,#000000,1.5\nC,#e02020,3\n")

@@ -14,10 +14,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from compiler.__main__ import main
+from compiler.build.pipeline import prepare
+from compiler.build.problem import to_problem
 from compiler.errors import SpecError
-from compiler.pipeline import prepare
 from compiler.spec import language as spec_mod
-from compiler.spec import load_spec, parse_spec, to_problem
+from compiler.spec import load_spec, parse_spec
 from compiler.spec.images import box_resample, load_targets
 
 # (id, old text, new text, key path, line, message fragment); each changes TINY once

@@ -23,14 +23,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compiler.geometry import Grid
+from compiler.model.geometry import Grid
+from compiler.model.problem import OptimizeConfig, Problem, ViewTarget
 from compiler.optimize.colors import exact_mse
 from compiler.optimize.schedule import trace_all
 from compiler.optimize.tiled.cluster import Checkpoints, FailFirst, TileFailed, TileRunner
 from compiler.optimize.tiled.driver import optimize_tiled
 from compiler.optimize.tiled.plan import core_mask, halo_bars, pixel_rows, plan_tiles, tile_problem, trace_tile
 from compiler.optimize.tiled.solve import PinnedObjective, run_task
-from compiler.problem import OptimizeConfig, Problem, ViewTarget
 from compiler.render.exact import render_exact
 
 REPO = Path(__file__).resolve().parent.parent
@@ -329,7 +329,7 @@ def test_killed_build_resumes(tmp_path):
         "import sys\n"
         f"sys.path.insert(0, {str(REPO)!r}); sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
         "from test_tiling import make_problem, FAST\n"
-        "from compiler.problem import OptimizeConfig\n"
+        "from compiler.model.problem import OptimizeConfig\n"
         "from compiler.optimize.tiled.driver import optimize_tiled\n"
         "if __name__ == '__main__':\n"
         "    out = optimize_tiled(make_problem(24), OptimizeConfig(3, 'draft', 600.0, dict(FAST)), tile=12,\n"

@@ -1,4 +1,4 @@
-"""The report's 3D viewer (compiler/viewer.py, templates/viewer.js) shows the real design.
+"""The report's 3D viewer (compiler/report/viewer.py, templates/viewer.js) shows the real design.
 
 Without a browser:
 - the quads cover the surface: their area seen from above is the plate, each bar top once;
@@ -44,11 +44,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from compiler.design import Design, Segment
-from compiler.geometry import FACE_NX, FACE_PX, FACE_TOP, Grid
-from compiler.problem import View, ViewTarget
-from compiler.report import write_report
-from compiler.viewer import bake_sky, decimated, find_three, mesh_of, quads_of, viewer_data
+from compiler.model.design import Design, Segment
+from compiler.model.geometry import FACE_NX, FACE_PX, FACE_TOP, Grid
+from compiler.model.problem import View, ViewTarget
+from compiler.report.page import write_report
+from compiler.report.viewer import bake_sky, decimated, find_three, mesh_of, quads_of, viewer_data
 
 REPO = Path(__file__).resolve().parent.parent
 CHROMIUM = "/usr/bin/chromium"
@@ -168,7 +168,7 @@ def test_large_designs_are_decimated(monkeypatch) -> None:
     small, f, dy = decimated(d, max_bars=100)
     assert f == 4 and small.heights.shape == (10, 10) and dy == 0.0
     assert small.heights[0, 0] == d.heights[:4, :4].max()
-    monkeypatch.setattr("compiler.viewer.MAX_BARS", 300)
+    monkeypatch.setattr("compiler.report.viewer.MAX_BARS", 300)
     data = viewer_data(d, targets)
     assert data["decimate"] == 3 and "decimated" in data["notes"][0]
     small, f, dy = decimated(d, max_bars=300)

@@ -1,4 +1,4 @@
-"""The viewing model (compiler/viewing.py, render/figures.py, render/sky.py, render/trace_nb.py).
+"""The viewing model (compiler/model/viewing.py, render/figures.py, render/sky.py, render/trace_nb.py).
 
 - rays with a direction each (rays.trace_rays) are trace_view's rays when the direction is
   one, bit for bit;
@@ -23,15 +23,15 @@ import math
 import numpy as np
 import pytest
 
-from compiler.color import srgb_decode, srgb_encode
-from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid, view_dir
-from compiler.metrics import psnr, weighted_mse
+from compiler.build.metrics import psnr, weighted_mse
+from compiler.model.color import srgb_decode, srgb_encode
+from compiler.model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid, view_dir
+from compiler.model.viewing import Viewing, cone_directions, sample_rays
 from compiler.render import reference
 from compiler.render.exact import trace_hits
 from compiler.render.figures import Surface, figure_images, hits_of, render_rays
 from compiler.render.rays import trace_rays, trace_view
 from compiler.render.sky import irradiance, irradiance_reference, nudged, sky_directions
-from compiler.viewing import Viewing, cone_directions, sample_rays
 
 #: (azimuth, elevation): axis-aligned, arbitrary, straight up
 VIEWS = [(0.0, 45.0), (270.0, 40.0), (33.0, 35.0), (137.5, 25.0), (200.0, 62.0), (0.0, 90.0)]
@@ -177,8 +177,8 @@ def _figure_psnr(surf, t_rgb, az, el, s, figure, seed):
 def _overfitted(seed: int = 7):
     """A design whose side segments are fitted to the fixed 4 x 4 lattice of one view (the
     ideal viewer's old fit, optimize.segments.fit_segments at 0.05 mm)."""
+    from compiler.model.problem import ViewTarget
     from compiler.optimize.segments import fit_segments
-    from compiler.problem import ViewTarget
 
     g, h, c, rng = design(seed, 8, 8, 1.25)
     h = rng.uniform(2.0, 5.0, h.shape)

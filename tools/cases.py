@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from compiler.geometry import Grid
-from compiler.problem import Problem, ViewTarget
+from compiler.model.geometry import Grid
+from compiler.model.problem import Problem, ViewTarget
 
 
 def image(kind: str, n: int = 32) -> np.ndarray:

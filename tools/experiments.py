@@ -43,12 +43,12 @@ import numpy as np  # noqa: E402
 from paper_baseline import K_MM, paper_method  # noqa: E402
 from PIL import Image  # noqa: E402
 
+from compiler.model.problem import OptimizeConfig, Problem  # noqa: E402
 from compiler.optimize import DEFAULTS, optimize  # noqa: E402
 from compiler.optimize.colors import ls_colors  # noqa: E402
 from compiler.optimize.objective import Objective  # noqa: E402
 from compiler.optimize.schedule import trace_all  # noqa: E402
 from compiler.optimize.segments import fit_segments  # noqa: E402
-from compiler.problem import OptimizeConfig, Problem  # noqa: E402
 from compiler.render.exact import render_exact  # noqa: E402
 
 #: issue 3: the paper method's exact MSE at 1000 steps, as measured by the issue's author
@@ -98,8 +98,8 @@ def measure(problem: Problem, h: np.ndarray, c: np.ndarray, segments: tuple = ()
     """(exact MSE, per-view exact MSE, smooth MSE at k = 0.1 mm; nan with segments).
 
     The exact MSE is the ideal figure of ../shared/viewing.md, area-faithful: 16 x 16
-    stratified jittered rays per pixel with a seed no optimiser uses (compiler.metrics)."""
-    from compiler.metrics import figures_of, weighted_mse  # noqa: F401
+    stratified jittered rays per pixel with a seed no optimiser uses (compiler.build.metrics)."""
+    from compiler.build.metrics import figures_of, weighted_mse  # noqa: F401
     from compiler.render.figures import Surface, render_rays
 
     _, coarse = rays_of(problem)
@@ -717,7 +717,7 @@ def sec_hard(st: Study) -> str:
     gives all three: each level's design is the best once its searches had run)."""
     import hard_cases
 
-    from compiler.metrics import figures_of, floor_colors
+    from compiler.build.metrics import figures_of, floor_colors
     from compiler.render.figures import Surface
 
     md = ["## Hard specs against their floors (issue 14)\n\n",

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from compiler.color import hex_to_rgb
-from compiler.geometry import Grid
-from compiler.problem import Problem, ViewTarget
-from compiler.viewing import Viewing
+from compiler.model.color import hex_to_rgb
+from compiler.model.geometry import Grid
+from compiler.model.problem import Problem, ViewTarget
+from compiler.model.viewing import Viewing
 
 N = 24
 IMAGES = Path(__file__).resolve().parent.parent / "specs" / "images"

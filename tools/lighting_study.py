@@ -21,10 +21,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from compiler.metrics import figures_of  # noqa: E402
+from compiler.build.metrics import figures_of  # noqa: E402
+from compiler.build.problem import to_problem  # noqa: E402
 from compiler.optimize import optimize  # noqa: E402
 from compiler.render.figures import Surface  # noqa: E402
-from compiler.spec import load_spec, load_targets, to_problem  # noqa: E402
+from compiler.spec import load_spec, load_targets  # noqa: E402
 
 REFRESH = {"every iteration": 1, "every 5 (default)": 5, "once per phase": 0}
 

@@ -35,11 +35,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from compiler.model.problem import Problem
 from compiler.optimize.anneal import anneal_heights
 from compiler.optimize.init import initial_heights, level_shapes, upsample
 from compiler.optimize.objective import Objective
 from compiler.optimize.schedule import trace_all
-from compiler.problem import Problem
 
 K_MM = 0.1
 LR = 0.05

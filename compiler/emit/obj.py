@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..color import rgb8
+from ..model.color import rgb8
 from ..spec.language import NAME_RE
 
 _MTL_RE = re.compile(r"[A-Za-z0-9_]+")

@@ -31,9 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from ..design import Design
 from ..errors import BuildError
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, view_dir
+from ..model.design import Design
+from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, view_dir
 
 _TEMPLATE = Path(__file__).resolve().parents[2] / "templates" / "scene.pov.tmpl"
 _NAME = re.compile(r"^[a-z0-9_-]+$")
@@ -87,8 +87,8 @@ def camera_vectors(design: Design, azimuth: float, elevation: float) -> dict[str
 def person_setup(design: Design) -> dict[str, Any]:
     """The viewing model's numbers (viewing.md, the design's ``viewing:``): eye distance, the
     anchor-plane centre, the plate-spanning right/up vectors, and the sky's parallel lights."""
+    from ..model.viewing import Viewing
     from ..render.sky import sky_directions
-    from ..viewing import Viewing
 
     g = design.grid
     spec_viewing = (design.spec or {}).get("viewing") or {}

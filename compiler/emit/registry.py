@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..design import Design
+from ..model.design import Design
 from ..spec.language import NAME_RE as NAME_RE  # re-exported: emitters check names
 
 

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from ..design import Design, Segment
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
+from ..model.design import Design, Segment
+from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
 from ..spec.language import HEX_RE, NAME_RE
 
 #: part codes understood by the template (palette filaments are 0..P-1)
@@ -207,7 +207,7 @@ def scad_context(design: Design, skin: float = 0.05) -> dict[str, Any]:
 def _band_pieces(design: Design, table: _ColorTable) -> list[str]:
     """A banded design's bars as their bands: one box per band, the whole bar width, in
     the band's filament (``part`` K then exports exactly filament K's band solid)."""
-    from ..color import hex_to_rgb
+    from ..model.color import hex_to_rgb
 
     b = design.bands
     nx = design.grid.nx

@@ -1,6 +1,6 @@
 """Binary STL: ``<name>.stl`` of the whole mesh and, with a palette, one closed solid per
 filament ``<name>-<k>-<rrggbb>.stl`` (k = palette index; a banded design's by slot, k = t of
-extruder T t), for slicers that want separate files (names from compiler.outputs).  Bytes are
+extruder T t), for slicers that want separate files (names from compiler.model.outputs).  Bytes are
 deterministic (fixed header, float32 little-endian, no timestamps).
 """
 
@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from ..outputs import filament_stl, format_files
+from ..model.outputs import filament_stl, format_files
 from ..spec.language import NAME_RE
 
 _HEX_RE = re.compile(r"#?[0-9a-fA-F]{6}")
@@ -118,7 +118,7 @@ def stl_paths(ctx: Any) -> tuple[Path, dict[int, Path]]:
     if not d.palette:
         return whole, {}
     if d.bands is not None:
-        from ..printing import slot_of
+        from ..fdm.printing import slot_of
 
         return whole, {k: out / filament_stl_name(d.name, t, d.palette[k])
                        for k, t in slot_of(d).items()}
@@ -188,7 +188,7 @@ def emit(ctx: Any) -> list[Path]:
     paths = write_stls(ctx)
     d = ctx.design
     if d.bands is not None and d.palette and "3mf" not in (d.spec.get("outputs") or ()):
-        from ..printing import slot_of, write_print_md
+        from ..fdm.printing import slot_of, write_print_md
 
         _, by_k = stl_paths(ctx)
         files = {f"slot:{t}": f"`{by_k[k].name}`" for k, t in slot_of(d).items() if k in by_k}

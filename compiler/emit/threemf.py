@@ -40,8 +40,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from ..color import rgb8
-from ..outputs import family_files, format_files
+from ..model.color import rgb8
+from ..model.outputs import family_files, format_files
 from ..spec.language import HEX_RE, NAME_RE
 
 #: names of the slicer metadata parts
@@ -280,7 +280,7 @@ def write_3mf_stream(ctx: Any, path: Path,
         for p in d.palette:
             if not HEX_RE.fullmatch(p):
                 raise ValueError(f"palette colour {p!r} is not #rrggbb")
-        from ..color import hex_to_rgb
+        from ..model.color import hex_to_rgb
 
         table = np.unique(rgb8(np.array([hex_to_rgb(p) for p in d.palette])), axis=0)
         streams = list(part_streams(ctx))
@@ -372,8 +372,8 @@ def emit(ctx: Any) -> list[Path]:
 
 def _slot_parts(ctx: Any) -> list[tuple[int, int, Callable[[], Any]]]:
     """(slot index, palette index, () -> chunks) of the band solids, in slot order."""
+    from ..fdm.printing import slot_of
     from ..mesh.stream import part_streams
-    from ..printing import slot_of
 
     slot = slot_of(ctx.design)
     return sorted(((slot[k], k, src) for k, src in part_streams(ctx)), key=lambda t: t[0])
@@ -383,8 +383,8 @@ def prusa_print_config(design: Any, n_tools: int) -> bytes:
     """``Metadata/Slic3r_PE.config``: the print settings PrusaSlicer applies when it opens
     (or slices) the project: layers, one nozzle and filament colour per slot (slot order),
     a single-nozzle changer with a wipe tower, relative extrusion."""
-    from ..bands import BandRules
-    from ..printing import slots
+    from ..fdm.bands import BandRules
+    from ..fdm.printing import slots
 
     rules = BandRules.of_spec(design.spec) or BandRules()
     cols = [design.palette[k].upper() for k in slots(design)][:n_tools]
@@ -422,8 +422,8 @@ def bambu_project_settings(design: Any, n_tools: int) -> bytes:
     layers, as Bambu Studio / OrcaSlicer keep them in a project."""
     import json
 
-    from ..bands import BandRules
-    from ..printing import slots
+    from ..fdm.bands import BandRules
+    from ..fdm.printing import slots
 
     rules = BandRules.of_spec(design.spec) or BandRules()
     cols = [design.palette[k].upper() for k in slots(design)][:n_tools]
@@ -447,7 +447,7 @@ def write_parts_3mf(ctx: Any, path: Path, family: str,
     (band by band, so any size streams), with the family's metadata.  Prusa keeps a colour
     group (PrusaSlicer ignores it, viewers show it); Bambu has none.  ``sink(k, chunk)``
     gets every chunk (k the palette index) for the STLs.  Returns the slot indices written."""
-    from ..color import hex_to_rgb
+    from ..model.color import hex_to_rgb
 
     d = ctx.design
     name = d.name
@@ -522,9 +522,9 @@ def emit_banded(ctx: Any) -> list[Path]:
     STLs (unless the stl output writes them), and print.md."""
     from dataclasses import replace
 
+    from ..fdm.printing import write_print_md
     from ..mesh.check import check_mesh
     from ..mesh.stream import streaming
-    from ..printing import write_print_md
     from .stl import StlSink, stl_paths
 
     d = ctx.design
@@ -556,7 +556,7 @@ def emit_banded(ctx: Any) -> list[Path]:
             sink(None, ch)
         paths += sink.close()
     _, by_k = stl_paths(ctx)
-    from ..printing import slot_of
+    from ..fdm.printing import slot_of
 
     for k, t in slot_of(d).items():
         if k in by_k:

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..color import hex_to_rgb
-from ..design import Design
+from ..model.color import hex_to_rgb
+from ..model.design import Design
 from .heightfield import Z_EPS as Z_EPS  # re-exported
 from .heightfield import Field, MeshChunk, band_rows_for, iter_mesh_field
 from .stacks import Stacks, iter_stacks, stacks_of

@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
+from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
 
 #: segment boundaries closer than this (mm) to another boundary are dropped (no slivers)
 Z_EPS = 1e-6

@@ -1,7 +1,7 @@
 """Band solids: columns of filled z-intervals on a grid -> one closed, outward-oriented
 2-manifold triangle mesh (possibly of several pieces), in O(faces), without booleans.
 
-The solid of one filament of a banded design (compiler/bands.py) is, per bar, the union
+The solid of one filament of a banded design (compiler/fdm/bands.py) is, per bar, the union
 of that filament's bands (and the base plate for the base's filament): a ``Stacks`` of
 intervals per grid cell.  Its surface is made of axis-aligned rectangles:
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..color import rgb8
+from ..model.color import rgb8
 
 #: default of ``options["mesh_stream_bars"]``: designs with more bars are streamed
 MESH_STREAM_BARS = 256 * 256

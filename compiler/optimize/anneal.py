@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..problem import ViewTarget
+from ..model.problem import ViewTarget
 from ..render.rays import ViewRays
 from .colors import color_step, exact_mse
 

@@ -34,9 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..bands import BandRules, Bands, bands_of_runs, layer_counts, optimal_bands, select_subset
-from ..color import srgb_decode, srgb_encode
-from ..geometry import FACE_TOP, Grid
+from ..fdm.bands import BandRules, Bands, bands_of_runs, layer_counts, optimal_bands, select_subset
+from ..model.color import srgb_decode, srgb_encode
+from ..model.geometry import FACE_TOP, Grid
 from .fit import Seen, look, row_weights, solve_keys
 from .terms import Term
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..problem import ViewTarget
+from ..model.problem import ViewTarget
 from ..render.exact import Hits, render_exact, trace_hits
 from ..render.rays import ViewRays
 

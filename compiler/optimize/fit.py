@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..color import srgb_decode, srgb_encode
-from ..design import Segment
-from ..geometry import FACE_TOP, Grid
+from ..model.color import srgb_decode, srgb_encode
+from ..model.design import Segment
+from ..model.geometry import FACE_TOP, Grid
 from ..render.exact import Hits, shade
 from ..render.figures import Surface, hits_of
 from ..render.sky import irradiance

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..color import srgb_decode, srgb_encode
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
+from ..model.color import srgb_decode, srgb_encode
+from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
 from ..render.rays import ViewRays
 from ..render.sky import irradiance
 

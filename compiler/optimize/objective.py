@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry import Grid
-from ..problem import ViewTarget
+from ..model.geometry import Grid
+from ..model.problem import ViewTarget
 from ..render.faces import render_faces, render_faces_vjp
 from ..render.rays import ViewRays
 from ..render.smooth import DETERMINISTIC, render_smooth, render_smooth_vjp

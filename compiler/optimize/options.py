@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-from ..problem import OptimizeConfig
+from ..model.problem import OptimizeConfig
 
 #: deterministic work budgets: solver iterations per sharpness phase, phases, annealing sweeps
 EFFORT: dict[str, dict[str, Any]] = {

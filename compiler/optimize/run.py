@@ -22,11 +22,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ..bands import BandRules
-from ..design import Segment, band_segments, nearest_index
-from ..geometry import Grid
-from ..metrics import floor_colors
-from ..problem import OptimizeConfig, Problem
+from ..build.metrics import floor_colors
+from ..fdm.bands import BandRules
+from ..model.design import Segment, band_segments, nearest_index
+from ..model.geometry import Grid
+from ..model.problem import OptimizeConfig, Problem
 from .anneal import anneal_heights
 from .bandopt import choose_filaments, fit_bands_pixel
 from .colors import blur_mse, dither_palette

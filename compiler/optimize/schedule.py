@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..problem import Problem, ViewTarget
+from ..model.problem import Problem, ViewTarget
 from ..render.rays import ViewRays, trace_view
 from .options import Options
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..metrics import FLOOR_MARGIN_DB, psnr
+from ..build.metrics import FLOOR_MARGIN_DB, psnr
 
 
 @dataclass(frozen=True)

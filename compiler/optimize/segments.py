@@ -16,9 +16,9 @@ import math
 
 import numpy as np
 
-from ..design import Segment
-from ..geometry import FACE_TOP
-from ..problem import ViewTarget
+from ..model.design import Segment
+from ..model.geometry import FACE_TOP
+from ..model.problem import ViewTarget
 from ..render.exact import trace_hits
 from ..render.rays import ViewRays
 from .colors import box_lsq, pixel_system, ray_targets

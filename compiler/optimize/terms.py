@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import Grid
-from ..problem import Problem, ViewTarget
+from ..model.geometry import Grid
+from ..model.problem import Problem, ViewTarget
+from ..model.viewing import RaySet, Viewing, cone_directions, sample_rays
 from ..render.rays import ViewRays, trace_rays
-from ..viewing import RaySet, Viewing, cone_directions, sample_rays
 
 #: share of each kind of term in a view's weight
 MIX = {"ideal": 0.3, "cone": 0.3, "lit": 0.4}

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ..geometry import FACE_TOP, Grid
+from ..model.geometry import FACE_TOP, Grid
 from .rays import ViewRays
 
 
@@ -58,7 +58,7 @@ def shade(hits: Hits, colors: np.ndarray, segments: tuple = (), bands: Any = Non
     """Colour of every hit, shape (N, 3): the bar colour, or the colour of the side segment
     (design.Segment) that contains the hit point.
 
-    With ``bands`` (compiler.bands.Bands) and ``band_rgb`` ((P, 3) sRGB, the palette), a
+    With ``bands`` (compiler.fdm.bands.Bands) and ``band_rgb`` ((P, 3) sRGB, the palette), a
     hit on a side takes the colour of the band at its height (a band's filament is its
     colour on all four sides; the top keeps ``colors``), found with one searchsorted, and
     ``segments`` are not needed (design.band_segments gives the same colours as segments)."""

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..geometry import FACE_TOP
+from ..model.geometry import FACE_TOP
 from .kernel import compiled
 from .rays import ViewRays
 from .smooth import (

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..color import srgb_decode, srgb_encode
-from ..geometry import Grid
-from ..viewing import RaySet, Viewing, cone_directions, sample_rays
+from ..model.color import srgb_decode, srgb_encode
+from ..model.geometry import Grid
+from ..model.viewing import RaySet, Viewing, cone_directions, sample_rays
 from .exact import Hits, shade, trace_hits
 from .kernel import compiled
 from .rays import reach_of, trace_rays

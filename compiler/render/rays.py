@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import (
+from ..model.geometry import (
     FACE_NX,
     FACE_NY,
     FACE_PX,
@@ -32,7 +32,7 @@ from ..geometry import (
     pixel_anchors,
     tan_elevation,
 )
-from ..viewing import RaySet
+from ..model.viewing import RaySet
 
 #: a slot is degenerate (a ray grazing a vertical corner edge) below this length, in bar widths
 _ZERO_LEN = 1e-9
@@ -155,7 +155,7 @@ def reach_of(grid: Grid, tan_el: np.ndarray, h_max: float, periodic: bool) -> np
 
 def trace_rays(grid: Grid, rays: RaySet, h_max: float, periodic: bool = False,
                dtype: type = np.float64) -> ViewRays:
-    """Trace rays with a direction each (``compiler.viewing.RaySet``) through the grid.
+    """Trace rays with a direction each (``compiler.model.viewing.RaySet``) through the grid.
 
     The general form of ``trace_view``: the same slots, with per-ray horizontal direction and
     rise (cone directions are constant per view, a near eye's rays are not).

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from compiler.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, SUB_SHIFT, Grid
+from compiler.model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, SUB_SHIFT, Grid
 
 #: an intersection interval shorter than this (in t, mm) is a graze, not a hit
 GRAZE = 1e-12

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
-from ..viewing import RaySet
+from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
+from ..model.viewing import RaySet
 from .kernel import compiled
 from .rays import reach_of, trace_rays
 

@@ -21,7 +21,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ..geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP
+from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP
 
 ZERO_LEN = 1e-9
 _OPTS = {"cache": True, "nogil": True, "fastmath": False}

@@ -12,10 +12,9 @@ from .language import (
     ViewSpec,
     load_spec,
     parse_spec,
-    to_problem,
 )
 
 __all__ = [
     "AUTO_TILE", "AUTO_TILE_BARS", "MAX_BARS", "NAME_RE", "SCHEDULER_RE", "Spec", "ViewSpec",
-    "load_spec", "load_targets", "parse_spec", "to_problem",
+    "load_spec", "load_targets", "parse_spec",
 ]

@@ -18,9 +18,9 @@ import warnings
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
-from ..color import hex_to_rgb
 from ..errors import SpecError
-from ..problem import ViewTarget
+from ..model.color import hex_to_rgb
+from ..model.problem import ViewTarget
 from .language import Spec, ViewSpec
 
 FORMATS = ("PNG", "JPEG")

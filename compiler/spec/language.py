@@ -19,14 +19,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
-from ..color import hex_to_rgb
 from ..errors import SpecError
-from ..geometry import Grid, tan_elevation
-from ..outputs import collisions, make_problem
-from ..viewing import DEFAULT_CONE_DEG, DEFAULT_DISTANCE_MM, FIGURES, LIGHTS, Viewing
+from ..model.geometry import Grid, tan_elevation
+from ..model.outputs import collisions, make_problem
+from ..model.viewing import DEFAULT_CONE_DEG, DEFAULT_DISTANCE_MM, FIGURES, LIGHTS, Viewing
 from .yamlnodes import HEX_RE as HEX_RE  # re-exported: part of this module's interface
 from .yamlnodes import NodeReader, fmt_num, read_document
 
@@ -175,10 +173,10 @@ class Surface:
 class Printer:
     """``printer:``: resolution, optional filament palette ("#rrggbb"), optional layer height,
     and the multi-filament FDM keys (``process: fdm``, the default with a palette: bars are
-    stacks of filament bands, compiler/bands.py).
+    stacks of filament bands, compiler/fdm/bands.py).
 
     ``palette_file`` is the filament list the palette came from (resolved path) and
-    ``filaments`` its records (compiler.filaments.Filament, one per palette colour);
+    ``filaments`` its records (compiler.fdm.filaments.Filament, one per palette colour);
     ``palette_max`` the most filaments a design may use (``palette: {from: FILE, max: K}``).
     """
 
@@ -580,7 +578,7 @@ def _read_validate(rd: NodeReader, node: yaml.Node | None) -> dict[str, Any]:
 
 
 def _check_outputs(rd: NodeReader, spec: Spec, views_node: yaml.Node) -> None:
-    """Refuse view names whose renders would overwrite another output (compiler.outputs)."""
+    """Refuse view names whose renders would overwrite another output (compiler.model.outputs)."""
     clashes = collisions(spec.name, [v.name for v in spec.views], OUTPUTS, spec.printer.palette,
                          spec.printer.fdm)
     if not clashes:
@@ -745,7 +743,7 @@ def _read_palette_entry(rd: NodeReader, node: yaml.Node, printer: Printer, base_
         raise rd.fail(node, "printer.palette", "must be a list of colours, a filament list file "
                       "or {from: FILE, max: K}",
                       'e.g. palette: ["#ffffff", "#000000"] or palette: {from: mine.csv, max: 4}')
-    from ..filaments import read_filaments
+    from ..fdm.filaments import read_filaments
 
     text = rd.string(fnode, path)
     f = _resolve_file(rd, fnode, path, text, base_dir, allow_outside, "filament list")
@@ -1026,7 +1024,7 @@ def _read_optimize(rd: NodeReader, node: yaml.Node | None) -> OptimizeSpec:
 
 def _tiling(spec: Spec) -> tuple[int, int] | None:
     """(tx, ty) of a tiled build (optimize.tile, or AUTO_TILE above AUTO_TILE_BARS), else None
-    (the rule of compiler.stages.optimise)."""
+    (the rule of compiler.build.stages.optimise)."""
     tile = spec.optimize.options.get("tile")
     g = spec.grid
     if not tile and spec.repeat is None and g.nx * g.ny > AUTO_TILE_BARS:
@@ -1144,43 +1142,3 @@ def check_workers(spec: Spec, key: str | None = None) -> None:
         if workers > tiles:
             raise spec.error(key, f"{workers} workers for {tiles} tiles: the others would idle "
                              "(each worker holds a copy of the problem)", f"use at most {tiles}")
-
-
-# ----------------------------------------------------------------------------- to the optimiser
-
-
-def to_problem(spec: Spec, targets: tuple) -> tuple:
-    """(Problem, OptimizeConfig) for the optimiser from a spec and its loaded targets.
-
-    ``OptimizeConfig.options`` holds the spec's extra ``optimize:`` keys plus
-    ``supersample`` (render.supersample), ``base_color`` (sRGB triple) and, with
-    ``printer.process: fdm``, ``fdm``: the resolved ``printer:`` section, from which
-    ``bands.BandRules.of_spec({"printer": options["fdm"]})`` gives the band rules.
-    """
-    from ..problem import OptimizeConfig, Problem
-
-    pal = spec.printer.palette
-    problem = Problem(
-        grid=spec.grid,
-        h_min=spec.surface.height_mm[0],
-        h_max=spec.surface.height_mm[1],
-        views=tuple(targets),
-        palette=np.array([hex_to_rgb(c) for c in pal], np.float64) if pal else None,
-        repeat=spec.repeat,
-        min_feature_mm=spec.printer.min_feature_mm,
-        layer_mm=spec.printer.layer_mm,
-        viewing=spec.viewing,
-    )
-    options = dict(spec.optimize.options)
-    options["supersample"] = spec.render.supersample
-    options["base_color"] = hex_to_rgb(spec.base_color)
-    if spec.printer.fdm:
-        # the band rules (compiler.bands.BandRules.of_spec reads this same dict)
-        options["fdm"] = spec.printer.to_dict()
-    if spec.repeat:
-        # the whole plate's border strip is optimised after the unit when the whole plate's
-        # rays fit the same bound as the unit's share (limits.ray_cells)
-        options["border_pass"] = full_plate_cells(spec) <= spec.limits.ray_cells
-    cfg = OptimizeConfig(seed=spec.optimize.seed, effort=spec.optimize.effort,
-                         time_limit_s=spec.optimize.time_limit_s, options=options)
-    return problem, cfg

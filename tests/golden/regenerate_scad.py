@@ -19,8 +19,8 @@ GOLDEN = HERE / "tiny.scad"
 
 def tiny_design():
     """The golden design: 3 columns x 2 rows of 2 mm bars on a 1.5 mm base, 3 filaments."""
-    from compiler.design import Design, Segment
-    from compiler.geometry import FACE_NY, FACE_PX, Grid
+    from compiler.model.design import Design, Segment
+    from compiler.model.geometry import FACE_NY, FACE_PX, Grid
 
     palette = ("#ff0000", "#00ff00", "#ffffff")
     rgb = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 1.0]])

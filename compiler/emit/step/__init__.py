@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ...design import Design
+from ...model.design import Design
 from .common import DEFAULT_MAX_SOLIDS, solid_count
 
 

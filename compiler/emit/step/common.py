@@ -3,7 +3,7 @@ and the colour of a side face at a height."""
 
 from __future__ import annotations
 
-from ...design import Design, Segment
+from ...model.design import Design, Segment
 
 #: default for ``options["step_max_solids"]``: about 110 KB of memory and 7 KB of file per
 #: solid were measured (OCCT writer), so 20000 solids is 2.2 GB and 140 MB; 128 x 128 fits.

@@ -27,8 +27,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ...design import Design, Segment
-from ...geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, bar_rect
+from ...model.design import Design, Segment
+from ...model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, bar_rect
 from ...spec.language import NAME_RE
 from .common import TIMESTAMP, segment_color
 

@@ -53,7 +53,7 @@ from functools import partial
 
 import numpy as np
 
-from ...problem import OptimizeConfig, Problem
+from ...model.problem import OptimizeConfig, Problem
 from .plan import (
     Tile,
     TilePlan,

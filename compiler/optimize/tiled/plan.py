@@ -20,8 +20,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ...geometry import Grid, tan_elevation
-from ...problem import Problem
+from ...model.geometry import Grid, tan_elevation
+from ...model.problem import Problem
 from ...render.rays import ViewRays
 
 # ----------------------------------------------------------------------------- plan

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ...problem import OptimizeConfig, ViewTarget
+from ...model.problem import OptimizeConfig, ViewTarget
 from ...render.exact import render_exact, trace_hits
 from ...render.rays import ViewRays
 from ..objective import Objective

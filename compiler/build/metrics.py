@@ -112,7 +112,7 @@ def figure_rng(seed: int, view: int, figure: str) -> np.random.Generator:
 def floor_colors(targets: tuple, grid: Any) -> np.ndarray:
     """The floor's paint (viewing.md): each bar the alpha-weighted mean of every view's target
     over its cell, shape (ny, nx, 3) (targets are box-resampled onto the bar grid)."""
-    from .spec.images import overlap_matrix
+    from ..spec.images import overlap_matrix
 
     ny, nx = grid.shape
     num = np.zeros((ny, nx, 3))
@@ -132,7 +132,7 @@ def figures_of(surface: Any, target: Any, viewing: Any, seed: int, view: int,
                samples: dict[str, int] | None = None) -> tuple[dict[str, float], dict[str, np.ndarray]]:
     """viewing.md's four figures of one view: (MSE / PSNR of each, with the cone's worst
     direction, and the renders: ideal, persp, lit, and the cone's worst)."""
-    from .render.figures import figure_images
+    from ..render.figures import figure_images
 
     samples = {**FIGURE_SAMPLES, **(samples or {})}
     out: dict[str, float] = {}

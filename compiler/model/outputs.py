@@ -36,7 +36,7 @@ FIXED: dict[str, str] = {
     SWEEP_GIF: "the sweep animation",
 }
 
-#: the report's 3D viewer (compiler/viewer.py): written when three.js is installed and the
+#: the report's 3D viewer (compiler/report/viewer.py): written when three.js is installed and the
 #: design has a view
 VIEWER = "viewer"
 THREE_JS = f"{VIEWER}/three.min.js"
@@ -91,7 +91,7 @@ FAMILY_FILES: dict[str, str] = {
     "Bambu Studio / OrcaSlicer": "{name}-bambu.3mf",
     "full colour (PolyJet, viewers)": "{name}-color.3mf",
 }
-#: a banded design's print sheet (compiler/printing.py), written by the 3mf emitter or, when
+#: a banded design's print sheet (compiler/fdm/printing.py), written by the 3mf emitter or, when
 #: only stl is asked for, the stl one
 PRINT_MD = "print.md"
 #: formats whose emitters write a banded design's FAMILY_FILES ...

@@ -1,10 +1,10 @@
 """The stages of a build, each a function from frozen inputs to a frozen output.
 
-``compiler.pipeline`` lists them and folds a build over them; this module holds the stage
+``compiler.build.pipeline`` lists them and folds a build over them; this module holds the stage
 functions and the records they hand each other.  The first two stages only read (bad input
 leaves nothing behind); everything after writes into the build's temporary folder.  Heavy
 modules (optimiser, mesher, emitters, POV-Ray validation) are imported inside the stages
-that use them, by their package names, so ``import compiler.pipeline`` stays cheap and tests
+that use them, by their package names, so ``import compiler.build.pipeline`` stays cheap and tests
 can put doubles in their place.
 """
 
@@ -22,11 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from . import outputs
+from ..errors import BuildError
+from ..model import outputs
+from ..model.color import hex_to_rgb
+from ..model.design import Design, Segment, canonical_json, check_design
+from ..model.pngio import save_png
+from ..model.problem import View, ViewTarget
+from ..spec.language import AUTO_TILE, AUTO_TILE_BARS, Spec, load_spec
 from . import publish as _publish
-from .color import hex_to_rgb
-from .design import Design, Segment, canonical_json, check_design
-from .errors import BuildError
 from .metrics import (
     FIGURE_SAMPLES,
     FLOOR_MARGIN_DB,
@@ -37,9 +40,7 @@ from .metrics import (
     is_timing,
     json_number,
 )
-from .pngio import save_png
-from .problem import View, ViewTarget
-from .spec.language import AUTO_TILE, AUTO_TILE_BARS, Spec, load_spec, to_problem
+from .problem import to_problem
 
 log = logging.getLogger("parallax")
 
@@ -157,7 +158,7 @@ def read_spec(request: Request) -> Spec:
 
 def read_targets(spec: Spec) -> tuple[ViewTarget, ...]:
     """-> one target per view (SpecError for unreadable images; nothing written)."""
-    from .spec import load_targets
+    from ..spec import load_targets
 
     targets = load_targets(spec)
     for t, v in zip(targets, spec.views, strict=True):
@@ -176,7 +177,7 @@ def workspace(request: Request, spec: Spec) -> Path:
 
 def optimise(request: Request, spec: Spec, targets: tuple[ViewTarget, ...]) -> Optimised:
     """-> the optimiser's outcome (tiled above AUTO_TILE_BARS bars or when optimize.tile is set)."""
-    from . import optimize as optimize_pkg
+    from .. import optimize as optimize_pkg
 
     problem, cfg = to_problem(spec, targets)
     tile = cfg.options.get("tile")
@@ -188,8 +189,8 @@ def optimise(request: Request, spec: Spec, targets: tuple[ViewTarget, ...]) -> O
                  f"{AUTO_TILE[0]} x {AUTO_TILE[1]} (optimize.tile sets the size)",)
     progress = request.progress
     if tile:
-        from .optimize.tiled import driver
-        from .viewing import IDEAL
+        from ..model.viewing import IDEAL
+        from ..optimize.tiled import driver
 
         if problem.viewing != IDEAL:
             notes += ("tiled optimisation designs for the ideal viewer of geometry.md; the "
@@ -249,7 +250,7 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
     """-> the figures of ../shared/viewing.md of every view (ideal, cone, persp, lit, and the
     floor's), exact renders jittered with a seed the optimiser never used, and the renders
     (``renders/<view>-ideal.png``, ``-persp.png``, ``-lit.png``, ``-cone.png``: the cone's worst)."""
-    from .render.figures import Surface
+    from ..render.figures import Surface
 
     (tmp / outputs.RENDERS).mkdir(exist_ok=True)
     viewing = spec.viewing
@@ -318,8 +319,8 @@ def quality_gate(spec: Spec, exact: ExactMetrics) -> Gate:
 def mesh_stage(spec: Spec, design: Design) -> MeshStage:
     """-> the whole mesh, checked by check_mesh, when an output is written from it; None when
     none is, or when the design streams (the mesh emitters then check their streams)."""
-    from . import mesh as mesh_pkg
-    from .mesh.stream import needs_whole_mesh, streams
+    from .. import mesh as mesh_pkg
+    from ..mesh.stream import needs_whole_mesh, streams
 
     streamed = streams(design.grid, spec.validate)
     if streamed or not needs_whole_mesh(spec.outputs, spec.validate):
@@ -337,7 +338,7 @@ def mesh_stage(spec: Spec, design: Design) -> MeshStage:
 
 def emit(spec: Spec, design: Design, mesh: MeshStage, tmp: Path) -> Emitted:
     """-> every requested output through compiler.emit.EMITTERS."""
-    from . import emit as emit_pkg
+    from .. import emit as emit_pkg
 
     files: list[str] = []
     skipped: dict[str, str] = {}
@@ -372,10 +373,10 @@ def emit(spec: Spec, design: Design, mesh: MeshStage, tmp: Path) -> Emitted:
 
 def validate(spec: Spec, design: Design, targets: tuple[ViewTarget, ...], exact: ExactMetrics,
              mesh: MeshStage, emitted: Emitted) -> Validation:
-    """-> POV-Ray figures of every view (compiler.validate.validate) and renders/*.png."""
+    """-> POV-Ray figures of every view (compiler.validate.views.validate) and renders/*.png."""
     if emitted.scene is None:
         return Validation({}, {}, {}, skipped={"validate": "no POV-Ray scene (pov not in outputs)"})
-    from . import validate as validate_mod
+    from ..validate import views as validate_mod
 
     opts = {**spec.validate, "supersample": spec.render.metrics_supersample,
             "streamed": mesh.streamed}
@@ -447,8 +448,8 @@ def assemble_metrics(optimised: Optimised, exact: ExactMetrics, gate: Gate, mesh
 def report(design: Design, targets: tuple[ViewTarget, ...], optimised: Optimised,
            exact: ExactMetrics, gate: Gate, mesh: MeshStage, emitted: Emitted,
            validation: Validation, tmp: Path) -> Reported:
-    """-> design.json, metrics.json (canonical JSON) and report.html (compiler.report)."""
-    from .report import write_report
+    """-> design.json, metrics.json (canonical JSON) and report.html (compiler.report.page)."""
+    from ..report.page import write_report
 
     metrics = assemble_metrics(optimised, exact, gate, mesh, emitted, validation)
     design = replace(design, metrics=metrics)

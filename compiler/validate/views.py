@@ -8,7 +8,7 @@ the overcast sky as 48 shadowed parallel lights).  Both are compared with the ta
 the exact renders of the same figures (docs/validation.md).  Photo renders (perspective,
 area light, table) and a sweep GIF are optional extras for people.
 
-POV-Ray runs through compiler/povrun.py (`PovRunner`: a subprocess with a timeout, a private
+POV-Ray runs through compiler/validate/povrun.py (`PovRunner`: a subprocess with a timeout, a private
 HOME, restricted file I/O, and every scene checked by ``check_scene`` first).
 """
 
@@ -25,13 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from .design import Design
-from .errors import BuildError
-from .geometry import pixel_anchors
-from .metrics import agreement, psnr, weighted_mse
-from .outputs import RENDERS, SWEEP_GIF, view_render
-from .pngio import save_png
-from .povrun import PovRunner, check_scene
+from ..build.metrics import agreement, psnr, weighted_mse
+from ..errors import BuildError
+from ..model.design import Design
+from ..model.geometry import pixel_anchors
+from ..model.outputs import RENDERS, SWEEP_GIF, view_render
+from ..model.pngio import save_png
+from .povrun import PovRunner
 
 #: defaults of the ``options`` dict (spec ``validate:`` section or pipeline options)
 #: the validation lattice's offset from the pixel-centre lattice, in POV-Ray pixels (x, rows)
@@ -119,7 +119,7 @@ def validate(design: Design, targets: tuple, scene: Path,
     Parameters
     ----------
     design : Design the scene was emitted from (its views index the scene's cameras).
-    targets : tuple of compiler.problem.ViewTarget (rgb (H, W, 3), alpha (H, W)), in the
+    targets : tuple of compiler.model.problem.ViewTarget (rgb (H, W, 3), alpha (H, W)), in the
         order of design.views.
     scene : Path of ``<name>.pov`` (emit/pov.py); renders go to ``renders/`` beside it.
     exact_images : view name -> {"ideal": ..., "lit": ...} exact renders (H, W, 3) of those
@@ -287,7 +287,7 @@ def _people_submit(design: Design, main_scene: Path, opt: dict, pool: ThreadPool
     uses ``<name>.pov`` itself when it holds the streamed mesh, whose text is never in memory.
     The scene is written while the validation renders run.
     """
-    from .emit.pov import render_scene, scene_geometry
+    from ..emit.pov import render_scene, scene_geometry
 
     out_dir = main_scene.parent
     if opt.get("streamed") and scene_geometry(main_scene) == "mesh":
@@ -340,4 +340,3 @@ def _sweep_gif(frames: list[np.ndarray], out: Path, ms: int) -> Path:
     return out
 
 
-__all__ = ["DEFAULTS", "PovRunner", "box_average", "check_scene", "sweep_path", "validate"]

@@ -14,9 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from .bands import BandRules
-from .design import Design
-from .outputs import (
+from ..fdm.bands import BandRules
+from ..fdm.printing import filament_names, layer_runs, layer_tools, summary
+from ..model.design import Design
+from ..model.outputs import (
     COLORMAP_PNG,
     HEIGHTMAP_PNG,
     PRINT_MD,
@@ -27,12 +28,11 @@ from .outputs import (
     filament_stl,
     view_render,
 )
-from .pngio import save_png, save_rgba_png
-from .printing import filament_names, layer_runs, layer_tools, summary
-from .spec.language import HEX_RE
+from ..model.pngio import save_png, save_rgba_png
+from ..spec.language import HEX_RE
 from .viewer import write_viewer
 
-_TEMPLATE = Path(__file__).resolve().parents[1] / "templates" / "report.html.tmpl"
+_TEMPLATE = Path(__file__).resolve().parents[2] / "templates" / "report.html.tmpl"
 
 #: viridis-like ramp for the height map (sRGB anchors, low to high)
 _RAMP = np.array([
@@ -254,7 +254,7 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
     Parameters
     ----------
     design : Design.
-    targets : tuple of compiler.problem.ViewTarget.
+    targets : tuple of compiler.model.problem.ViewTarget.
     metrics : dict, metrics.json's content (``{"views": {name: {...}}, ...}``) or a flat
         per-view dict; ``metrics["mesh"]["triangles"]`` is used when present.
     history : list of dict with ``step``, ``loss`` and optionally ``exact_mse``.

@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from .color import srgb_decode, srgb_encode
-from .geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
+from ..model.color import srgb_decode, srgb_encode
+from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
 
 #: the four side faces a band colours
 SIDE_FACES = (FACE_PX, FACE_NX, FACE_PY, FACE_NY)

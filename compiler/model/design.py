@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .bands import (
+from ..fdm.bands import (
     SIDE_FACES,
     BandRules,
     Bands,
@@ -102,7 +102,7 @@ class Design:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (floats rounded to 1e-9 so the text is stable)."""
-        from . import __version__
+        from .. import __version__
 
         g = self.grid
         d: dict[str, Any] = {

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import BuildError
+from ..errors import BuildError
 
 #: identifiers that could name, read or write a file (every file name is a string, and these
 #: are the ways to make one without a quote) or print; an emitted scene has none of them
@@ -224,7 +224,7 @@ class PovRunner:
             return [self.render_temp(width, height, f, aa, raw) for f in frames]
         tag = f".parallax-frames-{os.getpid()}-{next(self._serial)}"
         wrapper = self.cwd / f"{tag}.pov"
-        lines = [f"// {len(frames)} frames of one POV-Ray run (compiler/validate.py)",
+        lines = [f"// {len(frames)} frames of one POV-Ray run (compiler/validate/views.py)",
                  "#switch (frame_number)"]
         for k, f in enumerate(frames, start=1):
             lines.append(f"#case ({k})")

@@ -35,12 +35,12 @@ from typing import Any
 
 import numpy as np
 
-from .color import rgb8
-from .design import Design
-from .geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
-from .outputs import THREE_JS, VIEWER, VIEWER_DATA_JS, VIEWER_JS, view_render
+from ..model.color import rgb8
+from ..model.design import Design
+from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
+from ..model.outputs import THREE_JS, VIEWER, VIEWER_DATA_JS, VIEWER_JS, view_render
 
-_REPO = Path(__file__).resolve().parents[1]
+_REPO = Path(__file__).resolve().parents[2]
 _VIEWER_JS = _REPO / "templates" / "viewer.js"
 #: where three.js's single-file build may be (first found wins); PARALLAX_THREE_JS overrides
 THREE_JS_PATHS = (
@@ -354,7 +354,7 @@ def mesh_of(q: Quads, k: int, w: float, base: float) -> Mesh:
 def bake_sky(design: Design, q: Quads, mesh: Mesh) -> np.ndarray:
     """Irradiance E (V,) in [0, 1] at every vertex of ``mesh`` (render.sky.irradiance), each
     point moved INSET bar widths into its quad."""
-    from .render.sky import irradiance
+    from ..render.sky import irradiance
 
     g = design.grid
     x, y, z = mesh.xyz(q, INSET * g.w)
@@ -398,7 +398,7 @@ def pack(q: Quads, mesh: Mesh, unit: float) -> dict[str, Any]:
 
 def _viewing(design: Design) -> tuple[float | None, str]:
     """(eye distance D in mm or None for inf, light) of the design's spec (viewing.md)."""
-    from .viewing import DEFAULT_DISTANCE_MM
+    from ..model.viewing import DEFAULT_DISTANCE_MM
 
     v = design.spec.get("viewing") if isinstance(design.spec, dict) else None
     v = v if isinstance(v, dict) else {}

@@ -19,11 +19,11 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
-from .errors import SpecError
-from .outputs import make_escape, make_problem
-from .spec.language import Spec
+from ..errors import SpecError
+from ..model.outputs import make_escape, make_problem
+from ..spec.language import Spec
 
-TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
+TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
 
 
 def make_workspace(root: Path, name: str) -> Path:
@@ -144,7 +144,7 @@ def dependencies(spec: Spec) -> tuple[Path, ...]:
     """Files a build depends on: the spec, its images, the filament list its palette comes
     from (``palette: FILE`` or ``{from: FILE, max: K}``), the templates, and the machine's
     three.js that the report's viewer copies (so upgrading it rebuilds the reports)."""
-    from .viewer import find_three
+    from ..report.viewer import find_three
 
     deps = [Path(spec.file)] + [v.image for v in spec.views if v.image is not None]
     if spec.printer.palette_file is not None:

@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
+from ..model.color import hex_to_rgb
+from ..model.outputs import PRINT_MD
 from .bands import BandRules, slot_order
-from .color import hex_to_rgb
-from .outputs import PRINT_MD
 
 #: PLA, g / mm^3 (for the purge estimate)
 PLA_DENSITY = 1.24e-3

@@ -1,6 +1,6 @@
 """``compiler card``: a calibration print of the user's filaments, each over each other.
 
-The card is a banded design (compiler/bands.py) without optimisation: one square bar per
+The card is a banded design (compiler/fdm/bands.py) without optimisation: one square bar per
 swatch.  Row i (from the far edge) has filament i on top; its columns go through every
 filament j underneath and, for each, top bands of 1 .. ``steps`` layers over an under band
 ``under_layers`` thick.  Printed, the swatches show how each filament looks over every other
@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import SpecError
+from ..model.color import hex_to_rgb
 from .bands import BandRules, Bands, blend_over
-from .color import hex_to_rgb
-from .errors import SpecError
 
 #: most filaments on one card (16 rows of 16 x steps swatches)
 MAX_CARD_FILAMENTS = 16
@@ -30,7 +30,7 @@ def card_design(filaments: tuple, name: str, swatch_mm: float = 8.0, steps: int 
 
     Parameters
     ----------
-    filaments : tuple of compiler.filaments.Filament (at most MAX_CARD_FILAMENTS).
+    filaments : tuple of compiler.fdm.filaments.Filament (at most MAX_CARD_FILAMENTS).
     name : the design's name ([a-z0-9_-]+).
     swatch_mm : side of a swatch (one bar), mm; at least two nozzle widths.
     steps : top bands of 1 .. steps layers.
@@ -39,8 +39,8 @@ def card_design(filaments: tuple, name: str, swatch_mm: float = 8.0, steps: int 
     """
     from dataclasses import replace
 
-    from .design import Design, banded
-    from .geometry import Grid
+    from ..model.design import Design, banded
+    from ..model.geometry import Grid
 
     rules = replace(rules or BandRules(), min_band_layers=1, palette_max=None,
                     translucency=False)
@@ -108,8 +108,8 @@ def write_card(filaments_file: str, out_root: str | Path, name: str | None = Non
     SpecError for a bad list, a bad name or too many filaments."""
     import re
 
-    from .emit.registry import EmitContext
-    from .emit.threemf import emit_banded
+    from ..emit.registry import EmitContext
+    from ..emit.threemf import emit_banded
     from .filaments import read_filaments
 
     fils = read_filaments(filaments_file)

@@ -3,11 +3,11 @@
     load spec -> load targets -> workspace -> optimise -> design -> exact metrics
     -> quality gate -> mesh -> emit -> validate -> report -> publish
 
-Each stage (``compiler.stages``) is a function of the outputs of earlier stages, named in
+Each stage (``compiler.build.stages``) is a function of the outputs of earlier stages, named in
 its row of ``STAGES``, returning one frozen value; the build is a fold over the rows.  The
 first two stages only read (bad input leaves nothing behind).  Everything after is written
 into ``out_root/.tmp-<name>-<pid>-<random>/`` and published by an atomic directory exchange
-(``compiler.publish``: a build killed at any moment leaves either the old or the new complete
+(``compiler.build.publish``: a build killed at any moment leaves either the old or the new complete
 ``out_root/<name>/``; stale temporary folders of crashed builds are removed by the next build
 of the same name).  The library never prints: stage messages go to the ``parallax`` logger.
 """
@@ -23,17 +23,17 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from ..errors import BuildError, SpecError, interrupted, printable
+from ..model.problem import ViewTarget
+from ..spec.language import Spec
 from . import publish as _publish
 from . import stages
-from .errors import BuildError, SpecError, interrupted, printable
-from .problem import ViewTarget
 from .publish import TEMPLATES as TEMPLATES  # re-exported (X as X): __main__ and tests use them
 from .publish import dependencies
 from .publish import exchange_dirs as _exchange
 from .publish import recover as recover
 from .publish import touch_stamp as touch_stamp
 from .publish import write_depfile as write_depfile
-from .spec.language import Spec
 from .stages import QualityError as QualityError  # re-exported: raised by compile_spec
 
 log = logging.getLogger("parallax")
@@ -214,6 +214,6 @@ def _signals_held() -> Iterator[None]:
 
 
 def publish(tmp: Path, final: Path) -> None:
-    """``compiler.publish.publish`` with this module's ``_exchange`` (tests replace
+    """``compiler.build.publish.publish`` with this module's ``_exchange`` (tests replace
     ``pipeline._exchange`` to exercise the two-rename fallback)."""
     _publish.publish(tmp, final, exchange=_exchange)

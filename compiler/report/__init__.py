@@ -1,0 +1,1 @@
+"""The build's report: report.html (page) and its WebGL viewer (viewer)."""
