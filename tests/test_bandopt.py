@@ -20,7 +20,7 @@ import pytest
 
 from compiler.fdm.bandfit import band_stats, fit_bands
 from compiler.fdm.bands import BandRules, check_bands
-from compiler.model.design import band_segments
+from compiler.fdm.project import band_segments
 from compiler.model.geometry import Grid
 from compiler.model.problem import Problem, ViewTarget
 from compiler.model.viewing import IDEAL, Viewing

@@ -1,4 +1,4 @@
-"""The band model of multi-filament FDM prints (compiler/fdm/bands.py, design.banded, bandfit)
+"""The band model of multi-filament FDM prints (compiler/fdm/bands.py, fdm/project.py: banded, bandfit)
 and its meshes: the band DP against brute force, JSON round trips, the projection of
 segment designs, band solids closed and tiling the volume, no zero-area triangles.
 No references to regenerate: expectations are computed in the tests."""
@@ -23,9 +23,10 @@ from compiler.fdm.bands import (
     optimal_bands,
     slot_order,
 )
+from compiler.fdm.project import banded, printable
 from compiler.mesh import build_mesh, zero_area_triangles
 from compiler.model.color import hex_to_rgb
-from compiler.model.design import Design, Segment, banded, check_design
+from compiler.model.design import Design, Segment, check_design
 from compiler.model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, Grid
 from compiler.spec import parse_spec
 
@@ -147,7 +148,7 @@ def test_projection_of_segments_follows_the_seen_sides() -> None:
     segs += (Segment(0, 1, FACE_NY, 0.0, 1.0, tuple(pal[2]), 2),)
     d = Design("p", g, h, pal[[[0, 0]]], segments=segs, palette=PALETTE,
                palette_index=np.array([[0, 0]]), spec=FDM_SPEC)
-    q = d.quantized(0.2, 4.0, 0.2)
+    q = printable(d, 0.2, 4.0, 0.2)
     assert q.bands.of_bar(0, 0) == [(0.0, 1.0, 2), (1.0, 2.0, 0)]
     assert q.bands.of_bar(0, 1) == [(0.0, 2.0, 0)]
     check_design(q, 0.2, 4.0)
@@ -158,7 +159,7 @@ def test_palette_max_keeps_the_base_filament() -> None:
     segs = d.segments
     spec = {"printer": {**FDM_SPEC["printer"], "palette_max": 2}}
     plain = replace(d, bands=None, spec=spec, segments=segs)
-    q = plain.quantized(0.2, 4.0, 0.2)
+    q = printable(plain, 0.2, 4.0, 0.2)
     used = set(q.bands.index.tolist())
     assert len(used | {0}) <= 2 and 0 in used | {0}
 
@@ -423,11 +424,11 @@ def test_tiny_fdm_spec_builds_bands_end_to_end(spec_dir: Path, tmp_path: Path) -
 
 
 def test_projection_of_band_segments_recovers_the_bands() -> None:
-    """An optimiser that returns a banding as its segments (design.band_segments) and top
-    colours loses nothing in design.quantize's projection: the same bands come back."""
+    """An optimiser that returns a banding as its segments (project.band_segments) and top
+    colours loses nothing in project.printable's projection: the same bands come back."""
     for seed in range(3):
         d = _bands_design(6, seed)
-        q = replace(d, bands=None).quantized(0.2, 4.0, 0.2)
+        q = printable(replace(d, bands=None), 0.2, 4.0, 0.2)
         np.testing.assert_array_equal(q.bands.start, d.bands.start)
         np.testing.assert_array_equal(q.bands.index, d.bands.index)
         np.testing.assert_allclose(q.bands.top, d.bands.top)
@@ -442,6 +443,26 @@ def test_palette_max_substitutes_the_nearest_filament() -> None:
     spec = {"printer": {**FDM_SPEC["printer"], "palette": list(pal), "palette_max": 3}}
     d = Design("m", g, h, rgb[[[2, 1]]], palette=pal, palette_index=np.array([[2, 1]]),
                segments=(Segment(0, 1, FACE_NY, 0.0, 0.6, tuple(rgb[3]), 3),), spec=spec)
-    q = d.quantized(0.2, 4.0, 0.2)
+    q = printable(d, 0.2, 4.0, 0.2)
     assert q.bands.of_bar(0, 0) == [(0.0, 1.0, 0)]  # light grey -> white (base kept)
     assert {k for _, _, k in q.bands.of_bar(0, 1)} <= {0, 1, 3}
+
+
+def test_palette_max_subset_is_select_subset(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The projection's filament subset under palette_max is the one subset search
+    (bands.select_subset), not a loop of its own."""
+    import compiler.fdm.project as project
+
+    calls = []
+    real = project.select_subset
+
+    def spy(loss, n, k, keep=()):
+        calls.append((n, k, keep))
+        return real(loss, n, k, keep)
+
+    monkeypatch.setattr(project, "select_subset", spy)
+    d = _bands_design(6, 3)
+    spec = {"printer": {**FDM_SPEC["printer"], "palette_max": 2}}
+    q = printable(replace(d, bands=None, spec=spec), 0.2, 4.0, 0.2)
+    assert calls and calls[0][1] == 2
+    assert len(set(q.bands.index.tolist()) | {0}) <= 2

@@ -138,7 +138,7 @@ def banded_build(tmp: Path, polyjet: bool = False) -> tuple[Design, tuple]:
     is not palette order), with its 3MF projects, STLs and print.md written into ``tmp``."""
     from compiler.emit import EMITTERS, EmitContext
     from compiler.fdm.bands import BandRules, Bands
-    from compiler.model.design import banded
+    from compiler.fdm.project import banded
 
     pal = tuple(f["color"] for f in FILAMENTS)
     printer = {"process": "polyjet" if polyjet else "fdm", "palette": list(pal), "layer_mm": 0.2,

@@ -142,7 +142,7 @@ def test_palette_3mf_uses_every_extruder(tmp_path, writer):
 def _banded(n: int = 16, seed: int = 0) -> Design:
     """A banded 4-filament design (bars as stacks of filament bands, 0.2 mm layers)."""
     from compiler.fdm.bands import BandRules, Bands
-    from compiler.model.design import banded
+    from compiler.fdm.project import banded
 
     rng = np.random.default_rng(seed)
     layers = rng.integers(2, 16, (n, n))

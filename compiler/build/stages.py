@@ -18,17 +18,18 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import BuildError
-from ..model import outputs
+from ..model import budget, outputs
+from ..model.budget import AUTO_TILE, AUTO_TILE_BARS
 from ..model.color import hex_to_rgb
 from ..model.design import Design, Segment, canonical_json, check_design
 from ..model.pngio import save_png
 from ..model.problem import View, ViewTarget
-from ..spec.language import AUTO_TILE, AUTO_TILE_BARS, Spec, load_spec
+from ..spec.language import Spec, load_spec
 from . import publish as _publish
 from .metrics import (
     FIGURE_SAMPLES,
@@ -41,6 +42,9 @@ from .metrics import (
     json_number,
 )
 from .problem import to_problem
+
+if TYPE_CHECKING:
+    from ..optimize.outcome import Outcome
 
 log = logging.getLogger("parallax")
 
@@ -71,8 +75,13 @@ class Request:
 class Optimised:
     """The optimiser's outcome (``compiler.optimize.Outcome``) and notes for metrics.json."""
 
-    outcome: Any
+    outcome: Outcome
     notes: tuple[str, ...] = ()
+
+    @property
+    def timings(self) -> dict[str, float]:
+        """The optimiser's wall times and cache counts (timings.json's details)."""
+        return self.outcome.flat_timings("optimizer")
 
 
 @dataclass(frozen=True)
@@ -183,7 +192,7 @@ def optimise(request: Request, spec: Spec, targets: tuple[ViewTarget, ...]) -> O
     tile = cfg.options.get("tile")
     g = spec.grid
     notes: tuple[str, ...] = ()
-    if not tile and spec.repeat is None and g.nx * g.ny > AUTO_TILE_BARS:
+    if budget.auto_tiled(tile, spec.repeat, g.nx, g.ny, AUTO_TILE_BARS):
         tile = list(AUTO_TILE)  # a large grid is tiled even when the spec does not say so
         notes = (f"{g.nx} x {g.ny} bars > {AUTO_TILE_BARS}: optimised in tiles of "
                  f"{AUTO_TILE[0]} x {AUTO_TILE[1]} (optimize.tile sets the size)",)
@@ -232,7 +241,9 @@ def make_design(spec: Spec, optimised: Optimised) -> Design:
         base_color=hex_to_rgb(spec.base_color), spec=spec.to_dict(),
         seed=spec.optimize.seed, metrics={},
     )
-    design = design.quantized(*spec.surface.height_mm, spec.printer.layer_mm)
+    from ..fdm.project import printable
+
+    design = printable(design, *spec.surface.height_mm, spec.printer.layer_mm)
     check_design(design, *spec.surface.height_mm)
     if pidx is not None:
         assert spec.printer.palette is not None and pidx.shape == g.shape
@@ -418,14 +429,14 @@ def assemble_metrics(optimised: Optimised, exact: ExactMetrics, gate: Gate, mesh
                     **validation.views.get(name, {})}
              for name, m in exact.views.items()}
     out = optimised.outcome
-    stopped = bool(getattr(out, "stopped_by_time", False))
+    stopped = not out.success
     metrics: dict[str, Any] = {
         "views": views,
         "mse": {f: json_number(v) for f, v in exact.mse.items()},
         "viewing": {**exact.viewing, "samples": dict(FIGURE_SAMPLES),
                     "sampling": "stratified, jittered by a seed the optimiser never used"},
         "stopped_by_time": stopped,
-        "optimizer": deterministic(getattr(out, "stats", {}) or {}),
+        "optimizer": deterministic(out.stats),
         "skipped": {**emitted.skipped, **(validation.skipped or {})},
         "below_floor": [dict(b) for b in gate.below_floor],
         "floor_margin_db": FLOOR_MARGIN_DB,
@@ -436,7 +447,7 @@ def assemble_metrics(optimised: Optimised, exact: ExactMetrics, gate: Gate, mesh
     if exact.layers is not None:
         metrics["layers"] = dict(exact.layers)
     if stopped:
-        metrics["note"] = "stopped by optimize.time_limit_s: this build is not guaranteed to be reproducible"
+        metrics["note"] = out.message
     mesh_stats = mesh.stats if mesh.stats is not None else emitted.mesh_stats
     if mesh_stats is not None:
         metrics["mesh"] = dict(mesh_stats)
@@ -455,7 +466,7 @@ def report(design: Design, targets: tuple[ViewTarget, ...], optimised: Optimised
     design = replace(design, metrics=metrics)
     (tmp / outputs.DESIGN_JSON).write_text(design.to_json(), encoding="utf-8")
     (tmp / outputs.METRICS_JSON).write_text(canonical_json(metrics), encoding="utf-8")
-    history = list(getattr(optimised.outcome, "history", []) or [])
+    history = list(optimised.outcome.history)
     path = write_report(design, targets, metrics, history, tmp)
     return Reported(metrics, (outputs.DESIGN_JSON, outputs.METRICS_JSON, inside(tmp, Path(path))))
 

@@ -87,13 +87,10 @@ def camera_vectors(design: Design, azimuth: float, elevation: float) -> dict[str
 def person_setup(design: Design) -> dict[str, Any]:
     """The viewing model's numbers (viewing.md, the design's ``viewing:``): eye distance, the
     anchor-plane centre, the plate-spanning right/up vectors, and the sky's parallel lights."""
-    from ..model.viewing import Viewing
     from ..render.sky import sky_directions
 
     g = design.grid
-    spec_viewing = (design.spec or {}).get("viewing") or {}
-    dist = spec_viewing.get("distance_mm", Viewing().distance_mm)
-    dist = math.inf if dist == "inf" else float(dist)
+    dist = design.viewing.distance_mm
     centre = np.array([g.size_x / 2, g.size_y / 2, g.base])
     dirs, wts = sky_directions()
     far = 10.0 * (g.size_x + g.size_y + float(np.max(design.heights)) + 100.0)

@@ -25,7 +25,7 @@ Heights are mm above the anchor plane (geometry.md), z = 0 at the base plate's t
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -75,10 +75,16 @@ class BandRules:
         return self.min_band_layers * self.layer_mm
 
     @staticmethod
-    def of_spec(spec: dict[str, Any] | None) -> BandRules | None:
+    def of_spec(spec: Mapping[str, Any] | None) -> BandRules | None:
         """The rules of a resolved spec (``Spec.to_dict()``, as design.json keeps it), or
         None when the design is not printed in bands (full colour, or ``process: polyjet``)."""
-        printer = (spec or {}).get("printer") or {}
+        return BandRules.from_dict((spec or {}).get("printer"))
+
+    @staticmethod
+    def from_dict(printer: Mapping[str, Any] | None) -> BandRules | None:
+        """The rules of a resolved ``printer:`` dict (``Spec.to_dict()["printer"]``), or None
+        when it does not print in bands; the one reader of that dict form."""
+        printer = printer or {}
         if printer.get("process") != "fdm" or not printer.get("palette"):
             return None
         td = printer.get("td_mm")

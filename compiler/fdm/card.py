@@ -39,8 +39,9 @@ def card_design(filaments: tuple, name: str, swatch_mm: float = 8.0, steps: int 
     """
     from dataclasses import replace
 
-    from ..model.design import Design, banded
+    from ..model.design import Design
     from ..model.geometry import Grid
+    from .project import banded
 
     rules = replace(rules or BandRules(), min_band_layers=1, palette_max=None,
                     translucency=False)

@@ -9,24 +9,15 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 
-from ..fdm.bands import (
-    SIDE_FACES,
-    BandRules,
-    Bands,
-    bands_of_runs,
-    check_bands,
-    layer_counts,
-    merged,
-    optimal_bands,
-    seen_top_colors,
-    side_votes,
-)
+from ..fdm.bands import BandRules, Bands, check_bands
 from .geometry import FACE_NAMES, Grid
 from .problem import View
+from .viewing import Viewing
 
 
 @dataclass(frozen=True)
@@ -96,8 +87,21 @@ class Design:
         """Bar width in mm."""
         return self.grid.w
 
+    @cached_property
+    def viewing(self) -> Viewing:
+        """The viewing model the design is measured under (``spec["viewing"]``, viewing.md's
+        defaults when absent): read once, by ``Viewing.from_dict``."""
+        return Viewing.from_dict(self.spec.get("viewing") if isinstance(self.spec, dict) else None)
+
+    @cached_property
+    def band_rules(self) -> BandRules | None:
+        """The printer's band rules (``spec["printer"]``), or None when the design is not
+        printed in bands: read once, by ``BandRules.from_dict``."""
+        return BandRules.from_dict(self.spec.get("printer") if isinstance(self.spec, dict) else None)
+
     def quantized(self, h_min: float, h_max: float, layer_mm: float | None = None) -> Design:
-        """This design kept to what a printer can make (``quantize``)."""
+        """``quantize(self, ...)``: heights, segments and colours only (bands untouched;
+        ``compiler.fdm.project.printable`` also bands a design)."""
         return quantize(self, h_min, h_max, layer_mm)
 
     def to_dict(self) -> dict[str, Any]:
@@ -205,8 +209,7 @@ def check_design(d: Design, h_min: float | None = None, h_max: float | None = No
         assert d.heights.max() <= h_max + 1e-9, f"max height {d.heights.max()} > {h_max}"
     if d.bands is not None:
         assert d.palette is not None, "bands need a palette"
-        check_bands(d.bands, d.heights, d.palette_index, len(d.palette),
-                    BandRules.of_spec(d.spec))
+        check_bands(d.bands, d.heights, d.palette_index, len(d.palette), d.band_rules)
 
 
 #: heights and segment bounds are kept to this grid (mm) when the printer has no layer height:
@@ -214,14 +217,28 @@ def check_design(d: Design, h_min: float | None = None, h_max: float | None = No
 HEIGHT_QUANTUM_MM = 1e-4
 
 
+def height_quantum(h_min: float, h_max: float, layer_mm: float | None = None
+                   ) -> tuple[float, float, float]:
+    """(quantum, lowest, highest) height of ``quantize``: multiples of ``layer_mm`` inside
+    [h_min, h_max] when the printer has layers and one lies there, else HEIGHT_QUANTUM_MM."""
+    if layer_mm:
+        k0, k1 = math.ceil(h_min / layer_mm - 1e-9), math.floor(h_max / layer_mm + 1e-9)
+        if k0 <= k1:
+            return layer_mm, k0 * layer_mm, k1 * layer_mm
+    return HEIGHT_QUANTUM_MM, h_min, h_max
+
+
 def quantize(d: Design, h_min: float, h_max: float, layer_mm: float | None = None) -> Design:
-    """``d`` kept to what a printer can make, so that equal designs have equal bytes.
+    """``d``'s heights, segments and colours on a printer's grids, so that equal designs have
+    equal bytes.
 
     Heights and segment bounds go to multiples of ``layer_mm`` (when given, and when a layer
     lies in [h_min, h_max]) or of HEIGHT_QUANTUM_MM, then into [h_min, h_max]; colours go to
     8-bit sRGB (round(c * 255) / 255, which leaves palette colours, themselves k / 255, as
     they are).  The optimiser's last-bit differences between BLAS kernels (issue 18) vanish
     unless a value sits on a rounding boundary.  Segments that would become empty are dropped.
+    Bands are left as they are: ``compiler.fdm.project.printable`` is quantize and the bands
+    (what a build does).
 
     Parameters
     ----------
@@ -229,12 +246,7 @@ def quantize(d: Design, h_min: float, h_max: float, layer_mm: float | None = Non
     h_min, h_max : float, mm, the spec's height range (heights stay inside it).
     layer_mm : float or None, the printer's layer height.
     """
-    q = HEIGHT_QUANTUM_MM
-    lo, hi = h_min, h_max
-    if layer_mm:
-        k0, k1 = math.ceil(h_min / layer_mm - 1e-9), math.floor(h_max / layer_mm + 1e-9)
-        if k0 <= k1:
-            q, lo, hi = layer_mm, k0 * layer_mm, k1 * layer_mm
+    q, lo, hi = height_quantum(h_min, h_max, layer_mm)
 
     def grid(z: np.ndarray) -> np.ndarray:
         return np.round(np.asarray(z, np.float64) / q) * q
@@ -246,158 +258,8 @@ def quantize(d: Design, h_min: float, h_max: float, layer_mm: float | None = Non
         z0, z1 = (min(float(v), top) for v in grid(np.array([s.z0, s.z1])))
         if z1 > z0:
             segments.append(replace(s, z0=max(z0, 0.0), z1=z1, color=_rgb8(s.color)))
-    out = replace(d, heights=heights, colors=np.round(np.asarray(d.colors) * 255.0) / 255.0,
-                  segments=tuple(segments))
-    if d.bands is not None:
-        out = replace(out, bands=_fit_bands(d.bands, heights, grid))
-    rules = BandRules.of_spec(d.spec)
-    if rules is not None and d.palette and (out.bands is not None or d.palette_index is not None):
-        out = banded(out, rules)
-    return out
-
-
-def _fit_bands(bands: Bands, heights: np.ndarray, grid: Any) -> Bands:
-    """Bands snapped to the height grid of ``quantize`` and cut at the (quantised) bar tops."""
-    top = grid(bands.top)
-    last = np.zeros(bands.n_bands, bool)
-    last[bands.start[1:] - 1] = True
-    hb = np.asarray(heights, np.float64).reshape(-1)[bands.bar]
-    top = np.where(last, hb, np.minimum(top, hb))
-    keep = last | (top > 0)
-    bottom = np.zeros_like(top)
-    # drop bands that became empty: their top is not above the kept band below
-    for _ in range(2):
-        start = np.concatenate([[0], np.cumsum(np.bincount(bands.bar[keep],
-                                                           minlength=len(bands.start) - 1))])
-        t, b = top[keep], np.zeros(int(keep.sum()))
-        b[1:] = t[:-1]
-        b[start[:-1][np.diff(start) > 0]] = 0.0
-        bottom = np.zeros_like(top)
-        bottom[keep] = b
-        keep = keep & (last | (top > bottom))
-    start = np.concatenate([[0], np.cumsum(np.bincount(bands.bar[keep],
-                                                       minlength=len(bands.start) - 1))])
-    return merged(bands.shape, start, top[keep], bands.index[keep])
-
-
-def nearest_index(palette_rgb: np.ndarray, rgb: Any) -> np.ndarray:
-    """Index of the palette colour nearest each colour of ``rgb`` (..., 3)."""
-    pal = np.asarray(palette_rgb, np.float64)
-    c = np.asarray(rgb, np.float64)
-    return np.argmin(((c[..., None, :] - pal) ** 2).sum(axis=-1), axis=-1).astype(np.int64)
-
-
-def banded(d: Design, rules: BandRules) -> Design:
-    """``d`` printed as stacks of filament bands (bands.py), with its side segments, top
-    colours and top palette indices derived from the bands.
-
-    A design that has no bands yet (the optimiser made side segments) is projected
-    deterministically: per bar and layer, the filament nearest in colour to what the sides
-    show there (the squared colour distance summed over the sides a view sees: the
-    filament most of them show when they agree), banded into runs of at least
-    ``min_band_layers`` layers with the top band in the top colour (``project_bands``).
-    With ``palette_max``, filaments are dropped one at a time (the one whose loss costs
-    the projection least; faces then take the nearest remaining filament) until at most
-    that many are used, the base's filament always among them.
-
-    Parameters
-    ----------
-    d : Design with a palette, heights on the layer grid.
-    rules : BandRules.
-    """
-    from .color import hex_to_rgb
-
-    assert d.palette, "bands need a palette"
-    pal = np.array([hex_to_rgb(p) for p in d.palette])
-    base_k = int(nearest_index(pal, d.base_color))
-    bands = d.bands if d.bands is not None else project_bands(d, rules, pal, base_k)
-    top = bands.top_index()
-    colors = pal[top]
-    if rules.translucency and rules.td_mm is not None:
-        colors = np.round(seen_top_colors(bands, pal, np.asarray(rules.td_mm), base_k)
-                          * 255.0) / 255.0
-    return replace(d, bands=bands, colors=colors, palette_index=top,
-                   segments=band_segments(bands, pal, colors))
-
-
-def band_segments(bands: Bands, palette_rgb: np.ndarray, colors: np.ndarray
-                  ) -> tuple[Segment, ...]:
-    """The side segments that colour a banded design for every reader of segments (the
-    exact renderer, POV-Ray, SCAD, STEP, the full-colour mesh): each band on the four
-    sides, except a top band whose filament is the bar's colour (the sides show it already)."""
-    pal = np.asarray(palette_rgb, np.float64)
-    nx = bands.shape[1]
-    flat = np.asarray(colors, np.float64).reshape(-1, 3)
-    bar = bands.bar
-    own = np.all(np.abs(pal[bands.index] - flat[bar]) <= 1e-12, axis=1)
-    need = ~(bands.is_top & own)
-    segs = []
-    bottom = bands.bottom
-    for b in np.flatnonzero(need).tolist():
-        r, c = divmod(int(bar[b]), nx)
-        k = int(bands.index[b])
-        rgb = (float(pal[k, 0]), float(pal[k, 1]), float(pal[k, 2]))
-        z0, z1 = float(bottom[b]), float(bands.top[b])
-        segs += [Segment(r, c, f, z0, z1, rgb, k) for f in SIDE_FACES]
-    return tuple(segs)
-
-
-def project_bands(d: Design, rules: BandRules, palette_rgb: np.ndarray, base_k: int) -> Bands:
-    """The deterministic projection of a segment design onto bands (see ``banded``)."""
-    g = d.grid
-    ny, nx = g.shape
-    n = ny * nx
-    pal = np.asarray(palette_rgb, np.float64)
-    layers = layer_counts(d.heights, rules.layer_mm).reshape(-1)
-    top_k = (np.asarray(d.palette_index, np.int64).reshape(-1) if d.palette_index is not None
-             else nearest_index(pal, np.asarray(d.colors).reshape(-1, 3)))
-    segs = d.segments
-    sbar = np.array([s.r * nx + s.c for s in segs], np.int64)
-    sface = np.array([s.face for s in segs], np.int64)
-    sz = np.array([[s.z0, s.z1] for s in segs], np.float64).reshape(-1, 2)
-    sk = np.array([s.palette_index if s.palette_index >= 0 else
-                   int(nearest_index(pal, s.color)) for s in segs], np.int64)
-    order = np.argsort(sbar, kind="stable")
-    sbar, sface, sz, sk = sbar[order], sface[order], sz[order], sk[order]
-    top_w = g.w / rules.layer_mm  # a top counts as much as that many face-layers (its area)
-    # a filament's cost where the sides show others: their squared colour distance
-    dist2 = ((pal[:, None, :] - pal[None, :, :]) ** 2).sum(axis=2)
-
-    def solve(allowed: np.ndarray | None) -> tuple[list, float]:
-        runs: list = []
-        total = 0.0
-        for a in range(0, n, 4096):
-            b = min(n, a + 4096)
-            depth = int(layers[a:b].max())
-            i0, i1 = np.searchsorted(sbar, [a, b])
-            votes = side_votes(b - a, depth, rules.layer_mm, len(pal), top_k[a:b],
-                               sbar[i0:i1] - a, sface[i0:i1], sz[i0:i1, 0], sz[i0:i1, 1],
-                               sk[i0:i1])
-            top_cost = top_w * dist2[top_k[a:b]]
-            r, cost = optimal_bands(votes @ dist2, layers[a:b], rules.min_band_layers,
-                                    top_cost=top_cost, top=top_k[a:b] if allowed is None else None,
-                                    allowed=allowed)
-            runs += r
-            total += float(cost.sum())
-        return runs, total
-
-    runs, _ = solve(None)
-    used = sorted({k for bar in runs for _, k in bar} | {base_k})
-    k_max = rules.palette_max
-    if k_max is not None and len(used) > k_max:
-        allowed = np.zeros(len(pal), bool)
-        allowed[used] = True
-        while int(allowed.sum()) > k_max:
-            trials = []
-            for c in np.flatnonzero(allowed).tolist():
-                if c == base_k:
-                    continue
-                a2 = allowed.copy()
-                a2[c] = False
-                trials.append((solve(a2)[1], c))
-            allowed[min(trials)[1]] = False
-        runs, _ = solve(allowed)
-    return bands_of_runs((ny, nx), runs, d.heights, rules.layer_mm)
+    return replace(d, heights=heights, colors=np.round(np.asarray(d.colors) * 255.0) / 255.0,
+                   segments=tuple(segments))
 
 
 def _rgb8(c: tuple[float, float, float]) -> tuple[float, float, float]:

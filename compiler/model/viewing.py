@@ -16,7 +16,9 @@ direction per ray (one for orthographic views, towards the eye for ``persp`` / `
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -50,11 +52,37 @@ class Viewing:
         """The paper's viewer: no cone, no near eye, no light."""
         return self.cone_deg == 0 and math.isinf(self.distance_mm) and self.light == "none"
 
+    @property
+    def near(self) -> bool:
+        """Whether persp and lit have a near eye (a finite ``distance_mm``)."""
+        return not math.isinf(self.distance_mm)
+
     def to_dict(self) -> dict:
-        """JSON-able (inf as the string "inf")."""
+        """JSON-able (inf as the string "inf"): what design.json's ``spec.viewing`` holds."""
         d = self.distance_mm
         return {"cone_deg": self.cone_deg, "distance_mm": "inf" if math.isinf(d) else d,
                 "light": self.light}
+
+    @staticmethod
+    def from_dict(d: Mapping[str, Any] | None) -> Viewing:
+        """Inverse of ``to_dict``; missing keys (or no dict) take viewing.md's defaults.
+
+        The one reader of the dict form (design.json, the emitters, the viewer).  It does not
+        validate: user input is checked by the spec reader, which builds a Viewing itself.
+        """
+        d = d or {}
+        dist = d.get("distance_mm", DEFAULT_DISTANCE_MM)
+        return Viewing(cone_deg=float(d.get("cone_deg", DEFAULT_CONE_DEG)),
+                       distance_mm=math.inf if is_infinite(dist) else float(dist),
+                       light=str(d.get("light", "overcast")))
+
+
+def is_infinite(value: Any) -> bool:
+    """Whether a distance as written (the string "inf", or a float) means the ideal viewer's
+    infinitely far eye: the one rule for ``viewing.distance_mm`` text."""
+    if isinstance(value, str):
+        return value == "inf"
+    return isinstance(value, float) and math.isinf(value) and value > 0
 
 
 #: the paper's viewer: orthographic, exactly on the direction, unlit

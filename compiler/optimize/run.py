@@ -24,7 +24,8 @@ from threadpoolctl import threadpool_limits
 
 from ..build.metrics import floor_colors
 from ..fdm.bands import BandRules
-from ..model.design import Segment, band_segments, nearest_index
+from ..fdm.project import band_segments, nearest_index
+from ..model.design import Segment
 from ..model.geometry import Grid
 from ..model.problem import OptimizeConfig, Problem
 from .anneal import anneal_heights
@@ -35,26 +36,11 @@ from .init import initial_heights, level_shapes, upsample
 from .lighting import LightTable, slot_gains
 from .objective import Objective
 from .options import Options, resolve_options
+from .outcome import Outcome, status_of
 from .schedule import coarse_targets, k_schedule, quantize, reduce_repeat, segment_length, segment_phase
 from .search import ORDER, RESCUES, Search, floor_failures, ladder
 from .solvers import solve
 from .terms import Term, make_terms
-
-
-@dataclass
-class Outcome:
-    """What the optimiser returns (INTERNALS.md)."""
-
-    heights: np.ndarray
-    colors: np.ndarray
-    segments: tuple = ()
-    palette_index: np.ndarray | None = None
-    history: list[dict] = field(default_factory=list)
-    stats: dict = field(default_factory=dict)
-    stopped_by_time: bool = False
-    #: effort level -> (heights, colours, segments, palette indices) of the best design once
-    #: that level's searches had run (the lower levels' results, for studies; not serialised)
-    by_level: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -337,8 +323,8 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
             # the highest level's design is the result, border pass included
             levels[max(by_level, key=ORDER.index)] = (h, c, pal_idx, segments)
     stats["level_scores"] = {level: cand.score for level, cand in by_level.items()}
-    stats["level_seconds"] = seconds  # wall clock: left out of metrics.json
-    return Outcome(h, c, segments, pal_idx, shared.history, stats, shared.stopped, levels)
+    return Outcome(h, c, segments, pal_idx, shared.history, stats, status_of(shared.stopped), levels,
+                   timings={"level_seconds": seconds})
 
 
 def _with_given(search: Search, given: dict) -> Search:

@@ -397,14 +397,9 @@ def pack(q: Quads, mesh: Mesh, unit: float) -> dict[str, Any]:
 
 
 def _viewing(design: Design) -> tuple[float | None, str]:
-    """(eye distance D in mm or None for inf, light) of the design's spec (viewing.md)."""
-    from ..model.viewing import DEFAULT_DISTANCE_MM
-
-    v = design.spec.get("viewing") if isinstance(design.spec, dict) else None
-    v = v if isinstance(v, dict) else {}
-    d = v.get("distance_mm", DEFAULT_DISTANCE_MM)
-    d = math.inf if d == "inf" else float(d)
-    return (None if math.isinf(d) else d), str(v.get("light", "overcast"))
+    """(eye distance D in mm or None for inf, light) of the design's viewing model."""
+    v = design.viewing
+    return (v.distance_mm if v.near else None), v.light
 
 
 def viewer_data(design: Design, targets: tuple) -> dict[str, Any]:
