@@ -245,3 +245,27 @@ def test_height_scale_and_base_parameters(tmp_path: Path) -> None:
     expected = g.size_x * g.size_y * 2.0 + g.w**2 * 2.0 * float(d.heights.sum())
     assert stl_volume(tris) == pytest.approx(expected, rel=1e-5)
     assert tris[..., 2].max() == pytest.approx(2.0 + 2.0 * d.heights.max(), abs=1e-4)
+
+
+@pytest.mark.openscad
+@needs_openscad
+@pytest.mark.parametrize("part", ["-1", "-3", "0", "3"])
+def test_export_is_one_manifold_polyhedron(tmp_path: Path, part: str) -> None:
+    """Issue 23, finding 7: ``openscad -o x.stl`` exports each part as one closed 2-manifold
+    polyhedron (no CGAL union of cubes, so no "may not be a valid 2-manifold" warning), with
+    the design's volume, checkerboard corners included."""
+    import dataclasses
+
+    d = random_design(8, palette=True)
+    h = d.heights.copy()
+    h[::2, ::2], h[1::2, 1::2] = 3.0, 3.0  # checkerboard corners: the pinch edges of a union
+    d = dataclasses.replace(d, heights=h)
+    (scad,) = emit(EmitContext(design=d, out_dir=tmp_path, mesh=None, options={}))
+    proc = run_openscad(tmp_path, "-D", f"part={part}", "-o", "x.stl", str(scad))
+    log = proc.stdout + proc.stderr
+    assert "2-manifold" not in log, log[-2000:]
+    assert "CGAL Polyhedrons in cache: 0" in log, "export went through a CGAL boolean"
+    tris = read_stl(tmp_path / "x.stl")
+    k = int(part)
+    mask = None if k in (-1, -3) else d.palette_index == k
+    assert stl_volume(tris) == pytest.approx(expected_volume(d, mask, base=k in (-1, 3)), rel=1e-5)

@@ -1,10 +1,17 @@
 """OpenSCAD emitter: ``<name>.scad`` from ``templates/model.scad.tmpl``.
 
 Every geometry decision is made here; the template only lays out numbers and lists.
-The model is parametric (Customizer: bar width, base thickness, height scale, part) and
-draws one ``cube`` per bar inside a ``color()``, with no enclosing ``union()``, so
-OpenCSG previews a 128 x 128 design in seconds on OpenSCAD 2021.01 and the Manifold
-backend of newer releases keeps one colour per bar in its 3MF export.
+The model is parametric (Customizer: bar width, base thickness, height scale, part).  Its
+preview (F5, PNG) draws one ``cube`` per bar inside a ``color()``, with no enclosing
+``union()``, so OpenCSG previews a 128 x 128 design in seconds on OpenSCAD 2021.01.  Its
+render (F6, ``openscad -o x.stl``) draws each part as one ``polyhedron``: the closed,
+outward 2-manifold of Parallax's own mesher (``compiler.mesh``: the whole plate, the bars,
+or filament K's solid), with points in bar widths and designed millimetres that the
+template maps through the Customizer's parameters.  A union of cubes made OpenSCAD run a
+CGAL boolean (93 s for 32 x 32 bars) and warn that the result "may not be a valid
+2-manifold" (the checkerboard corners); one polyhedron needs no boolean at all
+(``bench/bench_scad.py``).  Above ``SOLID_BARS`` bars (option ``scad_solid_bars``) the
+meshes are left out and the render falls back to the cubes.
 
 Side segments (``Design.segments``) cannot colour part of a cube face in OpenSCAD, so a
 bar that has segments is split into boxes that tile it exactly: per height interval a
@@ -30,6 +37,8 @@ from ..spec.language import HEX_RE, NAME_RE
 PART_ALL, PART_BASE, PART_BARS = -1, -2, -3
 
 _TEMPLATE = Path(__file__).resolve().parents[2] / "templates" / "model.scad.tmpl"
+#: largest design (bars) whose render meshes are written into the .scad
+SOLID_BARS = 128 * 128
 
 
 def fmt(x: float, nd: int = 4) -> str:
@@ -152,13 +161,18 @@ def _part_choices(palette: tuple[str, ...] | None) -> str:
     return ", ".join(items)
 
 
-def scad_context(design: Design, skin: float = 0.05) -> dict[str, Any]:
+def scad_context(design: Design, skin: float = 0.05, mesh: Any = None,
+                 solid_bars: int = SOLID_BARS) -> dict[str, Any]:
     """Numbers and lists the template needs (all geometry decided here).
 
     Parameters
     ----------
     design : Design, in the geometry.md frame.
     skin : float in (0, 0.5), thickness of segment skins as a fraction of the bar width.
+    mesh : the build's Mesh of the design, a callable returning it (``EmitContext.mesh``),
+        or None (then meshed here).
+    solid_bars : int, the render's polyhedra (``scad_solids``) are written up to this many
+        bars; above it the render draws the preview's cubes.
 
     Returns
     -------
@@ -187,7 +201,8 @@ def scad_context(design: Design, skin: float = 0.05) -> dict[str, Any]:
     if design.bands is not None and design.palette:
         pieces = _band_pieces(design, table)
         kinds[:, :] = -1
-        return _context(design, name, part_choices, table, heights, kinds, pieces)
+        out = _context(design, name, part_choices, table, heights, kinds, pieces)
+        return _with_solids(out, design, mesh, solid_bars)
     by_bar: dict[tuple[int, int], list[tuple[Segment, int]]] = {}
     for s in design.segments:
         assert 0 <= s.r < ny and 0 <= s.c < nx, f"segment bar {(s.r, s.c)} outside {(ny, nx)}"
@@ -201,7 +216,17 @@ def scad_context(design: Design, skin: float = 0.05) -> dict[str, Any]:
             nums = ", ".join(fmt(x) for x in (u0, v0, u1, v1, z0, z1))
             pieces.append(f"[{r}, {c}, {nums}, {k}]")
         kinds[r, c] = -1
-    return _context(design, name, part_choices, table, heights, kinds, pieces)
+    out = _context(design, name, part_choices, table, heights, kinds, pieces)
+    return _with_solids(out, design, mesh, solid_bars)
+
+
+def _with_solids(out: dict[str, Any], design: Design, mesh: Any, solid_bars: int) -> dict[str, Any]:
+    small = design.grid.nx * design.grid.ny <= solid_bars
+    if small and callable(mesh):
+        mesh = mesh()  # the build's cached mesh (EmitContext.mesh)
+    out["solids"] = scad_solids(design, mesh) if small else []
+    out["solid_bars"] = int(solid_bars)
+    return out
 
 
 def _band_pieces(design: Design, table: _ColorTable) -> list[str]:
@@ -218,6 +243,52 @@ def _band_pieces(design: Design, table: _ColorTable) -> list[str]:
         kk = table.add(hex_to_rgb(design.palette[k]), k)
         pieces.append(f"[{r}, {c}, 0, 0, 1, 1, {fmt(bottom[i])}, {fmt(top[i])}, {kk}]")
     return pieces
+
+
+def _solid_rows(vertices: np.ndarray, faces: np.ndarray, w: float) -> tuple[list[str], list[str]]:
+    """A mesh as template rows: points ``[u, v, z]`` (u, v in bar widths, z in mm) and
+    faces reversed to OpenSCAD's clockwise-from-outside order, 8 entries a row."""
+    pts = [f"[{fmt(x / w)}, {fmt(y / w)}, {fmt(z)}]" for x, y, z in np.asarray(vertices).tolist()]
+    fcs = [f"[{a}, {b}, {c}]" for c, b, a in np.asarray(faces, np.int64).tolist()]
+    return ([", ".join(pts[i:i + 8]) for i in range(0, len(pts), 8)],
+            [", ".join(fcs[i:i + 8]) for i in range(0, len(fcs), 8)])
+
+
+def scad_solids(design: Design, mesh: Any = None) -> list[dict[str, Any]]:
+    """The render's polyhedra: the whole plate (part -1), the bars without the base (part
+    -3) and every filament's closed solid (part K, ``mesh.split_by_palette``), each a
+    closed outward 2-manifold from Parallax's mesher.
+
+    Parameters
+    ----------
+    design : Design.
+    mesh : Mesh of ``build_mesh(design)`` when the build has one (its split is cached).
+
+    Returns
+    -------
+    list of {"part": int, "points": rows of [u, v, z], "faces": rows of [i, j, k]}.
+    """
+    from ..mesh import build_mesh, split_by_palette
+    from ..mesh.build import iter_field_chunks
+    from ..mesh.heightfield import Field
+
+    g = design.grid
+    whole = mesh if mesh is not None and mesh.design is design else build_mesh(design)
+    zero = np.zeros(g.shape, np.int64)
+    bars = Field(w=g.w, size_y=g.size_y, base=0.0, tops=np.asarray(design.heights, np.float64),
+                 top_key=zero, bottom_key=zero, base_key=0, segs={}, colors=np.zeros((1, 3)),
+                 palette=np.array([-1], np.int64))
+    chunks = list(iter_field_chunks(bars, g.base))
+    meshes = [(PART_ALL, whole.vertices, whole.faces)]
+    if chunks:
+        meshes.append((PART_BARS, np.vstack([c.vertices for c in chunks]),
+                       np.vstack([c.faces for c in chunks])))
+    meshes += [(k, m.vertices, m.faces) for k, m in split_by_palette(whole)]
+    out = []
+    for part, v, f in meshes:
+        points, faces = _solid_rows(v, f, g.w)
+        out.append({"part": part, "points": points, "faces": faces})
+    return out
 
 
 def _context(design: Design, name: str, part_choices: str, table: _ColorTable,
@@ -253,13 +324,14 @@ def _context(design: Design, name: str, part_choices: str, table: _ColorTable,
     }
 
 
-def render_scad(design: Design, skin: float = 0.05) -> str:
+def render_scad(design: Design, skin: float = 0.05, mesh: Any = None,
+                solid_bars: int = SOLID_BARS) -> str:
     """The ``.scad`` text of a design (deterministic: same design, same bytes).
 
     Parameters
     ----------
     design : Design.
-    skin : float, see `scad_context`.
+    skin, mesh, solid_bars : see `scad_context`.
 
     Returns
     -------
@@ -274,7 +346,7 @@ def render_scad(design: Design, skin: float = 0.05) -> str:
         keep_trailing_newline=True,
         trim_blocks=False,
     )
-    return env.get_template(_TEMPLATE.name).render(**scad_context(design, skin))
+    return env.get_template(_TEMPLATE.name).render(**scad_context(design, skin, mesh, solid_bars))
 
 
 def emit(ctx: Any) -> list[Path]:
@@ -282,15 +354,19 @@ def emit(ctx: Any) -> list[Path]:
 
     Parameters
     ----------
-    ctx : EmitContext, uses ``design``, ``out_dir`` and ``options["scad_skin"]``
-        (float, default 0.05).
+    ctx : EmitContext, uses ``design``, ``out_dir``, ``mesh`` (None: meshed here),
+        ``options["scad_skin"]`` (float, default 0.05) and ``options["scad_solid_bars"]``
+        (int, default ``SOLID_BARS``).
 
     Returns
     -------
     list of Path, the one file written.
     """
     design: Design = ctx.design
-    skin = float((ctx.options or {}).get("scad_skin", 0.05))
+    options = ctx.options or {}
+    skin = float(options.get("scad_skin", 0.05))
+    solid_bars = int(options.get("scad_solid_bars", SOLID_BARS))
     path = Path(ctx.out_dir) / f"{_check_name(design.name)}.scad"
-    path.write_bytes(render_scad(design, skin).encode("ascii"))
+    text = render_scad(design, skin, getattr(ctx, "mesh", None), solid_bars)
+    path.write_bytes(text.encode("ascii"))
     return [path]
