@@ -28,8 +28,9 @@ out/.stamps/%: specs/%.yaml $(STAMP)
 
 -include $(wildcard out/.deps/*.mk)
 
-setup: $(STAMP) ## create .venv, install the package with test extras and the Debian programs
+setup: $(STAMP) ## create .venv, install the package with test extras and the Debian programs, compile the kernels
 	@$(APT_INSTALL)
+	$(PY) tools/warm_kernels.py
 
 # apt-get install whatever of APT_PROGRAMS / APT_FILES is missing (as root; else say what)
 APT_INSTALL = missing=""; for pair in $(APT_PROGRAMS); do prog=$${pair%%:*}; pkg=$${pair\#\#*:}; \
@@ -45,6 +46,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test,step]'
+	$(PY) tools/warm_kernels.py
 	@touch $@
 
 test: setup ## run the whole test suite (installs what it needs first)

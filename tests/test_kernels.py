@@ -15,8 +15,12 @@ these tests run both on random small problems and compare:
   controls (a 1% error in one coordinate, a gradient without the gains) that the checker must
   reject.
 
+- numba's on-disk cache: a second process loads the kernels a first one compiled into an empty
+  NUMBA_CACHE_DIR, compiles nothing and gets the same bytes; the cache folder is the user's
+  ($XDG_CACHE_HOME/parallax/numba, compiler/render/kernel.py) unless NUMBA_CACHE_DIR is set.
+
 No reference files; the first run compiles the kernels (tens of seconds with an empty numba
-cache, then cached next to the module).
+cache; `make setup` fills it with tools/warm_kernels.py).
 """
 
 from __future__ import annotations
@@ -355,3 +359,74 @@ def test_checker_rejects_wrong_kernel_gradients(render):
     assert not directional_ok(f, (bad, g_c), point, np.random.default_rng(13))[0]
     assert not directional_ok(f, _gradient(render, p, "tanh", False), point,
                               np.random.default_rng(13))[0]
+
+
+# --- numba's on-disk cache (issue 24) ----------------------------------------------------------------
+
+#: a fresh process: the trace / sky kernels and the serial tanh smooth kernel on a small design;
+#: prints the results' hash and the cache hits / misses of those dispatchers
+_CACHE_CHILD = """
+import hashlib, json, sys
+import numpy as np
+from compiler.model.geometry import Grid
+from compiler.render import kernel, smooth, smooth_nb, trace_nb
+from compiler.render.figures import Surface, render_rays
+from compiler.render.rays import trace_view
+rng = np.random.default_rng(3)
+g = Grid(10.0, 8.0, 5, 4, 1.0)
+h = rng.uniform(0.3, 3.0, g.shape)
+c = rng.uniform(0.0, 1.0, (*g.shape, 3))
+rays = trace_view(g, 37.0, 40.0, 3.0, 4, 5, 2, False)
+smooth_nb.PARALLEL_SLOTS = sys.maxsize
+img, cache = smooth.render_smooth(h, c, rays, 0.3, "tanh")
+out = [img, *smooth.render_smooth_vjp(cache, np.ones_like(img)),
+       render_rays(Surface(g, h, c), 37.0, 40.0, 4, 5, 2, distance_mm=200.0, lit=True)]
+used = [trace_nb.trace_hits_nb, trace_nb.irradiance_nb, smooth_nb.smooth_forward_serial,
+        smooth_nb.smooth_adjoint_serial, smooth_nb.reduce_bands_serial]
+print(json.dumps({"sha": hashlib.sha256(b"".join(a.tobytes() for a in out)).hexdigest(),
+                  "hits": sum(sum(f.stats.cache_hits.values()) for f in used),
+                  "misses": sum(sum(f.stats.cache_misses.values()) for f in used),
+                  "cache_dir": str(kernel.cache_dir())}))
+"""
+
+
+def _child(code: str, env: dict[str, str]) -> dict:
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    full = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME")}
+    proc = subprocess.run([sys.executable, "-c", code], cwd=root, env={**full, **env},
+                          capture_output=True, text=True, check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+def test_cached_kernels_are_bit_for_bit_the_compiled_ones(tmp_path):
+    """A first process compiles into an empty NUMBA_CACHE_DIR (cache misses), a second loads
+    the machine code from it (hits, no compilation) and gets the same bytes; so does this
+    process, whatever its cache held."""
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    first = _child(_CACHE_CHILD, env)
+    second = _child(_CACHE_CHILD, env)
+    assert first["misses"] > 0 and first["hits"] == 0  # negative control: an empty cache compiles
+    assert second["misses"] == 0 and second["hits"] >= 5
+    assert first["sha"] == second["sha"]
+    assert first["cache_dir"] == str(tmp_path / "cache")
+
+
+_DIR_CHILD = "import json, numba.core.config as c, compiler.render; print(json.dumps({'dir': c.CACHE_DIR}))"
+
+
+def test_cache_dir_is_the_users_unless_set(tmp_path):
+    """Without NUMBA_CACHE_DIR the kernels cache under $XDG_CACHE_HOME/parallax/numba (which
+    survives between processes and checkouts); a NUMBA_CACHE_DIR the user set is kept."""
+    assert _child(_DIR_CHILD, {"XDG_CACHE_HOME": str(tmp_path)})["dir"] == str(tmp_path / "parallax" / "numba")
+    assert _child(_DIR_CHILD, {"XDG_CACHE_HOME": str(tmp_path), "NUMBA_CACHE_DIR": str(tmp_path / "mine")})["dir"] \
+        == str(tmp_path / "mine")
+    # numba imported first (as a test or a notebook might): the folder is still ours
+    code = "import numba; " + _DIR_CHILD
+    assert _child(code, {"XDG_CACHE_HOME": str(tmp_path)})["dir"] == str(tmp_path / "parallax" / "numba")
