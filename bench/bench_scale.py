@@ -90,11 +90,11 @@ def one(n: int, workers: int, tile: int, effort: str, options: dict) -> dict:
     st = out.stats
     return {"grid": n, "bars": n * n, "views": 2, "workers": workers, "tile": tile, "halo": st["halo"],
             "tiles": st["tiles"], "effort": effort, "options": options, "wall_s": wall, "startup_s": startup,
-            "free_s": st["free_s"], "refine_s": st["refine_s"], "measure_s": st["measure_s"],
+            "free_s": out.timings["free_s"], "refine_s": out.timings["refine_s"], "measure_s": out.timings["measure_s"],
             "us_per_bar": 1e6 * wall / (n * n), "exact_mse": st["exact_mse"],
             "peak_driver_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "peak_worker_mb": max(peaks), "worker_cpu_s": cpu, "tile_s": st["tile_seconds"],
-            "concurrency": st["tile_seconds"] / wall, "skipped": False}
+            "peak_worker_mb": max(peaks), "worker_cpu_s": cpu, "tile_s": out.timings["tile_seconds"],
+            "concurrency": out.timings["tile_seconds"] / wall, "skipped": False}
 
 
 def run_child(n: int, workers: int, args) -> dict:

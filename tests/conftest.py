@@ -19,6 +19,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from compiler.optimize.outcome import Outcome
+
 REPO = Path(__file__).resolve().parent.parent
 
 #: a valid spec; tests patch one thing at a time (line numbers are asserted: keep them)
@@ -97,15 +99,6 @@ def tree_hashes(root: Path, skip: tuple[str, ...] = ()) -> dict[str, str]:
 FAKE_MESH = types.SimpleNamespace(faces=np.zeros((12, 3), np.int64), vertices=np.zeros((8, 3)))
 
 
-@dataclass
-class FakeOutcome:
-    heights: np.ndarray
-    colors: np.ndarray
-    segments: tuple = ()
-    palette_index: np.ndarray | None = None
-    history: list = field(default_factory=list)
-    stats: dict = field(default_factory=dict)
-    stopped_by_time: bool = False
 
 
 class Skipped(Exception):
@@ -141,8 +134,9 @@ def fake_backends(monkeypatch: pytest.MonkeyPatch) -> types.SimpleNamespace:
         mean = np.mean([v.rgb.reshape(-1, 3).mean(axis=0) for v in problem.views], axis=0)
         if progress:
             progress({"stage": "fake", "level": 0, "step": 1, "total": 1, "loss": 0.1})
-        return FakeOutcome(h, np.broadcast_to(mean, (*shape, 3)).copy(),
-                           stats={"nfev": 1, "wall_seconds": 0.5})
+        # the real record (compiler.optimize.outcome is light), so the double cannot drift from it
+        return Outcome(h, np.broadcast_to(mean, (*shape, 3)).copy(), stats={"nfev": 1},
+                       timings={"wall_seconds": 0.5})
 
     def build_mesh(design):
         calls["mesh"].append(design.name)

@@ -5,6 +5,7 @@ publishing, and tiling keys are validated like every other key.  No references."
 from __future__ import annotations
 
 import json
+import types
 from pathlib import Path
 
 import pytest
@@ -53,3 +54,29 @@ def test_bad_scheduler_flag_exits_2(tmp_path):
     spec = _spec(tmp_path, TILED)
     r = run_cli("build", str(spec), "--out", str(tmp_path / "out"), "--scheduler", "localhost")
     assert r.returncode == 2 and "scheduler" in r.stderr
+
+
+def test_tiled_builds_are_byte_reproducible_and_resume_from_checkpoints(tmp_path, monkeypatch):
+    """Issue 25 item 5: a tiled spec built twice, and once resumed from its first build's tile
+    checkpoints, gives the same bytes in every output but timings.json (wall times and cache
+    state go there, not into design.json, metrics.json or report.html)."""
+    import shutil
+
+    from conftest import tree_hashes
+
+    from compiler.build import pipeline, stages
+
+    spec = _spec(tmp_path, TILED)
+    kept = types.SimpleNamespace(rmtree=lambda p, **kw: None if ".ckpt-" in str(p) else shutil.rmtree(p, **kw))
+    monkeypatch.setattr(stages, "shutil", kept)  # the first build leaves its checkpoints behind
+    pipeline.compile_spec(spec, tmp_path / "a")
+    first = tree_hashes(tmp_path / "a" / "tiny", skip=("timings.json",))
+    assert (tmp_path / "a" / ".ckpt-tiny").is_dir() and any((tmp_path / "a" / ".ckpt-tiny").rglob("*.npz"))
+    monkeypatch.setattr(stages, "shutil", shutil)
+    resumed = pipeline.compile_spec(spec, tmp_path / "a")  # every free tile comes from a checkpoint
+    timings = json.loads((tmp_path / "a" / "tiny" / "timings.json").read_text())
+    pipeline.compile_spec(spec, tmp_path / "b")
+    assert first == tree_hashes(tmp_path / "b" / "tiny", skip=("timings.json",))
+    assert first == tree_hashes(tmp_path / "a" / "tiny", skip=("timings.json",))
+    assert not {"cached", "free_s", "wall_s"} & set(resumed.metrics["optimizer"])
+    assert timings["details_s"]["optimizer cached_tiles"] > 0  # the resumed build's cache state is kept here

@@ -215,7 +215,7 @@ def test_resume_reuses_checkpoints(tiled_inline, tmp_path):
     again = []
     out = optimize_tiled(p, cfg, tile=12, workers=0, checkpoint_dir=tmp_path, progress=again.append)
     assert [r["cached"] for r in again] == [True] * 5 + [False] * 3
-    assert out.stats["cached"] == 5
+    assert out.timings["cached_tiles"] == 5 and "cached" not in out.stats
     np.testing.assert_array_equal(out.heights, ref.heights)
     np.testing.assert_array_equal(out.colors, ref.colors)
     # another seed is another fingerprint: nothing reused
@@ -486,15 +486,40 @@ def _complete(p: Problem, out) -> None:
     assert out.stats["exact_mse"] == pytest.approx(total, rel=1e-9)
 
 
-def test_time_limit_bounds_the_whole_run(tmp_path):
-    """16 tiles at effort draft take about 7 s here; with a 1 s limit for the run the free
-    pass shares that second, the refine rounds and the segments are skipped, and the
-    cut tiles are not checkpointed (a rerun recomputes them)."""
+def test_time_limit_bounds_the_whole_run(tmp_path, monkeypatch):
+    """On a fake clock (every time.monotonic() call in compiler.optimize advances it by 1 ms,
+    so time passes with the work done, the same on every machine): a limit of a quarter of the
+    unlimited run's time makes the free pass share it, skips refine rounds and segments, does
+    less work, ends within one tile's solve plus the measure pass of the limit, and does not
+    checkpoint the cut tiles (a rerun recomputes them).  The real seconds are bench/'s
+    (bench/bench_time_limit.py)."""
+    import sys
+
+    class FakeTime:
+        def __init__(self):
+            self.now = 0.0
+
+        def monotonic(self) -> float:
+            self.now += 1e-3
+            return self.now
+
+        def __getattr__(self, name):
+            return getattr(time, name)
+
+    def run(limit, ckpt):
+        clock = FakeTime()
+        for name, mod in list(sys.modules.items()):
+            if name.startswith("compiler.optimize") and getattr(mod, "time", None) is time:
+                monkeypatch.setattr(mod, "time", clock)
+        out = optimize_tiled(p, OptimizeConfig(3, "draft", limit, {}), tile=12, workers=0, checkpoint_dir=ckpt)
+        monkeypatch.undo()
+        return out, clock.now
+
     p = make_problem(48)
-    limit = 1.0
-    t0 = time.monotonic()
-    out = optimize_tiled(p, OptimizeConfig(3, "draft", limit, {}), tile=12, workers=0, checkpoint_dir=tmp_path)
-    wall = time.monotonic() - t0
+    free_run, free_wall = run(1e9, None)  # negative control: no limit, nothing is cut
+    assert not free_run.stopped_by_time and free_run.stats["rounds_skipped"] == 0
+    limit = free_wall / 4
+    out, wall = run(limit, tmp_path)
     st = out.stats
     assert out.stopped_by_time and st["stopped_by_time"] and st["time_limit_s"] == limit
     assert st["rounds_skipped"] >= 1 and "refine" in st["cut_passes"]
@@ -503,11 +528,13 @@ def test_time_limit_bounds_the_whole_run(tmp_path):
     assert len(free) == 16 and len(refine) < 16
     assert st["tiles_stopped_by_time"].get("free", 0) == sum(r["stopped_by_time"] for r in free) > 0
     assert st["segments_skipped"] and st["segments"] == 0 and out.segments == ()
+    assert sum(r["nfev"] for r in out.history) < sum(r["nfev"] for r in free_run.history)
     _complete(p, out)
-    # over the limit by about one tile's solve (the one running when time ran out) and the
-    # measure pass, which always runs; a per-tile limit took the whole 7 s here
+    # over the limit by at most the solves running when time ran out and the measure pass,
+    # which always runs (a per-tile limit took the whole unlimited time)
     slowest = max(r["seconds"] for r in out.history)
-    assert wall < limit + 2 * slowest + st["measure_s"] + 1.0, (wall, slowest, st["measure_s"])
+    assert wall < limit + 2 * slowest + out.timings["measure_s"], (wall, limit, slowest, out.timings["measure_s"])
+    assert wall < free_wall / 2
     # results are saved until the first tile stopped by time, none after it
     first_cut = next(i for i, r in enumerate(out.history) if r["stopped_by_time"])
     (saved,) = [d for d in tmp_path.iterdir() if d.is_dir()]

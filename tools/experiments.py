@@ -760,7 +760,7 @@ def sec_hard(st: Study) -> str:
             figs = [figures_of(surf, t, prob.viewing, SEED, k)[0] for k, t in enumerate(prob.views)]
             mi = min(f["psnr_ideal"] - lo["psnr_ideal"] for f, lo in zip(figs, low, strict=True))
             ml = min(f["psnr_lit"] - lo["psnr_lit"] for f, lo in zip(figs, low, strict=True))
-            secs = out.stats.get("level_seconds", {}).get(level, float("nan"))
+            secs = out.timings.get("level_seconds", {}).get(level, float("nan"))
             cells.append(f"{mi:+.1f} / {ml:+.1f} ({secs:.0f} s)")
             if level == levels[-1] or st.quick:
                 worst_all.append((name, mi, ml))

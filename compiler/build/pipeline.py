@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import BuildError, SpecError, interrupted, printable
+from ..model.design import Design
 from ..model.problem import ViewTarget
 from ..spec.language import Spec
 from . import publish as _publish
@@ -62,7 +63,7 @@ class Build:
     targets: tuple[ViewTarget, ...] | None = None
     tmp: Path | None = None
     optimised: stages.Optimised | None = None
-    design: Any = None
+    design: Design | None = None
     exact: stages.ExactMetrics | None = None
     gate: stages.Gate | None = None
     mesh: stages.MeshStage | None = None
@@ -84,9 +85,9 @@ class Stage:
 
 
 def _publish_stage(request: stages.Request, spec: Spec, tmp: Path, timings: Mapping[str, float],
-                   validation: stages.Validation, t_start: float) -> Path:
+                   optimised: stages.Optimised, validation: stages.Validation, t_start: float) -> Path:
     # (through this module's _exchange, which tests replace)
-    return stages.publish(request, spec, tmp, {**timings, **validation.timings}, t_start,
+    return stages.publish(request, spec, tmp, {**timings, **optimised.timings, **validation.timings}, t_start,
                           _STAGE_NAMES, exchange=_exchange)
 
 
@@ -105,7 +106,7 @@ STAGES: tuple[Stage, ...] = (
     Stage("report", stages.report,
           ("design", "targets", "optimised", "exact", "gate", "mesh", "emitted", "validation", "tmp"),
           "reported"),
-    Stage("publish", _publish_stage, ("request", "spec", "tmp", "timings", "validation", "t_start"),
+    Stage("publish", _publish_stage, ("request", "spec", "tmp", "timings", "optimised", "validation", "t_start"),
           "published"),
 )
 

@@ -341,7 +341,7 @@ class TiledRun:
 
     def outcome(self, sq: np.ndarray, ws: np.ndarray, n_workers: int):
         """The stitched design and the run's stats (:func:`optimize_tiled`'s return value)."""
-        from .. import Outcome
+        from ..outcome import Outcome, status_of
 
         problem, plan, history = self.problem, self.plan, self.state.history
         per = [float(a / (3.0 * b)) if b > 0 else 0.0 for a, b in zip(sq, ws, strict=True)]
@@ -353,16 +353,18 @@ class TiledRun:
             "exact_mse": float(np.dot(vw, per)), "exact_mse_views": per,
             "nfev": int(sum(r.get("nfev", 0) for r in history)),
             "accepted": int(sum(1 for r in history if r["pass"] == "refine" and r["accepted"])),
-            "cached": int(sum(1 for r in history if r["cached"])),
-            "tile_seconds": float(sum(r["seconds"] for r in history)),
-            "wall_s": time.monotonic() - self.t_start, **self.times, "time_limit_s": float(self.cfg.time_limit_s),
-            **self.clock.stats(),
+            "time_limit_s": float(self.cfg.time_limit_s), **self.clock.stats(),
         }
+        # wall clock and cache state differ between reruns (and a resumed run): timings.json only
+        timings = {"wall_s": time.monotonic() - self.t_start, **self.times,
+                   "tile_seconds": float(sum(r["seconds"] for r in history)),
+                   "cached_tiles": int(sum(1 for r in history if r["cached"]))}
         c = self.state.c
         if problem.palette is not None and self.state.pidx is not None:
             c = np.asarray(problem.palette, np.float64)[self.state.pidx]
         stats["segments"] = len(self.segments)
-        return Outcome(self.state.h, c, tuple(self.segments), self.state.pidx, history, stats, self.clock.stopped)
+        return Outcome(self.state.h, c, tuple(self.segments), self.state.pidx, history, stats,
+                       status_of(self.clock.stopped), timings=timings)
 
 
 def optimize_tiled(
@@ -408,10 +410,12 @@ def optimize_tiled(
     Returns
     -------
     compiler.optimize.Outcome with full-grid heights (ny, nx) mm and colours (ny, nx, 3);
-    ``stats`` holds the plan, per-pass times, the tiled exact MSE (``exact_mse``,
+    ``stats`` holds the plan, the tiled exact MSE (``exact_mse``,
     ``exact_mse_views``) and what the time limit cut (``stopped_by_time``, ``cut_passes``,
     ``tiles_stopped_by_time`` per pass, ``rounds_skipped``, ``segments_skipped``);
-    ``history`` one record per tile solve.
+    ``history`` one record per tile solve; ``timings`` the wall times (``wall_s``, per pass
+    ``free_s``, ``refine_s``, ``segments_s``, ``measure_s``, ``tile_seconds``) and
+    ``cached_tiles`` (results read from checkpoints), which differ between reruns.
     """
     from .. import optimize
     from .cluster import TileRunner
