@@ -334,7 +334,7 @@ def test_killed_build_resumes(tmp_path):
         "if __name__ == '__main__':\n"
         "    out = optimize_tiled(make_problem(24), OptimizeConfig(3, 'draft', 600.0, dict(FAST)), tile=12,\n"
         f"                         workers=int(sys.argv[1]), checkpoint_dir={str(tmp_path / 'ck')!r})\n"
-        "    print(out.stats['cached'])\n"
+        "    print(out.timings['cached_tiles'])\n"
     )
     proc = subprocess.Popen([sys.executable, str(script), "0"], cwd=tmp_path, start_new_session=True)
     try:
@@ -487,20 +487,22 @@ def _complete(p: Problem, out) -> None:
 
 
 def test_time_limit_bounds_the_whole_run(tmp_path, monkeypatch):
-    """On a fake clock (every time.monotonic() call in compiler.optimize advances it by 1 ms,
-    so time passes with the work done, the same on every machine): a limit of a quarter of the
+    """On a fake clock (time.monotonic() in compiler.optimize reads it; every objective
+    evaluation advances it by 1 ms, so time passes with the work done, the same on every
+    machine): a limit of a quarter of the
     unlimited run's time makes the free pass share it, skips refine rounds and segments, does
     less work, ends within one tile's solve plus the measure pass of the limit, and does not
     checkpoint the cut tiles (a rerun recomputes them).  The real seconds are bench/'s
     (bench/bench_time_limit.py)."""
     import sys
 
+    from compiler.optimize.objective import Objective
+
     class FakeTime:
         def __init__(self):
             self.now = 0.0
 
         def monotonic(self) -> float:
-            self.now += 1e-3
             return self.now
 
         def __getattr__(self, name):
@@ -511,6 +513,13 @@ def test_time_limit_bounds_the_whole_run(tmp_path, monkeypatch):
         for name, mod in list(sys.modules.items()):
             if name.startswith("compiler.optimize") and getattr(mod, "time", None) is time:
                 monkeypatch.setattr(mod, "time", clock)
+        evaluate = Objective.__call__
+
+        def costly(self, x):
+            clock.now += 1e-3
+            return evaluate(self, x)
+
+        monkeypatch.setattr(Objective, "__call__", costly)
         out = optimize_tiled(p, OptimizeConfig(3, "draft", limit, {}), tile=12, workers=0, checkpoint_dir=ckpt)
         monkeypatch.undo()
         return out, clock.now
