@@ -232,11 +232,13 @@ def test_stale_temporary_folders_removed(spec_dir: Path, tmp_path: Path, fake_ba
 
 
 def test_publish_fallback_and_recovery(tmp_path: Path, monkeypatch) -> None:
+    from compiler.model import outputs
+
     final, new = tmp_path / "d", tmp_path / ".tmp-d-1-aa"
-    final.mkdir()
-    (final / "v").write_text("old")
-    new.mkdir()
-    (new / "v").write_text("new")
+    for d, text in ((final, "old"), (new, "new")):
+        d.mkdir()
+        (d / "v").write_text(text)
+        (d / outputs.BUILD_MARKER).write_text(outputs.BUILD_MARKER_TEXT)
     pipeline.publish(new, final)  # renameat2 exchange
     assert (final / "v").read_text() == "new" and not new.exists()
     # two-rename fallback, killed between the renames: recover() restores the old folder
@@ -249,6 +251,7 @@ def test_publish_fallback_and_recovery(tmp_path: Path, monkeypatch) -> None:
     again = tmp_path / ".tmp-d-2-cc"
     again.mkdir()
     (again / "v").write_text("newer")
+    (again / outputs.BUILD_MARKER).write_text(outputs.BUILD_MARKER_TEXT)
     pipeline.publish(again, final)
     assert (final / "v").read_text() == "newer"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]
@@ -513,19 +516,19 @@ def test_depfile_naming_a_directory_is_exit_2_before_building(spec_dir: Path, tm
     assert [p.name for p in (tmp_path / "deps").iterdir()] == []
 
 
-def test_symlinked_output_folder_leaves_no_temporary(spec_dir: Path, tmp_path: Path,
-                                                     fake_backends) -> None:
-    # TEST DOUBLE optimiser.  out/<name> a symlink: the exchange puts the symlink where the
-    # temporary folder was; it is removed (not its target), now and when a dead build left one
+def test_symlinked_output_folder_is_refused_and_dead_symlinks_removed(
+        spec_dir: Path, tmp_path: Path, fake_backends) -> None:
+    # TEST DOUBLE optimiser.  out/<name> a symlink: not a previous build, exit 2 and nothing
+    # touched (issue 25); a dead build's temporary symlink is removed (not its target)
     out, elsewhere = tmp_path / "out", tmp_path / "elsewhere"
     elsewhere.mkdir()
     (elsewhere / "keep").write_text("x")
     out.mkdir()
     (out / "tiny").symlink_to(elsewhere, target_is_directory=True)
-    assert _build(spec_dir / "tiny.yaml", out) == 0
-    assert [p.name for p in out.iterdir()] == ["tiny"]
-    assert (out / "tiny").is_dir() and not (out / "tiny").is_symlink()
-    assert (elsewhere / "keep").read_text() == "x", "the symlink's target is left alone"
+    assert _build(spec_dir / "tiny.yaml", out) == 2
+    assert [p.name for p in out.iterdir()] == ["tiny"] and (out / "tiny").is_symlink()
+    assert sorted(p.name for p in elsewhere.iterdir()) == ["keep"]
+    (out / "tiny").unlink()
     dead = 2**22 + 12345
     (out / f".tmp-tiny-{dead}-abcd1234").symlink_to(elsewhere, target_is_directory=True)
     assert _build(spec_dir / "tiny.yaml", out) == 0

@@ -544,3 +544,83 @@ def test_blas_kernel_is_pinned_before_numpy_loads() -> None:
     r = subprocess.run([sys.executable, "-c", code], env={**env, "OPENBLAS_CORETYPE": "Nehalem"},
                        capture_output=True, text=True, check=False)
     assert r.stdout.startswith("Nehalem") and "nehalem" in r.stdout.lower(), r.stdout
+
+
+# ----------------------------------------------------------------------------- issue 25: publishing
+
+# imported before fake_backends replaces compiler.mesh (the mesh stage imports it)
+import compiler.mesh.stream  # noqa: E402, F401
+
+
+def _one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_25_1_out_name_holding_user_files_is_left_alone(spec_dir: Path, tmp_path: Path,
+                                                        fake_backends, capsys) -> None:
+    # TEST DOUBLE optimiser (never called): o/tiny is the user's folder, not a build
+    out = tmp_path / "o"
+    (out / "tiny").mkdir(parents=True)
+    (out / "tiny" / "important.txt").write_text("data")
+    code = main(["build", str(spec_dir / "tiny.yaml"), "--out", str(out), "-q"])
+    err = _one_line(capsys.readouterr().err)
+    assert code == 2 and str(out / "tiny") in err and "previous build" in err, err
+    assert (out / "tiny" / "important.txt").read_text() == "data"
+    assert sorted(p.name for p in out.iterdir()) == ["tiny"] and fake_backends.calls["optimize"] == []
+
+
+@pytest.mark.parametrize("kind", ["file", "fifo", "symlink"])
+def test_25_1_out_name_not_a_build_folder_is_left_alone(spec_dir: Path, tmp_path: Path, fake_backends,
+                                                        capsys, kind: str) -> None:
+    # TEST DOUBLE optimiser (never called)
+    out, elsewhere = tmp_path / "o", tmp_path / "elsewhere"
+    out.mkdir()
+    elsewhere.mkdir()
+    target = out / "tiny"
+    if kind == "file":
+        target.write_text("data")
+    elif kind == "fifo":
+        os.mkfifo(target)
+    else:
+        target.symlink_to(elsewhere, target_is_directory=True)
+    code = main(["build", str(spec_dir / "tiny.yaml"), "--out", str(out), "-q"])
+    err = _one_line(capsys.readouterr().err)
+    assert code == 2 and str(target) in err, err
+    assert sorted(p.name for p in out.iterdir()) == ["tiny"] and fake_backends.calls["optimize"] == []
+    if kind == "file":
+        assert target.read_text() == "data"
+    assert target.is_symlink() == (kind == "symlink")
+
+
+def test_25_1_build_into_the_spec_folder_keeps_the_spec(tmp_path: Path, fake_backends, monkeypatch,
+                                                        capsys) -> None:
+    # TEST DOUBLE optimiser (never called): `build spec/s.yaml --out .` with name: spec
+    from conftest import write_images
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "spec").mkdir()
+    write_images(tmp_path / "spec")
+    (tmp_path / "spec" / "s.yaml").write_text(TINY.replace("name: tiny", "name: spec"))
+    before = sorted(p.name for p in (tmp_path / "spec").iterdir())
+    code = main(["build", "spec/s.yaml", "--out", ".", "-q"])
+    assert code == 2 and "spec" in _one_line(capsys.readouterr().err)
+    assert sorted(p.name for p in (tmp_path / "spec").iterdir()) == before
+
+
+def test_25_1_previous_builds_are_replaced(spec_dir: Path, tmp_path: Path, fake_backends) -> None:
+    # TEST DOUBLE optimiser: a build's folder carries the marker; a build from before the
+    # marker (design.json + timings.json of this program) is replaced too
+    out = tmp_path / "o"
+    f = str(spec_dir / "tiny.yaml")
+    assert main(["build", f, "--out", str(out), "-q"]) == 0
+    marker = out / "tiny" / outputs.BUILD_MARKER
+    assert marker.read_text() == outputs.BUILD_MARKER_TEXT
+    assert main(["build", f, "--out", str(out), "-q", "--seed", "3"]) == 0
+    marker.unlink()
+    assert main(["build", f, "--out", str(out), "-q", "--seed", "4"]) == 0
+    assert json.loads((out / "tiny" / "design.json").read_text())["seed"] == 4
+    (out / "tiny" / outputs.BUILD_MARKER).write_text("something else")
+    (out / "tiny" / outputs.TIMINGS_JSON).write_text("{}")
+    assert main(["build", f, "--out", str(out), "-q", "--seed", "5"]) == 2, "not ours any more"

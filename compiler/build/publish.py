@@ -6,6 +6,11 @@ published by an atomic directory exchange (``renameat2(RENAME_EXCHANGE)``; where
 unavailable, by two renames that the next build repairs), so a build killed at any moment
 leaves either the old or the new complete ``out_root/<name>/``.  ``recover`` removes the
 temporary folders of dead builds of the same name and restores a folder moved aside.
+
+Only a previous build is ever replaced (``replace_problem``): a folder holding the build
+marker (``outputs.BUILD_MARKER``), or this program's design.json and timings.json from before
+the marker.  Anything else at ``out_root/<name>`` (a folder of the user's, a file, a FIFO, a
+symlink) is a SpecError before anything is written, and again just before the swap.
 """
 
 from __future__ import annotations
@@ -13,13 +18,16 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import errno
+import json
 import os
 import secrets
 import shutil
+import stat
 from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import SpecError
+from ..model import outputs
 from ..model.outputs import make_escape, make_problem
 from ..spec.language import Spec
 
@@ -32,11 +40,70 @@ def make_workspace(root: Path, name: str) -> Path:
     if root.exists() and not root.is_dir():
         raise SpecError("--out must be a directory, not a file", file=str(root),
                         hint="name a folder, e.g. --out out")
+    check_replaceable(root / name)
     root.mkdir(parents=True, exist_ok=True)
     recover(root, name)
     tmp = root / f".tmp-{name}-{os.getpid()}-{secrets.token_hex(4)}"
     tmp.mkdir()
+    (tmp / outputs.BUILD_MARKER).write_text(outputs.BUILD_MARKER_TEXT, encoding="utf-8")
     return tmp
+
+
+def replace_problem(final: Path) -> str | None:
+    """Why a build may not replace ``final`` ("is a symlink"), or None: nothing is there, or a
+    previous build of this program (its marker, or its design.json and timings.json)."""
+    try:
+        st = os.lstat(final)
+    except FileNotFoundError:
+        return None
+    if stat.S_ISLNK(st.st_mode):
+        return "is a symlink, not a build folder"
+    if not stat.S_ISDIR(st.st_mode):
+        return f"is {file_kind(st.st_mode)}, not a build folder"
+    if _small_file(final / outputs.BUILD_MARKER) == outputs.BUILD_MARKER_TEXT:
+        return None
+    timings = _small_file(final / outputs.TIMINGS_JSON)
+    design = final / outputs.DESIGN_JSON
+    if timings is not None and design.is_file() and not design.is_symlink():
+        try:
+            t = json.loads(timings)
+        except ValueError:
+            t = None
+        if isinstance(t, dict) and {"stages_s", "total_s"} <= t.keys():
+            return None
+    return f"is a folder that holds no previous build ({outputs.BUILD_MARKER} missing)"
+
+
+def check_replaceable(final: Path) -> None:
+    """SpecError unless a build may replace ``final`` (``replace_problem``)."""
+    problem = replace_problem(final)
+    if problem:
+        raise SpecError(f"the output folder {problem}: a build replaces only a previous build",
+                        file=str(final), hint="move it away, or name another --out")
+
+
+def file_kind(mode: int) -> str:
+    """What a non-regular file is, for messages ("a FIFO")."""
+    for test, what in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symlink"),
+                       (stat.S_ISREG, "a file")):
+        if test(mode):
+            return what
+    return "a special file"
+
+
+def _small_file(p: Path, limit: int = 1 << 16) -> str | None:
+    """The text of ``p`` if it is a regular file (not a symlink) of at most ``limit`` bytes."""
+    try:
+        st = os.lstat(p)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > limit:
+            return None
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0))
+        with os.fdopen(fd, "rb") as f:
+            return f.read(limit + 1).decode("utf-8", errors="replace")
+    except OSError:
+        return None
 
 
 def publish(tmp: Path, final: Path,
@@ -47,11 +114,12 @@ def publish(tmp: Path, final: Path,
     ``exchange(a, b)`` swaps two folders atomically or returns False where it cannot
     (default ``exchange_dirs``).
     """
+    check_replaceable(final)  # again: the user may have put something there meanwhile
     if not final.exists() and not final.is_symlink():
         os.rename(tmp, final)
         return
     if (exchange or exchange_dirs)(tmp, final):
-        remove(tmp)  # tmp now holds the old build (or the symlink that was final)
+        remove(tmp)  # tmp now holds the old build
         return
     old = final.parent / f".old-{final.name}-{os.getpid()}-{secrets.token_hex(4)}"
     os.rename(final, old)

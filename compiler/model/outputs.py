@@ -24,6 +24,11 @@ RENDERS = "renders"
 HEIGHTMAP_PNG = f"{RENDERS}/heightmap.png"
 COLORMAP_PNG = f"{RENDERS}/colormap.png"
 SWEEP_GIF = f"{RENDERS}/sweep.gif"
+#: written into every build folder: only a folder holding it (or, from before the marker,
+#: this program's design.json and timings.json) is replaced by the next build of its name
+BUILD_MARKER = ".parallax-build"
+BUILD_MARKER_TEXT = ("This folder is a Parallax build (python -m compiler build): the next build of "
+                     "this design replaces all of it.\n")
 
 #: every fixed file of a build -> what it is (for messages)
 FIXED: dict[str, str] = {
@@ -34,6 +39,7 @@ FIXED: dict[str, str] = {
     HEIGHTMAP_PNG: "the height map",
     COLORMAP_PNG: "the colour map",
     SWEEP_GIF: "the sweep animation",
+    BUILD_MARKER: "the build marker",
 }
 
 #: the report's 3D viewer (compiler/report/viewer.py): written when three.js is installed and the
@@ -89,6 +95,7 @@ FILAMENT_FORMATS = ("3mf", "stl")
 FAMILY_FILES: dict[str, str] = {
     "PrusaSlicer": "{name}.3mf",
     "Bambu Studio / OrcaSlicer": "{name}-bambu.3mf",
+    "Cura": "{name}-cura.3mf",
     "full colour (PolyJet, viewers)": "{name}-color.3mf",
 }
 #: a banded design's print sheet (compiler/fdm/printing.py), written by the 3mf emitter or, when
