@@ -381,13 +381,13 @@ def test_streamed_whole_mesh_is_meshed_once_and_replayed(tmp_path, monkeypatch, 
     shared.mkdir()
     fresh.mkdir()
     stats: dict = {}
+    spool = MeshSpool(shared)
     for fmt in ("3mf", "obj", "pov"):
-        EMITTERS[fmt](EmitContext(d, shared, options={**STREAM, "mesh_spool": True},
-                                  stats=stats))
+        EMITTERS[fmt](EmitContext(d, shared, options=STREAM, stats=stats, spool=spool))
     n_parts = len({*d.palette_index.ravel().tolist(), 0}) if palette else 0
     assert len(calls) == 1 + n_parts  # the whole mesh once, each filament solid once
-    assert isinstance(stats["_spool"], MeshSpool) and stats["_spool"].complete
-    stats["_spool"].close()
+    assert spool.complete
+    spool.close()
     for fmt in ("3mf", "obj", "pov"):
         EMITTERS[fmt](EmitContext(d, fresh, options=STREAM))
     names = sorted(p.name for p in shared.iterdir())

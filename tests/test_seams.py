@@ -55,3 +55,38 @@ def test_pov_and_viewer_read_the_design_viewing() -> None:
     assert person_setup(near)["dist"] == "120" and person_setup(far)["dist"] == "4000000"
     assert _viewing(near) == (120.0, "none") and _viewing(far) == (None, "overcast")
     assert _viewing(_design({})) == (350.0, "overcast")
+
+
+def test_emit_options_are_typed_and_refuse_unknown_keys() -> None:
+    from compiler.emit import EmitContext, EmitOptions
+
+    o = EmitOptions.from_dict({"3mf_stl": False, "pov_geometry": "boxes", "photo": True, "sweep": False})
+    assert o == EmitOptions(pov_geometry="boxes", threemf_stl=False)
+    assert o.get("3mf_stl", True) is False and o.get("mesh_stream_bars", 7) == 7
+    with pytest.raises(ValueError, match="unknown emitter option 'pov_geometri'"):
+        EmitOptions.from_dict({"pov_geometri": "boxes"})
+    ctx = EmitContext(_design({}), ".", options={"mesh_band_rows": 3})
+    assert isinstance(ctx.options, EmitOptions) and ctx.options.mesh_band_rows == 3
+    assert ctx.spool is None
+
+
+def test_stage_records_are_frozen_and_typed() -> None:
+    """No Any left in the records the stages hand each other (Optimised, MeshStage, ...)."""
+    import dataclasses
+    import typing
+
+    from compiler.build import stages
+
+    for rec in (stages.Optimised, stages.MeshStage, stages.ExactMetrics, stages.Emitted,
+                stages.Gate, stages.Validation, stages.Reported):
+        assert rec.__dataclass_params__.frozen, rec
+        hints = typing.get_type_hints(rec, vars(stages) | _heavy_names())
+        assert all(h is not typing.Any for h in hints.values()), (rec, hints)
+        assert {f.name for f in dataclasses.fields(rec)} == set(hints)
+
+
+def _heavy_names() -> dict:
+    from compiler.mesh.build import Mesh
+    from compiler.optimize import Outcome
+
+    return {"Mesh": Mesh, "Outcome": Outcome}

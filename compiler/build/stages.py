@@ -29,6 +29,7 @@ from ..model.color import hex_to_rgb
 from ..model.design import Design, Segment, canonical_json, check_design
 from ..model.pngio import save_png
 from ..model.problem import View, ViewTarget
+from ..model.viewing import Viewing
 from ..spec.language import Spec, load_spec
 from . import publish as _publish
 from .metrics import (
@@ -43,7 +44,8 @@ from .metrics import (
 )
 from .problem import to_problem
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # heavy packages, imported by the stages that use them
+    from ..mesh.build import Mesh
     from ..optimize.outcome import Outcome
 
 log = logging.getLogger("parallax")
@@ -100,7 +102,7 @@ class ExactMetrics:
     views: Mapping[str, Mapping[str, float]]
     mse: Mapping[str, float]
     layers: Mapping[str, Any] | None
-    viewing: Mapping[str, Any]
+    viewing: Viewing
 
 
 @dataclass(frozen=True)
@@ -118,7 +120,7 @@ class MeshStage:
     """The whole mesh (checked) when a mesh output needs it and the design is small enough
     not to stream; ``mesh`` is None otherwise.  ``stats`` go to metrics.json["mesh"]."""
 
-    mesh: Any
+    mesh: Mesh | None
     stats: Mapping[str, Any] | None
     streamed: bool
 
@@ -295,7 +297,7 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
             log.warning("%s: bar heights are not multiples of printer.layer_mm = %g mm "
                         "(the optimiser did not quantise them)", spec.name, layer)
     return ExactMetrics(images, views, {f: v / wsum for f, v in total.items()}, layers,
-                        viewing.to_dict())
+                        viewing)
 
 
 def quality_gate(spec: Spec, exact: ExactMetrics) -> Gate:
@@ -333,8 +335,8 @@ def mesh_stage(spec: Spec, design: Design) -> MeshStage:
     from .. import mesh as mesh_pkg
     from ..mesh.stream import needs_whole_mesh, streams
 
-    streamed = streams(design.grid, spec.validate)
-    if streamed or not needs_whole_mesh(spec.outputs, spec.validate):
+    streamed = streams(design.grid)  # the spec has no streaming key: the default policy
+    if streamed or not needs_whole_mesh(spec.outputs, str(spec.validate.get("pov_geometry", "mesh"))):
         return MeshStage(None, None, streamed)
     m = mesh_pkg.build_mesh(design)
     checked = mesh_pkg.check_mesh(m)
@@ -354,18 +356,22 @@ def emit(spec: Spec, design: Design, mesh: MeshStage, tmp: Path) -> Emitted:
     files: list[str] = []
     skipped: dict[str, str] = {}
     scene = None
+    from ..mesh.stream import MeshSpool
+
     built = mesh.mesh
-    stats: dict[str, Any] = {}  # shared by the emitters: a streamed mesh's figures and spool
+    stats: dict[str, Any] = {}  # shared by the emitters: a streamed mesh's figures
+    spool = MeshSpool(tmp)  # the streamed mesh kept for the emitters' replays
     try:
         for fmt in spec.outputs:
+            options = emit_pkg.EmitOptions.from_dict(
+                {**spec.validate, "format": fmt, "metrics_supersample": spec.render.metrics_supersample})
             ctx = emit_pkg.EmitContext(
                 design=design, out_dir=tmp, mesh=(lambda: built) if built is not None else None,
-                stats=stats, options={**spec.validate, "format": fmt, "mesh_spool": True,
-                                      "metrics_supersample": spec.render.metrics_supersample})
+                stats=stats, options=options, spool=spool)
             try:
                 paths = emit_pkg.EMITTERS[fmt](ctx)
             except emit_pkg.Skipped as e:
-                skipped[fmt] = str(getattr(e, "reason", e))
+                skipped[fmt] = e.reason
                 log.warning("%s: %s output skipped: %s", spec.name, fmt, skipped[fmt])
                 continue
             for p in paths:
@@ -376,9 +382,7 @@ def emit(spec: Spec, design: Design, mesh: MeshStage, tmp: Path) -> Emitted:
                 scene = tmp / f"{design.name}.pov"
                 assert scene.is_file(), "the pov emitter did not write the scene"
     finally:
-        spool = stats.pop("_spool", None)  # the streamed mesh kept for the emitters' replays
-        if spool is not None:
-            spool.close()
+        spool.close()
     return Emitted(tuple(files), skipped, scene, stats.get("mesh"))
 
 
@@ -433,7 +437,7 @@ def assemble_metrics(optimised: Optimised, exact: ExactMetrics, gate: Gate, mesh
     metrics: dict[str, Any] = {
         "views": views,
         "mse": {f: json_number(v) for f, v in exact.mse.items()},
-        "viewing": {**exact.viewing, "samples": dict(FIGURE_SAMPLES),
+        "viewing": {**exact.viewing.to_dict(), "samples": dict(FIGURE_SAMPLES),
                     "sampling": "stratified, jittered by a seed the optimiser never used"},
         "stopped_by_time": stopped,
         "optimizer": deterministic(out.stats),

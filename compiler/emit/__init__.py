@@ -1,5 +1,5 @@
 """Emitters: one module per output format behind the registry (``registry.EMITTERS``)."""
 
-from .registry import EMITTERS, NAME_RE, EmitContext, Skipped, check_size
+from .registry import EMITTERS, NAME_RE, EmitContext, EmitOptions, Skipped, check_size
 
-__all__ = ["EMITTERS", "NAME_RE", "EmitContext", "Skipped", "check_size"]
+__all__ = ["EMITTERS", "NAME_RE", "EmitContext", "EmitOptions", "Skipped", "check_size"]

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from ..model.color import rgb8
 from ..spec.language import NAME_RE
+from .registry import EmitContext
 
 _MTL_RE = re.compile(r"[A-Za-z0-9_]+")
 
@@ -31,7 +31,7 @@ def material_name(index: int, color8: np.ndarray, palette_index: int = -1) -> st
     return name
 
 
-def _material_table(ctx: Any) -> np.ndarray:
+def _material_table(ctx: EmitContext) -> np.ndarray:
     """Distinct (r, g, b, palette index) rows of the faces (sorted), int64 (K, 4)."""
     from ..mesh.build import design_field
     from ..mesh.stream import streaming
@@ -45,7 +45,7 @@ def _material_table(ctx: Any) -> np.ndarray:
     return np.unique(np.column_stack([rgb8(cols).astype(np.int64), np.asarray(pal, np.int64)]), axis=0)
 
 
-def write_obj(ctx: Any, obj_path: Path, mtl_path: Path) -> None:
+def write_obj(ctx: EmitContext, obj_path: Path, mtl_path: Path) -> None:
     """Write ``<name>.obj`` and ``<name>.mtl`` from the context's mesh stream.
 
     Vertices of each chunk come before the faces that use them (OBJ allows that); within a
@@ -85,7 +85,7 @@ def write_obj(ctx: Any, obj_path: Path, mtl_path: Path) -> None:
     mtl_path.write_text("\n".join(mtl), encoding="ascii", newline="\n")
 
 
-def emit(ctx: Any) -> list[Path]:
+def emit(ctx: EmitContext) -> list[Path]:
     """Emitter entry point (``EMITTERS["obj"]``): writes ``<name>.obj`` and ``<name>.mtl``.
 
     Returns

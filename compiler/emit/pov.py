@@ -10,7 +10,7 @@ geometry.md's ``p + t d`` with p its anchor.  ``right`` and ``up`` are not perpe
 ``direction``; POV-Ray 3.7 uses them as given (no ``look_at``, so no re-orthogonalisation,
 and no handedness flip because image axes map straight onto plate axes).
 
-Geometry comes in one of two forms (``options["pov_geometry"]``):
+Geometry comes in one of two forms (``EmitOptions.pov_geometry``):
 
 - ``"mesh"`` (default): the triangles of ``compiler.mesh.build_mesh`` (the 3MF's single
   source of truth) as a ``mesh2`` with per-triangle textures, so POV-Ray checks the very
@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import BuildError
 from ..model.design import Design
 from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, view_dir
+from .registry import EmitContext
 
 _TEMPLATE = Path(__file__).resolve().parents[2] / "templates" / "scene.pov.tmpl"
 _NAME = re.compile(r"^[a-z0-9_-]+$")
@@ -334,14 +335,14 @@ def _texture_ids(table: np.ndarray, rgb: np.ndarray) -> np.ndarray:
     return ids
 
 
-def emit(ctx: Any) -> list[Path]:
+def emit(ctx: EmitContext) -> list[Path]:
     """Emitter entry point (compiler.emit.EMITTERS["pov"]).
 
     Parameters
     ----------
     ctx : EmitContext with ``design``, ``out_dir``, ``mesh`` (callable returning a
-        compiler.mesh.Mesh, called unless ``options["pov_geometry"] == "boxes"``) and
-        ``options`` (dict).
+        compiler.mesh.Mesh, called unless ``options.pov_geometry == "boxes"``) and
+        ``options`` (EmitOptions).
 
     Returns
     -------
@@ -349,8 +350,7 @@ def emit(ctx: Any) -> list[Path]:
     """
     from ..mesh.stream import streaming, whole_chunks
 
-    options = dict(getattr(ctx, "options", None) or {})
-    geometry = str(options.get("pov_geometry", "mesh"))
+    geometry = ctx.options.pov_geometry
     if geometry == "mesh" and streaming(ctx):
         return [write_scene(ctx.design, Path(ctx.out_dir), None, geometry, whole_chunks(ctx))]
     mesh = ctx.mesh() if geometry == "mesh" else None

@@ -12,12 +12,16 @@ records it in ``metrics.json`` and writes the other formats.
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..model.design import Design
+
+if TYPE_CHECKING:
+    from ..mesh.build import Mesh
+    from ..mesh.stream import MeshSpool
 from ..spec.language import NAME_RE as NAME_RE  # re-exported: emitters check names
 
 
@@ -36,6 +40,69 @@ class Skipped(Exception):
         self.reason = reason
 
 
+#: dict keys of EmitOptions that are not Python names
+_KEY_ALIASES = {"3mf_stl": "threemf_stl", "3mf_writer": "threemf_writer"}
+#: keys of the spec's ``validate:`` section that only POV-Ray validation reads
+VALIDATE_ONLY = ("photo", "sweep", "timeout_s")
+
+
+@dataclass(frozen=True)
+class EmitOptions:
+    """Every emitter option, typed (None = the emitter's own default).
+
+    Attributes
+    ----------
+    format : str, the EMITTERS key being written ("" when not said).
+    pov_geometry : "mesh" (the mesher's triangles) or "boxes" (one box per bar).
+    mesh_max_bars : int, mesh formats (3mf, stl, obj) above this many bars are skipped.
+    mesh_stream_bars : int or None, designs above this many bars are meshed band by band
+        (compiler.mesh.stream.MESH_STREAM_BARS when None).
+    mesh_band_rows : int or None, rows per streamed band (about 4096 bars when None).
+    threemf_stl : bool or None, the 3MF emitter also writes the per-filament STLs (``3mf_stl``;
+        None: when ``stl`` is not among the outputs).
+    threemf_writer : "auto" or "stream" (``3mf_writer``).
+    scad_skin : float, mm, the SCAD segments' skin.
+    scad_solid_bars : int or None, above this many bars the SCAD file has no per-bar solids.
+    step_max_solids : int or None, STEP above this many solids is skipped.
+    step_writer : "text" or "xcaf".
+    metrics_supersample : int or None, the spec's render.metrics_supersample.
+    """
+
+    format: str = ""
+    pov_geometry: str = "mesh"
+    mesh_max_bars: int = 4096 * 4096
+    mesh_stream_bars: int | None = None
+    mesh_band_rows: int | None = None
+    threemf_stl: bool | None = None
+    threemf_writer: str = "auto"
+    scad_skin: float = 0.05
+    scad_solid_bars: int | None = None
+    step_max_solids: int | None = None
+    step_writer: str = "text"
+    metrics_supersample: int | None = None
+
+    @staticmethod
+    def from_dict(d: Mapping[str, Any] | None) -> EmitOptions:
+        """Options from their dict form (``3mf_stl``, ``3mf_writer`` as keys); the spec's
+        validation-only keys (VALIDATE_ONLY) are ignored, any other unknown key is refused
+        (a misspelt option must not vanish)."""
+        known = {f.name for f in fields(EmitOptions)}
+        kw: dict[str, Any] = {}
+        for key, value in (d or {}).items():
+            name = _KEY_ALIASES.get(key, key)
+            if name in known:
+                kw[name] = value
+            elif key not in VALIDATE_ONLY:
+                raise ValueError(f"unknown emitter option {key!r}; known: {sorted(known)}")
+        return EmitOptions(**kw)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        """Transitional dict-style read (``3mf_stl`` keys too) for emitters not yet moved to
+        the attributes; a None attribute gives ``default``."""
+        value = getattr(self, _KEY_ALIASES.get(key, key))
+        return default if value is None else value
+
+
 @dataclass(frozen=True)
 class EmitContext:
     """What an emitter gets.
@@ -46,24 +113,29 @@ class EmitContext:
     out_dir : Path, existing folder to write into.
     mesh : callable returning the (cached) compiler.mesh.Mesh of the design; when None,
         one is built on first call and cached in this context.
-    options : dict, emitter options (``format`` and per-format keys).
+    options : EmitOptions (a dict is read by ``EmitOptions.from_dict``).
     stats : dict the emitters fill for metrics.json (``"mesh"``: the figures of a streamed
-        mesh, see compiler.emit.meshio); may be shared by the contexts of one build.
+        mesh, see compiler.mesh.stream); may be shared by the contexts of one build.
+    spool : compiler.mesh.stream.MeshSpool or None: a streamed mesh's chunks kept for the
+        emitters after the first (shared by the contexts of one build, closed by its owner).
     """
 
     design: Design
     out_dir: Path
-    mesh: Callable[[], Any] | None = None
-    options: dict[str, Any] = field(default_factory=dict)
+    mesh: Callable[[], Mesh] | None = None
+    options: EmitOptions = field(default_factory=EmitOptions)
     stats: dict[str, Any] = field(default_factory=dict)
+    spool: MeshSpool | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out_dir", Path(self.out_dir))
+        if not isinstance(self.options, EmitOptions):
+            object.__setattr__(self, "options", EmitOptions.from_dict(self.options))
         if self.mesh is None:
-            cache: list[Any] = []
+            cache: list[Mesh] = []
             design = self.design
 
-            def _mesh() -> Any:
+            def _mesh() -> Mesh:
                 if not cache:
                     from ..mesh.build import build_mesh
 
@@ -76,12 +148,13 @@ class EmitContext:
 #: default size limit of the mesh formats (3mf, stl, obj), in bars; ``options["mesh_max_bars"]``.
 #: They stream above ``mesh.stream.MESH_STREAM_BARS``, so the limit is one of file size and time
 #: (about 7 triangles and 0.1 ms of meshing per bar), not of memory.
-MESH_MAX_BARS = 4096 * 4096
+MESH_MAX_BARS = EmitOptions.mesh_max_bars
 
 
 def check_size(ctx: EmitContext, fmt: str, option: str = "mesh_max_bars",
                default: int = MESH_MAX_BARS) -> None:
-    """Raise Skipped when the design has more bars than ``ctx.options[option]``."""
+    """Raise Skipped when the design has more bars than the option ``option`` of
+    ``ctx.options`` (an EmitOptions attribute; ``default`` when it is None)."""
     ny, nx = ctx.design.grid.shape
     limit = int(ctx.options.get(option, default))
     if nx * ny > limit:

@@ -1,7 +1,7 @@
 """Mesh streams for the mesh emitters (3MF, STL, OBJ).
 
 A small design's mesh is built whole once (``EmitContext.mesh``, checked by the pipeline
-with manifold3d) and handed to the writers as one chunk.  Above ``mesh_stream_bars`` bars
+with manifold3d) and handed to the writers as one chunk.  Above ``EmitOptions.mesh_stream_bars`` bars
 (default 256 x 256) nothing whole is built: the writers consume ``compiler.mesh.iter_mesh``
 band by band, so memory is bounded by a band of rows (about 4096 bars), not by the grid,
 and each stream is checked on the fly by ``compiler.mesh.StreamCheck`` (closed, oriented,
@@ -11,59 +11,79 @@ positive volume), whose figures go to ``ctx.stats["mesh"]`` for metrics.json.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from typing import Any
+from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 
 from ..model.color import rgb8
+from ..model.design import Design
 
-#: default of ``options["mesh_stream_bars"]``: designs with more bars are streamed
+#: default of ``mesh_stream_bars``: designs with more bars are streamed
 MESH_STREAM_BARS = 256 * 256
 #: outputs written from the triangle mesh (pov only in its default ``mesh`` geometry)
 MESH_OUTPUTS = ("3mf", "stl", "obj")
 
 
-def streams(grid: Any, options: dict) -> bool:
+class StreamOptions(Protocol):
+    """The options the streams read (compiler.emit.EmitOptions has them)."""
+
+    mesh_stream_bars: int | None
+    mesh_band_rows: int | None
+
+
+class StreamContext(Protocol):
+    """What the streams read of an emitter's context (compiler.emit.EmitContext)."""
+
+    design: Design
+    out_dir: Path
+    options: StreamOptions
+    stats: dict[str, Any]
+    spool: MeshSpool | None
+
+    def mesh(self) -> Any: ...
+
+
+def streams(grid: Any, mesh_stream_bars: int | None = None) -> bool:
     """The one streaming policy: True when a design on ``grid`` is meshed band by band
-    instead of whole (more than ``options["mesh_stream_bars"]`` bars, default
-    MESH_STREAM_BARS)."""
-    limit = options.get("mesh_stream_bars")
-    return grid.nx * grid.ny > int(MESH_STREAM_BARS if limit is None else limit)
+    instead of whole (more than ``mesh_stream_bars`` bars, default MESH_STREAM_BARS)."""
+    limit = MESH_STREAM_BARS if mesh_stream_bars is None else mesh_stream_bars
+    return grid.nx * grid.ny > int(limit)
 
 
-def streaming(ctx: Any) -> bool:
+def streaming(ctx: StreamContext) -> bool:
     """``streams`` for an emitter's context."""
-    return streams(ctx.design.grid, ctx.options)
+    return streams(ctx.design.grid, ctx.options.mesh_stream_bars)
 
 
-def needs_whole_mesh(outputs: tuple[str, ...], options: dict) -> bool:
+def needs_whole_mesh(outputs: tuple[str, ...], pov_geometry: str = "mesh") -> bool:
     """Whether any of ``outputs`` is written from the triangle mesh."""
-    pov_mesh = "pov" in outputs and options.get("pov_geometry", "mesh") == "mesh"
+    pov_mesh = "pov" in outputs and pov_geometry == "mesh"
     return pov_mesh or any(o in MESH_OUTPUTS for o in outputs)
 
 
-def whole_chunks(ctx: Any) -> Iterator[Any]:
+def whole_chunks(ctx: StreamContext) -> Iterator[Any]:
     """The whole design's mesh as MeshChunks (one chunk, or bands when streaming).
 
-    Streaming with ``options["mesh_spool"]`` (the pipeline sets it), the first complete pass
-    also saves the chunks to a spool (an unnamed temporary file in ``ctx.out_dir``, kept in
-    ``ctx.stats["_spool"]``, which the pipeline shares between its emitters and closes after
-    them); later passes (OBJ, POV-Ray after the 3MF) replay it instead of meshing again.
+    Streaming with a spool (``ctx.spool``: the pipeline gives its emitters one and closes it
+    after them), the first complete pass also saves the chunks to it (an unnamed temporary
+    file in its folder); later passes (OBJ, POV-Ray after the 3MF) replay it instead of
+    meshing again.
     """
     from .build import design_field, iter_field_chunks, mesh_chunk
 
     if not streaming(ctx):
         yield mesh_chunk(ctx.mesh())
         return
-    spool = ctx.stats.get("_spool")
-    if isinstance(spool, MeshSpool) and spool.complete:
+    spool = ctx.spool
+    if spool is not None and spool.complete:
         yield from spool.replay()
         return
     f = design_field(ctx.design)
-    if not ctx.options.get("mesh_spool"):
+    if spool is None:
         yield from _checked(ctx, None, iter_field_chunks(f, 0.0, _band_rows(ctx)))
         return
-    spool = MeshSpool(ctx.out_dir, f.colors, f.palette)
+    spool.start(f.colors, f.palette)
     try:
         for ch in _checked(ctx, None, iter_field_chunks(f, 0.0, _band_rows(ctx))):
             spool.write(ch)
@@ -72,7 +92,6 @@ def whole_chunks(ctx: Any) -> Iterator[Any]:
         spool.close()
         raise
     spool.complete = True
-    ctx.stats["_spool"] = spool
 
 
 class MeshSpool:
@@ -83,10 +102,19 @@ class MeshSpool:
     from the chunk's and the previous chunk's vertices (a band's faces only use those).
     """
 
-    def __init__(self, folder: Any, colors: np.ndarray, palette: np.ndarray):
+    def __init__(self, folder: Any):
+        self.folder = Path(folder)
+        self.fh: Any = None
+        self.colors, self.palette = np.zeros((0, 3)), np.zeros(0, np.int64)
+        self.n = 0
+        self.complete = False
+
+    def start(self, colors: np.ndarray, palette: np.ndarray) -> None:
+        """Begin a recording (the file opens here: an unused spool costs nothing)."""
         import tempfile
 
-        self.fh = tempfile.TemporaryFile(dir=folder)
+        self.close()
+        self.fh = tempfile.TemporaryFile(dir=self.folder)
         self.colors, self.palette = np.asarray(colors), np.asarray(palette)
         self.n = 0
         self.complete = False
@@ -116,10 +144,12 @@ class MeshSpool:
             prev_first, prev_v = first, verts
 
     def close(self) -> None:
-        self.fh.close()
+        if self.fh is not None:
+            self.fh.close()
+            self.fh = None
 
 
-def part_streams(ctx: Any) -> list[tuple[int, Callable[[], Iterator[Any]]]]:
+def part_streams(ctx: StreamContext) -> list[tuple[int, Callable[[], Iterator[Any]]]]:
     """Filament solids of a palette design: (palette index, () -> MeshChunks) each (the
     band solids of a banded design, mesh.build.part_sources).
 
@@ -136,13 +166,13 @@ def part_streams(ctx: Any) -> list[tuple[int, Callable[[], Iterator[Any]]]]:
             for k, src in part_sources(ctx.design, _band_rows(ctx))]
 
 
-def _band_rows(ctx: Any) -> int | None:
-    """``options["mesh_band_rows"]``: rows per streamed band (default: about 4096 bars)."""
-    rows = ctx.options.get("mesh_band_rows")
+def _band_rows(ctx: StreamContext) -> int | None:
+    """``options.mesh_band_rows``: rows per streamed band (default: about 4096 bars)."""
+    rows = ctx.options.mesh_band_rows
     return int(rows) if rows else None
 
 
-def whole_colour_table(ctx: Any) -> np.ndarray:
+def whole_colour_table(ctx: StreamContext) -> np.ndarray:
     """Every colour the whole mesh may use, as sorted distinct uint8 rows (K, 3)."""
     from .build import design_field
 
@@ -163,7 +193,7 @@ def colour_ids(table: np.ndarray, rgb: np.ndarray) -> np.ndarray:
     return ids
 
 
-def _checked(ctx: Any, part: int | None, chunks: Iterator[Any]) -> Iterator[Any]:
+def _checked(ctx: StreamContext, part: int | None, chunks: Iterator[Any]) -> Iterator[Any]:
     """Pass chunks through a StreamCheck; record its figures under ctx.stats["mesh"]
     (``part``: the filament solid's palette index, None for the whole mesh)."""
     from .check import StreamCheck
