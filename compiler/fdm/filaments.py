@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SpecError
+from .materials import allowed, material_of
 
 #: field name (lower case, no spaces) -> canonical field
 FIELDS = {
@@ -165,6 +166,10 @@ def _filament(row: dict[str, _Cell | None], file: str) -> Filament:
         if word not in _TRUE | _FALSE:
             raise _fail(o, file, f"must be true or false, got {v!r}", "write true or false")
         owned = word in _TRUE
+    ty = row.get("type")
+    if ty is not None and material_of(text("type")) is None:  # the slicer projects need it
+        raise _fail(ty, file, f"unknown filament type {text('type')!r}",
+                    f"use one of {allowed()} (PLA+, Silk PLA ... count as PLA)")
     return Filament(color=color, brand=text("brand"), name=text("name"), type=text("type"),
                     td_mm=td, owned=owned, line=c[1])
 
