@@ -8,7 +8,7 @@ MAKEFLAGS += --warn-undefined-variables --no-builtin-rules
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-APT_PROGRAMS := povray:povray openscad:openscad prusa-slicer:prusa-slicer xvfb-run:xvfb xauth:xauth chromium:chromium java:default-jre-headless
+APT_PROGRAMS := povray:povray openscad:openscad prusa-slicer:prusa-slicer xvfb-run:xvfb xauth:xauth chromium:chromium java:default-jre-headless CuraEngine:cura-engine
 # Debian files that are not programs: three.js, which every report's 3D viewer copies (compiler/viewer.py)
 APT_FILES := /usr/share/javascript/three/three.min.js:libjs-three
 SPECS := $(wildcard specs/*.yaml)
