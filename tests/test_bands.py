@@ -329,7 +329,6 @@ def _emit(d: Design, tmp: Path, fmt: str = "3mf", **options) -> list[Path]:
 
 
 def test_banded_3mf_families_stls_and_print_md(tmp_path: Path) -> None:
-    import json
     import zipfile
 
     from compiler.fdm.printing import layer_tools, slots
@@ -338,7 +337,7 @@ def test_banded_3mf_families_stls_and_print_md(tmp_path: Path) -> None:
     paths = _emit(d, tmp_path)
     names = [p.name for p in paths]
     order = slots(d)
-    assert names[:3] == ["bands.3mf", "bands-bambu.3mf", "bands-color.3mf"]
+    assert names[:4] == ["bands.3mf", "bands-bambu.3mf", "bands-cura.3mf", "bands-color.3mf"]
     assert names[-1] == "print.md"
     stls = [f"bands-{t}-{PALETTE[k].lstrip('#')}.stl" for t, k in enumerate(order)]
     assert set(stls) <= set(names) and "bands.stl" in names
@@ -354,13 +353,12 @@ def test_banded_3mf_families_stls_and_print_md(tmp_path: Path) -> None:
     with zipfile.ZipFile(tmp_path / "bands-bambu.3mf") as z:
         model = z.read("3D/3dmodel.model").decode()
         parts = z.read("Metadata/model_settings.config").decode()
-        project = json.loads(z.read("Metadata/project_settings.config"))
+        # a project config is a printer's whole preset set or none (issue 23): none
+        assert "Metadata/project_settings.config" not in z.namelist()
     assert "colorgroup" not in model and "pid=" not in model and "m:" not in model
     # the object's default extruder, then one per part in slot order
     assert re.findall(r'key="extruder" value="(\d+)"', parts)[1:] == [
         str(t + 1) for t in range(len(order))]
-    assert project["filament_colour"] == [PALETTE[k].upper() for k in order]
-    assert project["layer_height"] == "0.2"
     with zipfile.ZipFile(tmp_path / "bands-color.3mf") as z:
         assert "colorgroup" in z.read("3D/3dmodel.model").decode()
         assert "Metadata/Slic3r_PE_model.config" not in z.namelist()
@@ -390,12 +388,12 @@ def test_streamed_banded_3mf_equals_the_whole_one(tmp_path: Path) -> None:
         with zipfile.ZipFile(whole / name) as a, zipfile.ZipFile(streamed / name) as b:
             assert a.namelist() == b.namelist()
             ma, mb = a.read("3D/3dmodel.model").decode(), b.read("3D/3dmodel.model").decode()
-            # one object; the same solids (faces merge differently across other row bands)
-            assert ma.count("<object ") == mb.count("<object ") == 1
-            assert a.read("Metadata/" + ("Slic3r_PE.config" if "bambu" not in name else
-                                         "project_settings.config")) == b.read(
-                "Metadata/" + ("Slic3r_PE.config" if "bambu" not in name else
-                               "project_settings.config"))
+            # the same objects (faces merge differently across other row bands): PrusaSlicer's
+            # one, Bambu's one per solid and their assembly
+            assert ma.count("<object ") == mb.count("<object ") == (1 if "bambu" not in name
+                                                                  else len(d.palette) + 1)
+            if "bambu" not in name:
+                assert a.read("Metadata/Slic3r_PE.config") == b.read("Metadata/Slic3r_PE.config")
 
 
 def test_scad_prints_bands_as_boxes() -> None:
