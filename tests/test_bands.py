@@ -366,7 +366,8 @@ def test_banded_3mf_families_stls_and_print_md(tmp_path: Path) -> None:
     lay = layer_tools(d, BandRules.of_spec(d.spec))
     assert f"colour changes: {lay.total} in all" in md
     for t, k in enumerate(order):
-        assert f"| {t + 1} | T{t} | {PALETTE[k]} | `{PALETTE[k]}` | `{stls[t]}` |" in md
+        assert re.search(rf"^\| {t + 1} \| T{t} \| {PALETTE[k]} \| `{PALETTE[k]}` \| .* \| "
+                         rf"`{re.escape(stls[t])}` \|$", md, re.M), md  # amounts: print.md
     again = tmp_path / "again"
     again.mkdir()
     _emit(d, again)

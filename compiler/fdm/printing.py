@@ -14,7 +14,9 @@
 
 from __future__ import annotations
 
+import itertools
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,11 +26,7 @@ import numpy as np
 from ..model.color import hex_to_rgb
 from ..model.outputs import PRINT_MD
 from .bands import BandRules, slot_order
-
-#: PLA, g / mm^3 (for the purge estimate)
-PLA_DENSITY = 1.24e-3
-#: 1.75 mm filament: mm^3 per mm of filament
-FILAMENT_MM2 = math.pi * (1.75 / 2) ** 2
+from .usage import SlotUse, Wipe, filament_use, model_volumes, read_project
 
 
 def base_index(design: Any) -> int:
@@ -65,12 +63,14 @@ class Layers:
     tools : list of L sorted lists of slot indices.
     changes : (L,) int, colour changes made on every layer (into it and within it).
     total : int, all colour changes.
+    switches : tuple of (layer, from slot, to slot), every colour change in print order.
     """
 
     top: np.ndarray
     tools: list[list[int]]
     changes: np.ndarray
     total: int
+    switches: tuple[tuple[int, int, int], ...] = ()
 
 
 def layer_tools(design: Any, rules: BandRules) -> Layers:
@@ -94,32 +94,80 @@ def layer_tools(design: Any, rules: BandRules) -> Layers:
     used[n_base:] = np.cumsum(mark, axis=0)[:n_above] > 0
     tools = [np.flatnonzero(row).tolist() for row in used]
     changes = np.zeros(len(tools), np.int64)
+    switches: list[tuple[int, int, int]] = []
     last = None
     for i, t in enumerate(tools):
         if not t:
             continue
         order = ([last] if last in t else []) + [x for x in t if x != last]
+        for a, b in itertools.pairwise(([last] if last is not None else []) + order):
+            if a != b:
+                switches.append((i, a, b))
         changes[i] = len(t) - 1 + (1 if last is not None and last not in t else 0)
         last = order[-1]
-    return Layers(top, tools, changes, int(changes.sum()))
+    assert len(switches) == int(changes.sum()), (len(switches), int(changes.sum()))
+    return Layers(top, tools, changes, int(changes.sum()), tuple(switches))
 
 
-def summary(design: Any, rules: BandRules) -> dict[str, Any]:
-    """Figures of a banded print (JSON-able): slots, layers, colour changes, purge."""
+def usage(design: Any, rules: BandRules, project: dict[str, str] | None = None
+          ) -> tuple[list[SlotUse], float, Wipe]:
+    """Filament per slot (model and purge) and the wipe tower (mm^3) of a banded print,
+    with the wipe settings of ``project`` (the PrusaSlicer project's keys,
+    ``usage.read_project``; PrusaSlicer's defaults for what it does not set)."""
     lay = layer_tools(design, rules)
-    purge = lay.total * rules.purge_mm3
+    slot = slot_of(design)
+    dens = filament_densities(design)
+    order = slots(design)
+    # the purge is the slicer project's (its wiping volumes, else PrusaSlicer's defaults):
+    # what the G-code will do, not the spec's printer.purge_mm3, which no project carries
+    wipe = Wipe.of(project or {}, len(order), [dens.get(design.palette[k]) for k in order])
+    model = model_volumes(design, slot, base_index(design))
+    uses, tower = filament_use(model, lay, rules.layer_mm, rules.nozzle_mm, wipe)
+    return uses, tower, wipe
+
+
+def summary(design: Any, rules: BandRules, project: dict[str, str] | None = None
+            ) -> dict[str, Any]:
+    """Figures of a banded print (JSON-able): slots with their filament (cm^3, m, g), layers,
+    colour changes, the wipe tower (``purge_mm3``, ``purge_g``: the waste)."""
+    lay = layer_tools(design, rules)
+    uses, tower, wipe = usage(design, rules, project)
+    waste_g = sum(u.purge_mm3 / 1000.0 * u.density for u in uses)
     return {
-        "slots": [{"slot": i + 1, "tool": f"T{i}", "palette_index": k,
-                   "color": design.palette[k]} for i, k in enumerate(slots(design))],
+        "slots": [{"slot": i + 1, "tool": f"T{i}", "palette_index": k, "color": design.palette[k],
+                   "model_cm3": round(u.model_mm3 / 1000, 3), "purge_cm3": round(u.purge_mm3 / 1000, 3),
+                   "cm3": round(u.total_mm3 / 1000, 2), "m": round(u.metres, 2),
+                   "g": round(u.grams, 2), "density": u.density, "purge_heavy": u.purge_heavy}
+                  for (i, k), u in zip(enumerate(slots(design)), uses, strict=True)],
         "layer_mm": rules.layer_mm, "first_layer_mm": rules.first_layer_mm,
         "layers": len(lay.tools),
         "layers_with_changes": int(np.count_nonzero(lay.changes)),
         "max_changes_per_layer": int(lay.changes.max(initial=0)),
         "colour_changes": lay.total,
-        "purge_mm3": round(purge, 1),
-        "purge_g": round(purge * PLA_DENSITY, 2),
+        "purge_mm3": round(tower, 1),
+        "purge_g": round(waste_g, 2),
+        "purge_per_change_mm3": float(wipe.matrix.max(initial=0.0)),
+        "ramming_mm3": round(wipe.ramming_mm3, 1),
+        "purge_source": wipe.source,
+        "total_cm3": round(sum(u.total_mm3 for u in uses) / 1000, 2),
+        "total_m": round(sum(u.metres for u in uses), 2),
+        "total_g": round(sum(u.grams for u in uses), 2),
         "bands": int(design.bands.n_bands),
     }
+
+
+def filament_densities(design: Any) -> dict[str, float]:
+    """Colour "#rrggbb" -> g / cm^3 of every filament whose list gives a ``density``."""
+    fils = ((design.spec or {}).get("printer") or {}).get("filaments") or []
+    out = {}
+    for f in fils:
+        try:
+            d = float(f.get("density") or 0)
+        except (TypeError, ValueError):
+            continue
+        if math.isfinite(d) and d > 0:
+            out[f["color"]] = d
+    return out
 
 
 def filament_names(design: Any) -> dict[str, str]:
@@ -155,7 +203,55 @@ def layer_runs(lay: Layers) -> list[dict[str, Any]]:
     return runs
 
 
-def print_md(design: Any, rules: BandRules, files: dict[str, str]) -> str:
+_UNSAFE = re.compile("[\x00-\x1f\x7f-\x9f\u200e\u200f\u202a-\u202e\u2066-\u2069\u2028\u2029]")
+_MD_SPECIAL = re.compile(r"([\\`*_\[\]!|<>&~])")
+
+
+def _md(text: str) -> str:
+    """A user's text (filament names) as inert Markdown table-cell text: control and
+    direction characters dropped, Markdown/HTML punctuation backslash-escaped."""
+    return _MD_SPECIAL.sub(r"\\\1", _UNSAFE.sub("", str(text)))
+
+
+def _slot_lines(design: Any, s: dict[str, Any], files: dict[str, str]) -> list[str]:
+    names = filament_names(design)
+    lines = ["| slot | extruder | filament | colour | model (cm^3) | purge (cm^3) | in all (cm^3) "
+             "| 1.75 mm (m) | g | Cura STL |", "|---|---|---|---|---|---|---|---|---|---|"]
+    warn = []
+    for row in s["slots"]:
+        i = row["slot"] - 1
+        name = _md(names.get(row["color"], row["color"]))
+        lines.append(f"| {row['slot']} | {row['tool']} | {name} | `{row['color']}` | "
+                     f"{row['model_cm3']:.3f} | {row['purge_cm3']:.2f} | {row['cm3']:.2f} | "
+                     f"{row['m']:.2f} | {row['g']:.2f} | {files.get(f'slot:{i}', '-')} |")
+        if row["purge_heavy"]:
+            warn.append(f"- **Slot {row['slot']} ({name}) purges {row['purge_cm3']:.2f} cm^3 for "
+                        f"{row['model_cm3']:.3f} cm^3 of model**, more than 10 times: a filament "
+                        "used for almost nothing. Consider a palette without it (fewer changes, "
+                        "less waste) if its views look as good.")
+    return lines + (["", *warn] if warn else [])
+
+
+def _project_lines(files: dict[str, str], project: dict[str, str]) -> list[str]:
+    lines = ["## Slicer projects", ""]
+    for fam in ("PrusaSlicer", "Bambu Studio / OrcaSlicer", "full colour (PolyJet, viewers)"):
+        if fam in files:
+            lines.append(f"- {fam}: `{files[fam]}`")
+    lines += ["- Cura: the STLs above, one per filament; load them together (they are aligned) "
+              "and give each its slot's extruder", ""]
+    if "PrusaSlicer" in files:
+        printer = _md(project.get("printer_settings_id") or "a generic printer")
+        lines += [f"The PrusaSlicer project slices as it opens, on {printer}. To print on your "
+                  "own printer: open the project, choose your printer profile (a single-nozzle "
+                  "changer with as many extruders as slots, or a multi-extruder printer), and "
+                  "keep the extruder colours: each extruder k must hold slot k's filament, "
+                  "colour as above (the parts are already assigned to their extruders). "
+                  "Your profile's wiping volumes then set the purge.", ""]
+    return lines
+
+
+def print_md(design: Any, rules: BandRules, files: dict[str, str],
+             project: dict[str, str] | None = None) -> str:
     """The text of ``print.md``: what to load where and what the print will cost.
 
     Parameters
@@ -164,39 +260,37 @@ def print_md(design: Any, rules: BandRules, files: dict[str, str]) -> str:
     rules : its BandRules.
     files : slicer family -> file name ("PrusaSlicer" -> "cat.3mf", ...), and per slot
         index "slot:<i>" -> its STL (Cura).
+    project : the PrusaSlicer project's settings (``usage.read_project``), or None.
     """
-    s = summary(design, rules)
+    project = project or {}
+    s = summary(design, rules, project)
     lay = layer_tools(design, rules)
-    names = filament_names(design)
+    g = design.grid
+    source = {"project": "the project's wiping volumes",
+              "PrusaSlicer defaults": "PrusaSlicer's default wiping volume",
+              "printer.purge_mm3": "the spec's printer.purge_mm3"}[s["purge_source"]]
     lines = [f"# Printing {design.name}", "",
-             f"A {len(s['slots'])}-filament print in {s['bands']} bands on "
-             f"{design.grid.nx} x {design.grid.ny} bars "
-             f"({design.grid.size_x:g} x {design.grid.size_y:g} mm, base "
-             f"{design.grid.base:g} mm). Load the filaments into these slots:", "",
-             "| slot | extruder | filament | colour | Cura STL |", "|---|---|---|---|---|"]
-    for row in s["slots"]:
-        i = row["slot"] - 1
-        lines.append(f"| {row['slot']} | {row['tool']} | {names.get(row['color'], row['color'])}"
-                     f" | `{row['color']}` | {files.get(f'slot:{i}', '-')} |")
-    lines += ["", "## Slicer projects", ""]
-    for fam in ("PrusaSlicer", "Bambu Studio / OrcaSlicer", "full colour (PolyJet, viewers)"):
-        if fam in files:
-            lines.append(f"- {fam}: `{files[fam]}`")
-    lines += ["- Cura: the STLs above, one per filament; load them together (they are aligned) "
-              "and give each its slot's extruder", "",
-              "## Layers", "",
-              f"- layer height {rules.layer_mm:g} mm, first layer {rules.first_layer_mm:g} mm, "
-              f"nozzle {rules.nozzle_mm:g} mm; {s['layers']} layers to "
-              f"{float(lay.top[-1]):.4g} mm",
-              f"- bands at least {rules.min_band_layers} layers "
-              f"({rules.min_band_mm:g} mm) thick",
-              f"- colour changes: {s['colour_changes']} in all, on {s['layers_with_changes']} "
-              f"layers, at most {s['max_changes_per_layer']} on one layer",
-              f"- purge estimate: {s['colour_changes']} changes x {rules.purge_mm3:g} mm^3 = "
-              f"{s['purge_mm3']:g} mm^3, about {s['purge_g']:g} g of PLA "
-              f"({s['purge_mm3'] / FILAMENT_MM2 / 1000:.2f} m of 1.75 mm filament), plus the "
-              "slicer's wipe tower", "", "Colour changes per layer (from the bed up):", "",
-              "| layers | top (mm) | slots printed | changes |", "|---|---|---|---|"]
+             f"A {len(s['slots'])}-filament print in {s['bands']} bands on {g.nx} x {g.ny} bars "
+             f"({g.size_x:g} x {g.size_y:g} mm, base {g.base:g} mm). Load the filaments into "
+             "these slots:", "", *_slot_lines(design, s, files), "",
+             "Model: the solid volume of the slot's bands (the base in slot 1's filament; the "
+             "slicer's infill makes it a little less). Purge: the slot's share of the wipe tower. "
+             "Grams at each filament's density (PLA 1.24 g/cm^3 when the list gives none).", "",
+             "## Totals", "",
+             f"- colour changes: {s['colour_changes']} in all, on {s['layers_with_changes']} "
+             f"layers, at most {s['max_changes_per_layer']} on one layer",
+             f"- filament: {s['total_cm3']:.2f} cm^3 in all ({s['total_m']:.2f} m of 1.75 mm "
+             f"filament, {s['total_g']:.2f} g)",
+             f"- estimated waste (the wipe tower): {s['purge_mm3'] / 1000:.2f} cm^3, "
+             f"{s['purge_g']:.2f} g: {s['purge_per_change_mm3']:g} mm^3 per change ({source}) "
+             f"and {s['ramming_mm3']:g} mm^3 of ramming, and the tower's outline on every layer "
+             "up to the last change", "", *_project_lines(files, project),
+             "## Layers", "",
+             f"- layer height {rules.layer_mm:g} mm, first layer {rules.first_layer_mm:g} mm, "
+             f"nozzle {rules.nozzle_mm:g} mm; {s['layers']} layers to {float(lay.top[-1]):.4g} mm",
+             f"- bands at least {rules.min_band_layers} layers ({rules.min_band_mm:g} mm) thick",
+             "", "Colour changes per layer (from the bed up):", "",
+             "| layers | top (mm) | slots printed | changes |", "|---|---|---|---|"]
     for run in layer_runs(lay):
         lines.append(f"| {run['layers']} | {run['top']} | {run['slots']} | {run['changes']}"
                      + (" each" if run["each"] else "") + " |")
@@ -207,10 +301,12 @@ def print_md(design: Any, rules: BandRules, files: dict[str, str]) -> str:
 
 
 def write_print_md(design: Any, out_dir: Path, files: dict[str, str]) -> Path | None:
-    """Write ``print.md`` of a banded design into ``out_dir`` (None for other designs)."""
+    """Write ``print.md`` of a banded design into ``out_dir`` (None for other designs); the
+    wipe settings are read from the PrusaSlicer project written there (``files``)."""
     rules = BandRules.of_spec(design.spec)
     if design.bands is None or rules is None:
         return None
+    project = read_project(Path(out_dir) / files["PrusaSlicer"]) if "PrusaSlicer" in files else {}
     path = Path(out_dir) / PRINT_MD
-    path.write_text(print_md(design, rules, files), encoding="utf-8")
+    path.write_text(print_md(design, rules, files, project), encoding="utf-8")
     return path
