@@ -19,7 +19,9 @@ DevTools protocol on a pipe: ``--remote-debugging-pipe``, no port, no network):
   (>= 25 dB);
 - the page logs no console error or exception;
 - a 256 x 256 design (random heights, written by write_report from a Design, not optimised)
-  renders its first frame in under 5 s.
+  draws its first frame; without a browser, what the viewer is handed for it (and for a
+  decimated 512 x 512 one) stays within a vertex, triangle and byte budget (BUDGET).  How long
+  the first frame takes is measured by bench/bench_timings.py, not asserted.
 
 No reference files: the references are the compiler's own renders of each build.
 """
@@ -48,7 +50,7 @@ from compiler.model.design import Design, Segment
 from compiler.model.geometry import FACE_NX, FACE_PX, FACE_TOP, Grid
 from compiler.model.problem import View, ViewTarget
 from compiler.report.page import write_report
-from compiler.report.viewer import bake_sky, decimated, find_three, mesh_of, quads_of, viewer_data
+from compiler.report.viewer import MAX_BARS, bake_sky, decimated, find_three, mesh_of, quads_of, viewer_data
 
 REPO = Path(__file__).resolve().parent.parent
 CHROMIUM = "/usr/bin/chromium"
@@ -58,7 +60,7 @@ FLAGS = ("--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsa
          "--disable-component-update", "--disable-sync", "--mute-audio", "--hide-scrollbars")
 #: the example specs (all small: each builds in about 10 s with draft effort and no mesh outputs)
 EXAMPLES = ("paper-bw", "aruco-markers", "five-views", "cmyk-4view", "palette-fdm", "two-photos")
-MIN_FLAT_DB, MIN_LIT_DB, FIRST_FRAME_S = 30.0, 25.0, 5.0
+MIN_FLAT_DB, MIN_LIT_DB = 30.0, 25.0
 
 
 
@@ -138,8 +140,36 @@ def test_mesh_is_closed_without_t_junctions(k: int) -> None:
     assert set(count[~rim].tolist()) <= {2, 4}, np.unique(count[~rim])
 
 
+def sky_by_boxes(h: np.ndarray, g: Grid, x, y, z, face) -> np.ndarray:
+    """Independent reference of the overcast sky (viewing.md): for each point and each of the
+    sky's quadrature directions, a slab test of the shadow ray against every bar's box (plate
+    frame of geometry.md: row r spans y in [size_y - (r+1) w, size_y - r w]); z above the
+    anchor plane."""
+    from compiler.render.sky import normals, sky_directions
+
+    dirs, wts = sky_directions()
+    rows, cols = np.indices(h.shape)
+    lo = np.stack([cols.ravel() * g.w, g.size_y - (rows.ravel() + 1) * g.w, np.full(h.size, -1.0)], 1)
+    hi = np.stack([(cols.ravel() + 1) * g.w, g.size_y - rows.ravel() * g.w, h.ravel()], 1)
+    p = np.stack([x, y, z], 1)
+    cos = normals(face) @ dirs.T  # (N, D)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / dirs  # (D, 3)
+        t0 = (lo[None, None] - p[:, None, None]) * inv[None, :, None]  # (N, D, B, 3)
+        t1 = (hi[None, None] - p[:, None, None]) * inv[None, :, None]
+    inside = (p[:, None, None] >= lo[None, None]) & (p[:, None, None] <= hi[None, None])
+    t_lo = np.where(np.isnan(t0), np.where(inside, -np.inf, np.inf), np.minimum(t0, t1)).max(axis=-1)
+    t_hi = np.where(np.isnan(t1), np.where(inside, np.inf, -np.inf), np.maximum(t0, t1)).min(axis=-1)
+    blocked = (t_hi > np.maximum(t_lo, 1e-9)).any(axis=-1)  # (N, D): a box ahead of the point
+    return np.where((cos > 0) & ~blocked, wts[None] * cos, 0.0).sum(axis=1)
+
+
 def test_sky_is_the_compilers() -> None:
-    from compiler.render.sky import irradiance
+    """The baked sky against known answers (an unoccluded top receives 1, a wall above its
+    neighbours half the sky, a top beside a tall bar less) and against sky_by_boxes, a
+    brute-force ray-box reference that shares only the quadrature; the reference itself
+    tells the occluded sky from the open one (negative control)."""
+    from compiler.render.sky import normals, sky_directions
 
     g = Grid(6.0, 6.0, 6, 6, 1.0)
     h = np.full((6, 6), 0.5)
@@ -155,12 +185,15 @@ def test_sky_is_the_compilers() -> None:
     assert np.allclose(e[tall_top], 1.0)
     beside = (face == FACE_TOP) & (np.abs(z - 1.5) < 1e-9) & (np.hypot(x - 3.5, y - 3.5) < 1.5)
     assert e[beside].min() < 0.9, "the tall bar shades its neighbours' tops"
-    inside = z > g.base
-    ref = irradiance(h, g, x[inside], y[inside], z[inside] - g.base, face[inside])
-    assert np.allclose(e[inside], ref)
     # a side wall of the tall bar above its neighbours sees half the sky
     wall = (face == FACE_PX) & (z > 3.0) & (x > 3.9)
     assert wall.any() and np.allclose(e[wall], 0.5, atol=0.01)
+    inside = z > g.base
+    ref = sky_by_boxes(h, g, x[inside], y[inside], z[inside] - g.base, face[inside])
+    assert np.allclose(e[inside], ref, atol=1e-9), np.abs(e[inside] - ref).max()
+    dirs, wts = sky_directions()
+    open_sky = np.clip(normals(face[inside]) @ dirs.T, 0, None) @ wts
+    assert not np.allclose(open_sky, ref, atol=0.05), "the reference must see the occlusion"
 
 
 def test_large_designs_are_decimated(monkeypatch) -> None:
@@ -511,22 +544,41 @@ def test_controls(browser: Browser, tmp_path: Path) -> None:
     assert not browser.problems(), browser.problems()
 
 
+#: what the viewer may be handed, whatever the design's size (decimated above MAX_BARS bars,
+#: the sky baked more coarsely above 64 x 64): the bound that keeps the first frame quick on a
+#: CPU WebGL (the seconds themselves are bench/bench_timings.py's)
+BUDGET = {"vertices": 1_250_000, "triangles": 1_000_000, "bytes": 28 * 2**20}
+
+
+def _over_budget(data: dict) -> dict:
+    size = len(json.dumps(data, sort_keys=True, separators=(",", ":")))
+    got = {"vertices": data["vertices"], "triangles": data["triangles"], "bytes": size}
+    return {k: v for k, v in got.items() if v > BUDGET[k]}
+
+
+def test_viewer_data_of_a_large_design_is_bounded(monkeypatch) -> None:
+    """The largest undecimated design (256 x 256) and a decimated one stay within BUDGET; a
+    sky baked at 4 points per bar width on a 128 x 128 design (no coarser level) would not."""
+    for n in (256, 512):
+        d, targets = random_design(n, seed=1)
+        data = viewer_data(d, targets)
+        assert data["decimate"] == (1 if n * n <= MAX_BARS else 2)
+        assert not _over_budget(data), (n, _over_budget(data))
+    monkeypatch.setattr("compiler.report.viewer.SKY_LEVELS", ((1 << 30, 4),))
+    d, targets = random_design(128, seed=1)
+    assert _over_budget(viewer_data(d, targets)).keys() >= {"triangles", "vertices"}
+
+
 @needs_browser
-def test_first_frame_of_a_large_design(browser: Browser, tmp_path: Path, record_property) -> None:
+def test_first_frame_of_a_large_design(browser: Browser, tmp_path: Path) -> None:
+    """A 256 x 256 design's first frame is drawn, with its random colours, without errors."""
     d, targets = random_design(256, seed=1)
-    t0 = time.perf_counter()
     path = write_report(d, targets, {}, [], tmp_path)
-    written = time.perf_counter() - t0
-    t0 = time.perf_counter()
     ready, _ = open_viewer(browser, path)
     # reading the canvas back waits until the frame is really drawn (SwiftShader is a CPU)
     shown = browser.js("document.getElementById('viewer-canvas').toDataURL('image/png')")
-    wall = time.perf_counter() - t0
     with Image.open(io.BytesIO(base64.b64decode(shown.split(",", 1)[1]))) as im:
         img = np.asarray(im.convert("RGB"))
-    record_property("first_frame", (written, ready, wall))
-    print(f"256 x 256: report written in {written:.1f} s; first frame at {ready:.0f} ms after "
-          f"navigation start, drawn and read back {wall:.2f} s after navigating")
-    assert ready is not None and ready < 1000 * FIRST_FRAME_S and wall < FIRST_FRAME_S
+    assert ready is not None and browser.js("parallaxViewer.frames") >= 1
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 1000, "the random colours are on the canvas"
     assert not browser.problems(), browser.problems()
