@@ -12,6 +12,7 @@ stays fast (about a second each).
 
 from __future__ import annotations
 
+import itertools
 import re
 import subprocess
 import sys
@@ -327,3 +328,56 @@ def test_no_ocp_import_at_module_level() -> None:
     code = ("import sys, compiler.emit.step, compiler.emit.step.text; "
             "sys.exit(any(m.startswith('OCP') for m in sys.modules))")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+#: slab counts the exhaustive test covers: every one from 1 (a plain box) to here, then the
+#: counts below; a bar's slab count has no bound of its own (its height over the segment or
+#: layer length), so the template's sentinels are distinct by construction for every count
+EVERY_SLAB_COUNT = 128
+LARGER_SLAB_COUNTS = (255, 1024)
+
+
+def one_bar_design(n: int) -> Design:
+    """One 0.5 mm bar, 3 mm tall, whose +x side is split into n slabs by alternating segments."""
+    grid = Grid(0.5, 0.5, 1, 1, 1.0)
+    h = 3.0
+    cuts = np.linspace(0.0, h, n + 1)
+    segs = tuple(Segment(0, 0, FACE_PX, float(a), float(b), (k % 2, 0.5, 1.0 - k % 2))
+                 for k, (a, b) in enumerate(itertools.pairwise(cuts)))
+    return Design("slabs", grid, np.full((1, 1), h), np.full((1, 1, 3), 0.25), segments=segs,
+                  base_color=(1.0, 1.0, 1.0))
+
+
+def test_every_slab_count_writes_step(tmp_path: Path) -> None:
+    """Issue 25 item 0: some slab counts (12, 20, ...) made the box template's sentinel
+    numbers collide and the emit stage fail; every count must template and write."""
+    from compiler.emit.step.text import _box_template, _Text, write_step_text
+
+    for n in [*range(1, EVERY_SLAB_COUNT + 1), *LARGER_SLAB_COUNTS]:
+        zs = [1.0 + 3.0 * k / n for k in range(n + 1)]
+        generic, templated = _Text(15), _Text(15)
+        expected = generic.split_box("bar_0_0", 0.0, 0.0, 0.5, 0.5, zs)
+        assert templated.templated_box("bar_0_0", 0.0, 0.0, 0.5, 0.5, zs) == expected, n
+        assert templated.lines == ["\n".join(generic.lines)], n
+        if n <= 40 or n in LARGER_SLAB_COUNTS:
+            write_step_text(one_bar_design(n), tmp_path / f"s{n}.step")
+        _box_template.cache_clear()
+
+
+def test_sentinel_texts_distinct_for_many_counts() -> None:
+    from compiler.emit.step.text import _real, _sentinels
+
+    for n in range(1, 1500):
+        texts = {_real(v) for v in _sentinels(n)[2]} | {"0.", "1.", "-1."}
+        assert len(texts) == 2 * n + 7 + 3, n
+
+
+def test_largest_slab_count_reads_back_in_occt(tmp_path: Path) -> None:
+    n = LARGER_SLAB_COUNTS[-1]
+    path = write(one_bar_design(n), tmp_path, step_writer="text")
+    got = read_step(path)["solids"]
+    assert sorted(got) == ["bar_0_0", "base"]
+    bar = got["bar_0_0"]
+    assert bar["valid"] and bar["n_faces"] == 2 + 4 * n
+    assert bar["volume"] == pytest.approx(0.5 * 0.5 * 3.0, rel=1e-9)
+    assert len(bar["faces"]) == n  # every +x slab keeps its own colour

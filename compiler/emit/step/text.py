@@ -144,17 +144,23 @@ class _Text:
             self.lines.clear()
 
 
-#: sentinel numbers of `_box_template`: x0, y0, x1, y1, then x1 - x0, y1 - y0; the heights
-#: and their differences follow from `_sentinel_zs` (every number's text is unique)
-_SENTINELS_XY = (1001.5, 1002.5, 8002.75, 8004.75, 7001.25, 7002.25)
+def _sentinels(n: int) -> tuple[tuple[float, float, float, float], list[float], list[float]]:
+    """Sentinel numbers of `_box_template` for n slabs: (x0, y0, x1, y1), the n + 1 heights and
+    every number the template fills ([x0, y0, x1, y1, x1 - x0, y1 - y0, *heights, *slab heights]).
 
-
-def _sentinel_zs(n: int) -> list[float]:
-    """n + 1 ascending sentinel heights whose n differences are distinct (1000 + k / 8)."""
-    zs = [30000.5]
+    Distinct by construction for every n: the slab heights are the integers 2 .. n + 1, the
+    plan numbers (with B = n + 2) x0 = B, y0 = B + 1, x1 - x0 = B + 2, y1 - y0 = B + 3,
+    x1 = 2B + 2, y1 = 2B + 4, and the heights start at 2B + 5 and rise by the slab heights.
+    All are integers below 2^53 (exact in float64) that no direction component (0, 1, -1)
+    equals, and ``_real`` writes distinct integers below 10^12 as distinct texts.
+    """
+    b = n + 2
+    xy = (float(b), float(b + 1), float(2 * b + 2), float(2 * b + 4))
+    zs = [float(2 * b + 5)]
     for k in range(n):
-        zs.append(zs[-1] + 1000.0 + 0.125 * (k + 1))
-    return zs
+        zs.append(zs[-1] + 2.0 + k)
+    numbers = [*xy, float(b + 2), float(b + 3), *zs, *(float(2 + k) for k in range(n))]
+    return xy, zs, numbers
 
 
 class _Template(NamedTuple):
@@ -175,10 +181,9 @@ def _box_template(n: int = 1) -> _Template:
     a ``%d`` slot (a relative id), each sentinel into ``%s`` (one of x0, y0, x1, y1,
     x1 - x0, y1 - y0, the n + 1 heights, the n slab heights) and the name into ``%s``.
     """
-    zs = _sentinel_zs(n)
-    sentinels = (*_SENTINELS_XY, *zs, *(b - a for a, b in itertools.pairwise(zs)))
+    xy, zs, sentinels = _sentinels(n)
     probe = _Text(0)
-    _, sides = probe.split_box("NAME", *_SENTINELS_XY[:4], zs)
+    _, sides = probe.split_box("NAME", *xy, zs)
     text = "\n".join(probe.lines).replace("%", "%%")
     lookup = {_real(v): i for i, v in enumerate(sentinels)}
     assert len(lookup) == len(sentinels), "sentinel numbers must have distinct texts"
