@@ -160,8 +160,12 @@ def _usage_problem(args: argparse.Namespace) -> str | None:
         return "build: --depfile and --stamp need exactly one SPEC"
     if not args.out.strip():
         return "build: --out is empty (name the output folder, e.g. --out out)"
+    from .build.publish import out_problem
     from .model.outputs import make_problem
 
+    problem = out_problem(args.out)
+    if problem:
+        return f"build: --out {args.out!r}: {problem} (name a folder, e.g. --out out)"
     for flag, value in (("--depfile", args.depfile), ("--stamp", args.stamp)):
         if value is None:
             continue
@@ -169,6 +173,8 @@ def _usage_problem(args: argparse.Namespace) -> str | None:
             return f"build: {flag} is empty (name a file, e.g. out/.deps/x.mk)"
         if Path(value).is_dir():
             return f"build: {flag} {value!r} is a directory (name a file inside it)"
+    if args.depfile and args.stamp and os.path.realpath(args.depfile) == os.path.realpath(args.stamp):
+        return f"build: --depfile and --stamp both name {args.depfile!r} (name two files)"
     # the depfile's target: the stamp, or DIR/<name>/design.json
     target = args.stamp or (args.out if args.depfile else None)
     problem = make_problem(target) if target else None
@@ -178,23 +184,39 @@ def _usage_problem(args: argparse.Namespace) -> str | None:
     return None
 
 
-def _twins(specs: list[str]) -> dict[str, SpecError]:
-    """spec -> the error of a spec whose design name an earlier spec of the run has (both
-    would build into one folder; check says the same)."""
-    from .spec.language import load_spec
+def _checked(args: argparse.Namespace, overrides: dict[str, Any]) -> list[str]:
+    """Every error of the build's specs, found before anything is built: each spec and its
+    images, design names shared by two specs, an output folder that is not a previous
+    build, a depfile or stamp that would overwrite what the build did not write."""
+    from .build.pipeline import prepare
 
+    found: list[str] = []
     first: dict[str, str] = {}
-    twins: dict[str, SpecError] = {}
-    for spec in specs:
+    for spec in args.specs:
         try:
-            s = load_spec(spec)
-        except SpecError:
-            continue  # the build of this spec reports it
-        if s.name in first:
-            twins[spec] = _twin_error(s, first[s.name])
-        else:
+            s, _ = prepare(spec, overrides)
+            if s.name in first:
+                raise _twin_error(s, first[s.name])
             first[s.name] = spec
-    return twins
+            _check_destinations(args, s)
+        except SpecError as e:
+            found.append(f"error: {e}")
+    return found
+
+
+def _check_destinations(args: argparse.Namespace, s: Any) -> None:
+    """SpecError if the build of ``s`` may not write where it would (out/<name>, the
+    depfile, the stamp: ``publish.check_replaceable``, ``publish.make_file_problem``)."""
+    from .build.publish import check_replaceable, dependencies, make_file_problem
+
+    out_dir = Path(args.out) / s.name
+    check_replaceable(out_dir)
+    for flag, value, kind in (("--depfile", args.depfile, "depfile"), ("--stamp", args.stamp, "stamp")):
+        problem = make_file_problem(value, kind, dependencies(s), out_dir) if value else None
+        if problem:
+            raise SpecError(f"{flag} {problem}", file=value,
+                            hint=f"name another file, e.g. out/.{'deps' if kind == 'depfile' else 'stamps'}"
+                                 f"/{Path(s.file).stem}{'.mk' if kind == 'depfile' else ''}")
 
 
 def _twin_error(s: Any, other: str) -> SpecError:
@@ -203,27 +225,34 @@ def _twin_error(s: Any, other: str) -> SpecError:
 
 
 def cmd_build(args: argparse.Namespace) -> int:
-    from .build.pipeline import compile_spec, touch_stamp, write_depfile
+    from .build.pipeline import compile_spec, touch_stamp
 
     problem = _usage_problem(args)
     if problem:
         _err(problem)
         return EXIT_BAD_INPUT
-    worst = EXIT_OK
     overrides = {"seed": args.seed, "effort": args.effort, "workers": args.workers,
                  "scheduler": args.scheduler}
-    twins = _twins(args.specs) if len(args.specs) > 1 else {}
+    found = _checked(args, overrides)
+    for line in found:
+        _err(line)
+    if found:
+        return EXIT_BAD_INPUT
+    worst = EXIT_OK
+    before = _write_make_files(args) if (args.depfile or args.stamp) else None
     for spec in args.specs:
         try:
-            if spec in twins:
-                raise twins[spec]
-            res = compile_spec(spec, Path(args.out), quiet=args.quiet, overrides=overrides)
+            res = compile_spec(spec, Path(args.out), quiet=args.quiet, overrides=overrides,
+                               before_publish=before)
+            if args.stamp:
+                touch_stamp(args.stamp)  # prepared before publishing: this only dates it
         except SpecError as e:
             _err(f"error: {e}")
             worst = max(worst, EXIT_BAD_INPUT)
             continue
-        except BuildError as e:
-            _err(f"build failed: {e}")
+        except (BuildError, OSError) as e:
+            _err(f"build failed: {e}" if not isinstance(e, OSError) else
+                 f"build failed: cannot date {args.stamp}: {e.strerror}")
             if args.verbose:
                 traceback.print_exception(e.__cause__ or e, file=sys.stderr)
             worst = max(worst, EXIT_FAILED)
@@ -234,28 +263,26 @@ def cmd_build(args: argparse.Namespace) -> int:
         if args.verbose:
             for stage, t in res.timings.items():
                 _say(args, f"  {stage:<32} {t:8.2f} s")
-        worst = max(worst, _make_files(args, res, write_depfile, touch_stamp))
     return worst
 
 
-def _make_files(args: argparse.Namespace, res: Any, write_depfile: Any, touch_stamp: Any) -> int:
-    """Write the depfile and touch the stamp of a finished build; exit status."""
-    jobs = []
-    if args.depfile:
-        target = args.stamp or str(res.out_dir / "design.json")
-        jobs.append((args.depfile, lambda: write_depfile(args.depfile, target, res.deps)))
-    if args.stamp:
-        jobs.append((args.stamp, lambda: touch_stamp(args.stamp)))
-    for path, job in jobs:
-        try:
-            job()
-        except SpecError as e:
-            _err(f"error: {e}")
-            return EXIT_BAD_INPUT
-        except OSError as e:  # named by the file asked for, not by a temporary one
-            _err(f"build failed: cannot write {path}: {e.strerror}")
-            return EXIT_FAILED
-    return EXIT_OK
+def _write_make_files(args: argparse.Namespace) -> Any:
+    """-> before_publish for compile_spec: check again, write the depfile and prepare the stamp
+    (so that a full disk fails the build before it publishes, not after)."""
+    from .build.publish import dependencies, prepare_stamp, write_depfile
+
+    def job(spec: Any) -> None:
+        _check_destinations(args, spec)
+        target = args.stamp or str(Path(args.out) / spec.name / "design.json")
+        for path, write in ((args.depfile, lambda: write_depfile(args.depfile, target, dependencies(spec))),
+                            (args.stamp, lambda: prepare_stamp(args.stamp))):
+            if path is None:
+                continue
+            try:
+                write()
+            except OSError as e:  # named by the file asked for, not by a temporary one
+                raise BuildError(f"cannot write {path}: {e.strerror}") from e
+    return job
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -283,8 +310,9 @@ def cmd_card(args: argparse.Namespace) -> int:
     from .fdm.bands import BandRules
     from .fdm.card import write_card
 
-    if not (0 < args.layer_mm <= 1 and 0 < args.swatch_mm <= 100 and args.steps <= 16):
-        _err("error: --layer-mm must be in (0, 1], --swatch-mm in (0, 100], --steps at most 16")
+    problem = _card_problem(args)
+    if problem:
+        _err(f"error: card: {problem}")
         return EXIT_BAD_INPUT
     try:
         paths = write_card(args.filaments, args.out, args.name, args.swatch_mm, args.steps,
@@ -297,6 +325,28 @@ def cmd_card(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     _say(args, f"wrote {paths[0].parent} ({len(paths)} files)")
     return EXIT_OK
+
+
+#: card options: flag -> (lowest, highest, hint); a layer under 0.01 mm no FDM printer makes
+CARD_RANGES: dict[str, tuple[float, float, str]] = {
+    "--layer-mm": (0.01, 1.0, "FDM layers are typically 0.05 to 0.3 mm"),
+    "--swatch-mm": (0.5, 100.0, "swatches are typically 4 to 10 mm"),
+    "--steps": (1, 16, "a card shows top bands of 1 to N layers"),
+}
+
+
+def _card_problem(args: argparse.Namespace) -> str | None:
+    """The first of card's options out of its range, said with its flag, or None."""
+    from .build.publish import out_problem
+
+    for flag, (lo, hi, hint) in CARD_RANGES.items():
+        v = getattr(args, flag[2:].replace("-", "_"))
+        if not lo <= v <= hi:  # NaN too
+            return f"{flag} must be in [{lo:g}, {hi:g}], got {v:g} ({hint})"
+    problem = out_problem(args.out) if args.out.strip() else "is empty"
+    if problem:
+        return f"--out {args.out!r}: {problem} (name a folder, e.g. --out out)"
+    return None
 
 
 def cmd_info(args: argparse.Namespace) -> int:

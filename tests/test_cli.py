@@ -176,7 +176,8 @@ def test_depfile_and_stamp(spec_dir: Path, tmp_path: Path, fake_backends, monkey
     assert main(["build", rel, "--out", "out", "-q", "--depfile", "out/.deps/tiny.mk",
                  "--stamp", "out/.stamps/tiny"]) == 0
     assert Path("out/.stamps/tiny").is_file()
-    dep = Path("out/.deps/tiny.mk").read_text()
+    header, dep = Path("out/.deps/tiny.mk").read_text().split("\n", 1)
+    assert header.startswith("# make dependencies written by parallax")
     first, rest = dep.split("\n\n", 1)
     assert first.startswith("out/.stamps/tiny: \\\n")
     assert rel in first and os.path.relpath(spec_dir / "img.png") in first
@@ -185,13 +186,15 @@ def test_depfile_and_stamp(spec_dir: Path, tmp_path: Path, fake_backends, monkey
     assert f"{rel}:\n" in rest, "an empty rule per prerequisite (gcc -MP)"
 
 
-def test_unwritable_depfile_is_exit_1(spec_dir: Path, tmp_path: Path, fake_backends,
-                                      capsys) -> None:
-    # TEST DOUBLE optimiser
+def test_depfile_under_a_file_is_exit_2(spec_dir: Path, tmp_path: Path, fake_backends,
+                                       capsys) -> None:
+    # TEST DOUBLE optimiser (never called): bad input, found before building (issue 25)
     (tmp_path / "file").write_text("x")
     code = main(["build", str(spec_dir / "tiny.yaml"), "--out", str(tmp_path / "o"), "-q",
                  "--depfile", str(tmp_path / "file" / "d.mk")])
-    assert code == 1 and "cannot write" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot be written" in err and "not a folder" in err, err
+    assert fake_backends.calls["optimize"] == [] and not (tmp_path / "o").exists()
 
 
 def test_depfile_escapes(tmp_path: Path) -> None:
@@ -207,14 +210,28 @@ def test_depfile_needs_one_spec(spec_dir: Path, tmp_path: Path) -> None:
     assert not (tmp_path / "o").exists()
 
 
-def test_several_specs_worst_status(spec_dir: Path, tmp_path: Path, fake_backends) -> None:
+def test_several_specs_worst_status(spec_dir: Path, tmp_path: Path, fake_backends, monkeypatch) -> None:
     # TEST DOUBLE optimiser
     (spec_dir / "b.yaml").write_text(TINY.replace("name: tiny", "name: other")
                                      .replace("dpi: 254", "dpi: 2"))
     (spec_dir / "c.yaml").write_text(TINY.replace("name: tiny", "name: third"))
     code = main(["build", str(spec_dir / "tiny.yaml"), str(spec_dir / "b.yaml"),
                  str(spec_dir / "c.yaml"), "--out", str(tmp_path / "o"), "-q"])
-    assert code == 2
+    assert code == 2 and not (tmp_path / "o").exists(), "every spec is checked before any build"
+    fake_backends.calls["optimize"].clear()
+    (spec_dir / "b.yaml").write_text(TINY.replace("name: tiny", "name: other")
+                                     .replace("seed: 0", "seed: 1"))
+    real = fake_backends.modules["compiler.optimize"].optimize
+
+    def fails_once(problem, cfg, progress=None):
+        if cfg.seed == 1:
+            raise RuntimeError("the optimiser broke")
+        return real(problem, cfg, progress)
+
+    monkeypatch.setattr(fake_backends.modules["compiler.optimize"], "optimize", fails_once)
+    code = main(["build", str(spec_dir / "tiny.yaml"), str(spec_dir / "b.yaml"),
+                 str(spec_dir / "c.yaml"), "--out", str(tmp_path / "o"), "-q"])
+    assert code == 1
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["third", "tiny"]
 
 
@@ -399,7 +416,7 @@ def test_large_design_streams_its_mesh(spec_dir: Path, tmp_path: Path, monkeypat
     assert len(passes) == 1  # the OBJ replays the 3MF's spooled mesh
     d = out / "tiny"
     assert {"tiny.3mf", "tiny.stl", "tiny.obj"} <= {p.name for p in d.iterdir()}
-    assert not [p for p in d.iterdir() if p.name.startswith(".")]
+    assert [p.name for p in d.iterdir() if p.name.startswith(".")] == [".parallax-build"], "no spool left"
     mesh = json.loads((d / "metrics.json").read_text())["mesh"]
     assert mesh["streamed"] is True
     n_stl = int(np.frombuffer((d / "tiny.stl").read_bytes()[80:84], "<u4")[0])
@@ -494,14 +511,14 @@ def test_empty_out_is_exit_2(spec_dir: Path, tmp_path: Path, monkeypatch, capsys
 
 def test_two_specs_one_name_in_one_build(spec_dir: Path, tmp_path: Path, fake_backends,
                                          capsys) -> None:
-    # TEST DOUBLE optimiser; check says 2 for the twin, and so does build, building only one
+    # TEST DOUBLE optimiser (never called); check says 2 for the twin, and so does build,
+    # before building either (issue 25)
     twin = spec_dir / "twin.yaml"
     twin.write_text(TINY.replace("seed: 0", "seed: 5"))
     code = main(["build", str(spec_dir / "tiny.yaml"), str(twin), "--out", str(tmp_path / "o"), "-q"])
     err = capsys.readouterr().err
     assert code == 2 and f"{twin}:1:7: name: design name 'tiny' is also the name of" in err
-    assert len(fake_backends.calls["optimize"]) == 1
-    assert json.loads((tmp_path / "o" / "tiny" / "design.json").read_text())["seed"] == 0
+    assert fake_backends.calls["optimize"] == [] and not (tmp_path / "o").exists()
 
 
 def test_depfile_naming_a_directory_is_exit_2_before_building(spec_dir: Path, tmp_path: Path,

@@ -21,6 +21,7 @@ import json
 import os
 import resource
 import shutil
+import stat
 import subprocess
 import sys
 import time
@@ -553,7 +554,8 @@ import compiler.mesh.stream  # noqa: E402, F401
 
 
 def _one_line(err: str) -> str:
-    lines = err.strip().splitlines()
+    """The one line of an error (a fake design's floor warning aside)."""
+    lines = [line for line in err.strip().splitlines() if "does not beat its floor" not in line]
     assert len(lines) == 1 and "Traceback" not in err, err
     return lines[0]
 
@@ -624,3 +626,139 @@ def test_25_1_previous_builds_are_replaced(spec_dir: Path, tmp_path: Path, fake_
     (out / "tiny" / outputs.BUILD_MARKER).write_text("something else")
     (out / "tiny" / outputs.TIMINGS_JSON).write_text("{}")
     assert main(["build", f, "--out", str(out), "-q", "--seed", "5"]) == 2, "not ours any more"
+
+
+def _depfile_case(spec_dir: Path, out: Path, case: str) -> tuple[str, Path | None]:
+    """(path to give --depfile/--stamp, a file whose bytes must survive)."""
+    if case == "spec":
+        return str(spec_dir / "tiny.yaml"), spec_dir / "tiny.yaml"
+    if case == "image":
+        return str(spec_dir / "img.png"), spec_dir / "img.png"
+    if case == "in-output":
+        return str(out / "tiny" / "design.json"), None
+    if case == "user-file":
+        (spec_dir / "notes.txt").write_text("mine")
+        return str(spec_dir / "notes.txt"), spec_dir / "notes.txt"
+    if case == "fifo":
+        os.mkfifo(spec_dir / "ff")
+        return str(spec_dir / "ff"), None
+    assert case == "device"  # a /dev/null of our own: a test without the fix replaces it
+    try:
+        os.mknod(spec_dir / "null", 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+    except PermissionError:
+        pytest.skip("mknod needs root")
+    return str(spec_dir / "null"), None
+
+
+@pytest.mark.parametrize("flag", ["--depfile", "--stamp"])
+@pytest.mark.parametrize("case", ["spec", "image", "in-output", "user-file", "fifo", "device"])
+def test_25_2_depfile_and_stamp_overwrite_nothing(spec_dir: Path, tmp_path: Path, fake_backends,
+                                                  capsys, flag: str, case: str) -> None:
+    # TEST DOUBLE optimiser: refused before anything is built
+    out = tmp_path / "o"
+    path, keep = _depfile_case(spec_dir, out, case)
+    before = keep.read_bytes() if keep else None
+    code = main(["build", str(spec_dir / "tiny.yaml"), "--out", str(out), "-q", flag, path])
+    err = _one_line(capsys.readouterr().err)
+    assert code == 2 and flag in err and path in err, err
+    assert fake_backends.calls["optimize"] == [] and not out.exists()
+    if keep:
+        assert keep.read_bytes() == before
+    if case == "device":
+        assert Path(path).is_char_device() and path != "/dev/null"
+    if case == "fifo":
+        assert (spec_dir / "ff").is_fifo()
+
+
+def test_25_2_own_depfile_and_stamp_are_rewritten(spec_dir: Path, tmp_path: Path, fake_backends) -> None:
+    # TEST DOUBLE optimiser: what a build wrote, the next build may replace (empty stamps
+    # and depfiles from before the header included)
+    out, dep, stamp = tmp_path / "o", tmp_path / "d" / "t.mk", tmp_path / "s" / "t"
+    argv = ["build", str(spec_dir / "tiny.yaml"), "--out", str(out), "-q", "--depfile", str(dep),
+            "--stamp", str(stamp)]
+    assert main(argv) == 0
+    assert dep.read_text().startswith("#") and stamp.is_file()
+    assert main(argv) == 0
+    dep.write_text(dep.read_text().split("\n", 1)[1])  # a depfile from before the header
+    stamp.write_text("")
+    assert main(argv) == 0
+    assert main([*argv[:-4], "--depfile", str(dep), "--stamp", str(dep)]) == 2, "one file for both"
+
+
+def test_25_12_full_disk_at_the_depfile_publishes_nothing(spec_dir: Path, tmp_path: Path, fake_backends,
+                                                          monkeypatch, capsys) -> None:
+    # TEST DOUBLE optimiser; the depfile write fails as on a full disk: exit 1, the earlier
+    # output as it was, no stamp, no temporary folder
+    import errno
+
+    from compiler.build import publish
+
+    out, dep, stamp = tmp_path / "o", tmp_path / "t.mk", tmp_path / "stamp"
+    f = str(spec_dir / "tiny.yaml")
+    assert main(["build", f, "--out", str(out), "-q"]) == 0
+    before = (out / "tiny" / "design.json").read_bytes()
+
+    def full(path, text):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(publish, "_atomic_write", full)
+    code = main(["build", f, "--out", str(out), "-q", "--seed", "7", "--depfile", str(dep),
+                 "--stamp", str(stamp)])
+    err = _one_line(capsys.readouterr().err)
+    assert code == 1 and str(dep) in err and "No space left" in err, err
+    assert (out / "tiny" / "design.json").read_bytes() == before
+    assert sorted(p.name for p in out.iterdir()) == ["tiny"] and not stamp.exists()
+
+
+def test_25_4_multi_spec_build_checks_every_spec_first(spec_dir: Path, tmp_path: Path, fake_backends,
+                                                       capsys) -> None:
+    # TEST DOUBLE optimiser (never called): d1/s.yaml and d2/s.yaml both name: tiny; a good
+    # spec before a bad one
+    out = tmp_path / "o"
+    d1, d2 = spec_dir / "d1", spec_dir / "d2"
+    for d in (d1, d2):
+        d.mkdir()
+        (d / "s.yaml").write_text(TINY.replace("image: img.png", "image: ../img.png")
+                                  .replace("image: img2.png", "image: ../img2.png"))
+    code = main(["build", str(d1 / "s.yaml"), str(d2 / "s.yaml"), "--out", str(out), "-q",
+                 "--allow-outside"])
+    err = _one_line(capsys.readouterr().err)
+    assert code == 2 and str(d1 / "s.yaml") in err and str(d2 / "s.yaml") in err, err
+    assert not out.exists() and fake_backends.calls["optimize"] == []
+    (spec_dir / "bad.yaml").write_text(TINY.replace("name: tiny", "name: bad")
+                                       .replace("elevation: 45", "elevation: 95", 1))
+    code = main(["build", str(spec_dir / "tiny.yaml"), str(spec_dir / "bad.yaml"), "--out", str(out), "-q"])
+    assert code == 2 and "bad.yaml:12:" in _one_line(capsys.readouterr().err)
+    assert not out.exists() and fake_backends.calls["optimize"] == []
+
+
+@pytest.mark.parametrize("command", ["build", "card"])
+def test_25_12_out_under_a_file_is_exit_2(spec_dir: Path, tmp_path: Path, capsys, command: str) -> None:
+    (tmp_path / "file").write_text("x")
+    for out in (tmp_path / "file", tmp_path / "file" / "sub"):
+        args = ([str(spec_dir / "tiny.yaml")] if command == "build"
+                else [str(REPO / "specs" / "filaments" / "pla-24.csv")])
+        code = main([command, *args, "--out", str(out), "-q"])
+        err = _one_line(capsys.readouterr().err)
+        assert code == 2 and str(tmp_path / "file") in err and "--out" in err, err
+    assert (tmp_path / "file").read_text() == "x"
+
+
+@pytest.mark.parametrize(("flag", "value"), [("--layer-mm", "1e-9"), ("--layer-mm", "nan"), ("--layer-mm", "2"),
+                                             ("--swatch-mm", "0"), ("--swatch-mm", "1000"), ("--steps", "17")])
+def test_25_12_card_range_message_names_its_argument(tmp_path: Path, capsys, flag: str, value: str) -> None:
+    csv = str(REPO / "specs" / "filaments" / "pla-24.csv")
+    code = main(["card", csv, "--out", str(tmp_path / "o"), "-q", flag, value])
+    err = _one_line(capsys.readouterr().err)
+    assert code == 2 and flag in err and f"got {float(value):g} (" in err, err
+    others = {"--layer-mm", "--swatch-mm", "--steps"} - {flag}
+    assert not any(o in err for o in others), err
+    assert not (tmp_path / "o").exists()
+
+
+def test_25_12_card_takes_the_shipped_24_filament_list(tmp_path: Path, capsys) -> None:
+    csv = str(REPO / "specs" / "filaments" / "pla-24.csv")
+    code = main(["card", csv, "--out", str(tmp_path / "o"), "-q", "--steps", "1", "--swatch-mm", "2"])
+    assert code == 0, capsys.readouterr().err
+    d = json.loads((tmp_path / "o" / "card-pla-24" / "design.json").read_text())
+    assert len(d["palette"]) == 24

@@ -154,9 +154,12 @@ def run_stage(b: Build, stage: Stage) -> Build:
 
 
 def compile_spec(spec_path: str | Path, out_root: str | Path, *, quiet: bool = True,
-                 overrides: dict[str, Any] | None = None, progress: Any = None) -> BuildResult:
+                 overrides: dict[str, Any] | None = None, progress: Any = None,
+                 before_publish: Callable[[Spec], None] | None = None) -> BuildResult:
     """Build one spec into ``out_root/<name>/``.
 
+    ``before_publish(spec)`` runs once everything but the publish stage succeeded (the
+    command line writes the depfile there, so a failure to write it publishes nothing).
     Raises SpecError (bad input: nothing written), QualityError or BuildError (exit 1: the
     earlier ``out_root/<name>/`` is left as it was).
     """
@@ -168,6 +171,9 @@ def compile_spec(spec_path: str | Path, out_root: str | Path, *, quiet: bool = T
               time.perf_counter())
     try:
         for stage in STAGES:
+            if stage.name == "publish" and before_publish is not None:
+                assert b.spec is not None
+                before_publish(b.spec)
             b = run_stage(b, stage)
     finally:
         with _signals_held():  # a second Ctrl-C must not cut the clean-up short

@@ -20,6 +20,7 @@ import ctypes.util
 import errno
 import json
 import os
+import re
 import secrets
 import shutil
 import stat
@@ -228,9 +229,68 @@ def dependencies(spec: Spec) -> tuple[Path, ...]:
     return tuple(seen.values())
 
 
+#: the first line of every depfile this program writes (how the next build knows it may
+#: replace the file); a stamp holds STAMP_TEXT (or nothing: stamps from before the text)
+DEPFILE_HEADER = "# make dependencies written by parallax (python -m compiler build --depfile)\n"
+STAMP_TEXT = "parallax build stamp (python -m compiler build --stamp)\n"
+_OLD_DEPFILE = re.compile(r"[^\n]*: \\\n(  [^\n]* \\\n)*  [^\n]*\n\n([^\n]*:\n)*")
+
+
+def out_problem(out: str | Path) -> str | None:
+    """Why ``out`` cannot be an output folder (an existing part of it is a file), or None."""
+    p = Path(out)
+    for q in (p, *p.parents):
+        if os.path.lexists(q):
+            try:
+                st = os.stat(q)
+            except OSError as e:
+                return f"{q} cannot be read: {e.strerror}"
+            if not stat.S_ISDIR(st.st_mode):
+                return f"{q} is {file_kind(st.st_mode)}, not a folder"
+            return None
+    return None
+
+
+def make_file_problem(path: str | Path, kind: str, inputs: tuple[Path, ...], out_dir: Path) -> str | None:
+    """Why the build may not write its ``kind`` ("depfile" or "stamp") at ``path``, or None.
+
+    Refused: a path that is an input of the build (``inputs``: the spec, its images, its
+    filament list, the templates) or inside ``out_dir`` (the folder the build replaces), a
+    symlink or any non-regular file (a FIFO, /dev/full), and an existing file that is not a
+    ``kind`` this program wrote.
+    """
+    p = Path(path)
+    real = os.path.realpath(p)
+    for d in inputs:
+        if os.path.realpath(d) == real:
+            return f"is an input of the build ({d})"
+    top = os.path.realpath(out_dir)
+    if real == top or real.startswith(top + os.sep):
+        return f"is inside the output folder {out_dir}, which the build replaces"
+    above = out_problem(p.parent)
+    if above:
+        return f"cannot be written: {above}"
+    try:
+        st = os.lstat(p)
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        return f"cannot be read: {e.strerror}"
+    if not stat.S_ISREG(st.st_mode):
+        return f"is {file_kind(st.st_mode)}, not a {kind} this program wrote"
+    text = _small_file(p, 1 << 24)
+    if text is None or not (_is_depfile(text) if kind == "depfile" else text in ("", STAMP_TEXT)):
+        return f"is a file that is not a {kind} this program wrote"
+    return None
+
+
+def _is_depfile(text: str) -> bool:
+    return text.startswith(DEPFILE_HEADER) or _OLD_DEPFILE.fullmatch(text) is not None
+
+
 def write_depfile(depfile: str | Path, target: str, deps: tuple[Path, ...]) -> None:
     """gcc -MD -MP style make rule ``target: deps`` plus an empty rule per dependency
-    (a deleted image then triggers a rebuild instead of a make error).
+    (a deleted image then triggers a rebuild instead of a make error), after DEPFILE_HEADER.
 
     Every name is escaped for make (``outputs.make_escape``); a name make cannot read at all
     (``outputs.make_problem``: newline, ';', ...) is a SpecError, and the spec loader refuses
@@ -245,14 +305,26 @@ def write_depfile(depfile: str | Path, target: str, deps: tuple[Path, ...]) -> N
     lines = [f"{make_escape(target, target=True)}: \\"] + \
         [f"  {make_escape(n)} \\" for n in rels[:-1]] + [f"  {make_escape(rels[-1])}"]
     text = "\n".join(lines) + "\n\n" + "".join(f"{make_escape(n, target=True)}:\n" for n in rels)
-    _atomic_write(Path(depfile), text)
+    _atomic_write(Path(depfile), DEPFILE_HEADER + text)
+
+
+def prepare_stamp(stamp: str | Path) -> None:
+    """Make sure the stamp can be touched without writing data: create it (STAMP_TEXT, dated
+    1970, so make still sees the target out of date) if it does not exist."""
+    p = Path(stamp)
+    if os.path.lexists(p):
+        if not os.access(p, os.W_OK):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(p))
+        return
+    _atomic_write(p, STAMP_TEXT)
+    os.utime(p, (0, 0))
 
 
 def touch_stamp(stamp: str | Path) -> None:
-    """Create or update the make stamp file."""
+    """Create or update the make stamp file (``prepare_stamp`` first: this then only dates it)."""
     p = Path(stamp)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.touch()
+    if not os.path.lexists(p):
+        _atomic_write(p, STAMP_TEXT)
     os.utime(p)
 
 

@@ -20,8 +20,10 @@ from ..errors import SpecError
 from ..model.color import hex_to_rgb
 from .bands import BandRules, Bands, blend_over
 
-#: most filaments on one card (16 rows of 16 x steps swatches)
-MAX_CARD_FILAMENTS = 16
+#: most filaments on one card (32 rows of 32 x steps swatches: at most 32 x 512 bars, well
+#: within what the banded mesher and the slicer projects take; the shipped 24-filament list
+#: fits, and --swatch-mm sizes the card to the bed)
+MAX_CARD_FILAMENTS = 32
 
 
 def card_design(filaments: tuple, name: str, swatch_mm: float = 8.0, steps: int = 4,
