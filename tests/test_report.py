@@ -192,7 +192,7 @@ def test_print_section_of_a_banded_design(tmp_path):
     assert "Acme White&lt;/td&gt;&lt;td&gt; (PLA)" in section and "<td>PETG</td>" in section
     assert "<code>&lt;b&gt;mine&lt;/b&gt;&amp;.csv</code>" in section
     assert f"{s['colour_changes']} in all, on {s['layers_with_changes']} layers" in section
-    assert f"= {s['purge_mm3']:g} mm&sup3;, about {s['purge_g']:g} g of PLA" in section
+    assert f"the wipe tower: {s['purge_mm3']:g} mm&sup3;, about {s['purge_g']:g} g" in section
     assert "0.2 mm (first layer 0.2 mm), nozzle 0.4 mm" in section
     hrefs = re.findall(r'href="([^"]*)"', section)
     assert {"print.md", "prt.3mf", "prt-bambu.3mf", "prt-color.3mf"} <= set(hrefs)
@@ -238,7 +238,8 @@ def test_report_with_the_print_section_is_valid_html(tmp_path):
 
 def test_curve_plot_scales():
     p = curve_plot([{"step": 0, "loss": 1.0}, {"step": 1, "loss": 0.01, "exact_mse": 0.02}])
-    assert p["log"] and [s["name"] for s in p["series"]] == ["loss", "exact_mse"]
+    assert p["log"] and [s["name"].split(" (")[0] for s in p["series"]] == [
+        "smoothed objective", "exact MSE"]
     ys = [float(xy.split(",")[1]) for xy in p["series"][0]["points"].split()]
     assert ys[0] == p["pad_t"] and ys[1] == pytest.approx(p["pad_t"] + p["inner_h"])
     assert not curve_plot([{"step": 0, "loss": 0.0}, {"step": 1, "loss": -1.0}])["log"]
@@ -275,3 +276,26 @@ def test_report_loads_in_headless_chromium(tmp_path):
     console = [ln for ln in proc.stderr.splitlines() if ":CONSOLE" in ln]
     assert not console, console
     shutil.rmtree(profile, ignore_errors=True)
+
+
+def test_report_words_issue_23_finding_6(tmp_path):
+    """Issue 23, finding 6: the floor rule in its own words ("within 1 dB of the floor" when the
+    figure is above it, "below the floor" when under), nothing outside out/ named as a place
+    to read (../shared/viewing.md), the agreement figure said as what it measures, the chart's
+    axes and series in words with the rise explained, and each slot's filament named."""
+    d, targets, metrics, history = make_build(tmp_path)
+    metrics = {**metrics, "below_floor": [
+        {"view": "star", "figure": "lit", "psnr": 15.82, "floor": 14.98},
+        {"view": "moon", "figure": "ideal", "psnr": 11.0, "floor": 11.5}]}
+    html = write_report(d, targets, metrics, history, tmp_path).read_text()
+    assert "star lit 15.82 dB, within 1 dB of its floor 14.98 dB" in html
+    assert "moon ideal 11.00 dB, below its floor 11.50 dB" in html
+    assert "Below the floor:" not in html
+    assert "../shared" not in html
+    assert "pixels within 4/255" in html and "bar edges" in html
+    assert ">loss<" not in html and ">exact_mse<" not in html
+    assert "smoothed objective" in html and "exact MSE" in html and "recorded step" in html
+    assert "new phase" in html
+    bd, bt = banded_build(tmp_path / "b")
+    section = write_report(bd, bt, {}, [], tmp_path / "b").read_text().split("<h2>Print</h2>")[1]
+    assert "<td>-</td><td>" not in section.split("</table>")[0]

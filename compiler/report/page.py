@@ -63,6 +63,8 @@ def curve_plot(history: list[dict], width: int = 640, height: int = 240) -> dict
     """
     pad_l, pad_r, pad_t, pad_b = 64, 12, 12, 28
     names = (("loss", "#1f77b4"), ("exact_mse", "#d62728"))
+    words = {"loss": "smoothed objective (what the optimiser minimises)",
+             "exact_mse": "exact MSE (hard-visibility render)"}
     pts: dict[str, list[tuple[float, float]]] = {n: [] for n, _ in names}
     for i, rec in enumerate(history or []):
         x = float(i)
@@ -94,7 +96,7 @@ def curve_plot(history: list[dict], width: int = 640, height: int = 240) -> dict
     for n, color in names:
         if pts[n]:
             text = " ".join(f"{sx(x):.2f},{sy(v):.2f}" for x, v in pts[n])
-            out["series"].append({"name": n, "color": color, "points": text})
+            out["series"].append({"name": words[n], "color": color, "points": text})
     for k in range(5):
         yv = y0 + (y1 - y0) * k / 4
         label = f"{10 ** yv:.3g}" if log else f"{yv:.3g}"
@@ -172,19 +174,30 @@ def _view_row(t: Any, m: dict, renders: Path) -> dict[str, Any]:
         "floor": f"floor (best flat plate): {floor} dB" if floor else None,
         "agree": (f"POV-Ray vs exact: ideal {m['agree_db']:.1f} dB, lit {m['agree_db_lit']:.1f} dB "
                   f"apart ({100 * m['agree_frac_4_255']:.1f}% / {100 * m['agree_frac_4_255_lit']:.1f}% of "
-                  f"pixels within 4/255; independent area sampling)"
+                  f"pixels within 4/255: POV-Ray samples each pixel's area on its own, so "
+                  f"pixels across bar edges differ while flat faces agree)"
                   if "agree_db_lit" in m else None),
         "img_w": int(wid * max(1, round(256 / max(wid, hgt)))),
     }
 
 
+def _floor_text(entries: list) -> str:
+    """The views that do not beat their floor by 1 dB, each said as what happened."""
+    out = []
+    for b in entries:
+        where = "within 1 dB of its floor" if b["psnr"] >= b["floor"] else "below its floor"
+        out.append(f"{b['view']} {b['figure']} {b['psnr']:.2f} dB, {where} {b['floor']:.2f} dB")
+    return "; ".join(out)
+
+
 def _viewing_text(metrics: dict) -> str:
-    """The viewing model the figures use (../shared/viewing.md), one sentence."""
+    """The viewing model the figures use (the project's viewing.md), one sentence."""
     v = metrics.get("viewing") if isinstance(metrics, dict) else None
     if not isinstance(v, dict):
         return "Figures of the ideal viewer."
     smp = v.get("samples", {})
-    return (f"Figures of ../shared/viewing.md: ideal (orthographic, unlit), cone (+-{v.get('cone_deg')} deg), "
+    return (f"Figures of the viewing model (the compiler's viewing.md, not in this folder): "
+            f"ideal (orthographic, unlit), cone (+-{v.get('cone_deg')} deg), "
             f"persp (eye at {v.get('distance_mm')} mm), lit (persp under the {v.get('light')} sky); "
             f"each an exact render, {', '.join(f'{k} {n} x {n}' for k, n in smp.items())} "
             f"jittered rays per pixel ({v.get('sampling', '')}).")
@@ -234,14 +247,15 @@ def _print_section(design: Design, out_dir: Path) -> dict[str, Any] | None:
     for row in s["slots"]:
         stl = filament_stl(design.name, row["slot"] - 1, row["color"])
         slots.append({**row, "swatch": row["color"] if HEX_RE.fullmatch(row["color"]) else None,
-                      "name": names.get(row["color"]), "stl": stl, "stl_href": link(stl)})
+                      "name": names.get(row["color"]) or row["color"], "stl": stl,
+                      "stl_href": link(stl)})
     projects = [{"family": fam, "file": f, "href": link(f)} for fam, f in family_files(design.name).items()]
     printer = (design.spec or {}).get("printer") or {}
     return {
         **s, "slots": slots, "runs": layer_runs(layer_tools(design, rules)),
         "nozzle_mm": f"{rules.nozzle_mm:g}", "layer": f"{rules.layer_mm:g}",
         "first_layer": f"{rules.first_layer_mm:g}", "min_band_mm": f"{rules.min_band_mm:g}",
-        "per_change_mm3": f"{rules.purge_mm3:g}", "purge": f"{s['purge_mm3']:g}",
+        "per_change_mm3": f"{s['purge_per_change_mm3']:g}", "purge": f"{s['purge_mm3']:g}",
         "purge_g": f"{s['purge_g']:g}", "palette_from": printer.get("palette_from"),
         "print_md": link(PRINT_MD), "projects": [p for p in projects if p["href"]],
     }
@@ -289,8 +303,7 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
     html = env.get_template(_TEMPLATE.name).render(
         name=design.name, info=_info(design, metrics), views=rows, plot=curve_plot(history),
         viewing=_viewing_text(metrics),
-        below_floor="; ".join(f"{b['view']} {b['figure']} {b['psnr']:.2f} dB, floor {b['floor']:.2f} dB"
-                              for b in (metrics.get("below_floor") or [])),
+        below_floor=_floor_text(metrics.get("below_floor") or []),
         maps={"w": g.nx * scale, "h": g.ny * scale, "h_min": f"{h.min():.2f}",
               "h_max": f"{h.max():.2f}"},
         sweep=(out_dir / SWEEP_GIF).exists(), files=files, viewer=viewer,
