@@ -1,0 +1,78 @@
+"""Hostile inputs (issue 25, items 3, 8, 10 and card.md of 9): files that are not regular
+files, images whose header promises a huge decode, filament lists that are not plain CSV or
+JSON, and filament names that a Markdown or HTML viewer or a terminal would act on.
+
+Command-line cases run ``python -m compiler`` in a subprocess with a timeout (a FIFO that
+blocks fails by timeout, not by hanging the suite) and, for images, under RLIMIT_AS.
+No reference files: nothing to regenerate.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from compiler.spec.safe_open import FileRefused, open_regular, read_bytes, read_text
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_cli(*args: str, cwd: Path, timeout: float = 60, rlimit_as: int | None = None
+            ) -> subprocess.CompletedProcess:
+    """``python -m compiler ARGS`` in ``cwd``; optionally under an address-space limit."""
+    pre = None
+    if rlimit_as is not None:
+        def pre() -> None:
+            import resource
+
+            resource.setrlimit(resource.RLIMIT_AS, (rlimit_as, rlimit_as))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", "compiler", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout, preexec_fn=pre,
+                          check=False)
+
+
+# ---- safe_open -------------------------------------------------------------------------
+
+def test_safe_open_reads_regular_files(tmp_path: Path) -> None:
+    p = tmp_path / "a.txt"
+    p.write_bytes(b"ab\r\ncd\n")
+    assert read_bytes(p, 100) == b"ab\r\ncd\n"
+    assert read_text(p, 100) == "ab\r\ncd\n"
+    with open_regular(p) as fh:
+        assert fh.read() == b"ab\r\ncd\n"
+
+
+def test_safe_open_refuses_fifo_device_socket_folder(tmp_path: Path) -> None:
+    fifo = tmp_path / "ff"
+    os.mkfifo(fifo)
+    sock_path = tmp_path / "s.sock"
+    sock = socket.socket(socket.AF_UNIX)
+    sock.bind(str(sock_path))
+    try:
+        cases = {fifo: "FIFO", Path("/dev/zero"): "character device", sock_path: "socket",
+                 tmp_path: "folder"}
+        for path, kind in cases.items():
+            with pytest.raises(FileRefused, match=kind) as info:
+                read_bytes(path, 100)
+            assert info.value.reason == "not_regular"
+        link = tmp_path / "link.csv"
+        link.symlink_to(fifo)
+        with pytest.raises(FileRefused, match="FIFO"):
+            open_regular(link)
+    finally:
+        sock.close()
+
+
+def test_safe_open_bounds_size(tmp_path: Path) -> None:
+    p = tmp_path / "big"
+    p.write_bytes(b"x" * 101)
+    with pytest.raises(FileRefused, match="101 bytes, more than 100") as info:
+        read_bytes(p, 100)
+    assert info.value.reason == "too_large"
+    assert read_bytes(p, 101) == b"x" * 101
