@@ -267,3 +267,26 @@ def test_dithering_only_kept_when_it_lowers_the_blurred_error():
     out = optimize(p, OptimizeConfig(seed=0, effort="draft", options={"dither": True}))
     np.testing.assert_allclose(out.colors, pal[out.palette_index])
     assert len(np.unique(out.palette_index)) == 2
+
+
+@pytest.mark.parametrize("key", ["iter", "fdm", "base_color", "tile_sweeps", "border_pass"])
+def test_unknown_options_are_refused_not_dropped(key):
+    """resolve_options refuses a key that is no Options field (a misspelt knob, or an input
+    that has its own typed OptimizeConfig field) instead of filing it away unread."""
+    from compiler.optimize.options import resolve_options
+
+    with pytest.raises(ValueError, match=f"unknown optimiser option '{key}'"):
+        resolve_options(OptimizeConfig(0, "draft", 600.0, {key: 1}))
+    assert resolve_options(OptimizeConfig(0, "draft", 600.0, {"iters": 3})).iters == 3  # a known knob passes
+
+
+def test_outcome_status_comes_from_the_table():
+    """Outcome's success and message follow its status (scipy style); an unknown status is refused."""
+    from compiler.optimize.outcome import MESSAGES, SUCCESS, TIME_LIMIT, Outcome
+
+    h, c = np.zeros((2, 2)), np.zeros((2, 2, 3))
+    ok, cut = Outcome(h, c), Outcome(h, c, status=TIME_LIMIT)
+    assert ok.success and ok.status == SUCCESS and not ok.stopped_by_time
+    assert not cut.success and cut.stopped_by_time and cut.message == MESSAGES[TIME_LIMIT]
+    with pytest.raises(AssertionError, match="unknown status"):
+        Outcome(h, c, status=7)

@@ -140,7 +140,7 @@ def test_the_border_strip_of_a_repeating_design_is_optimised_with_the_plate():
 
     p = _cmyk_repeat()
     plain = optimize(p, OptimizeConfig(0, "draft", 600.0, {}))
-    bordered = optimize(p, OptimizeConfig(0, "draft", 600.0, {"border_pass": True}))
+    bordered = optimize(p, OptimizeConfig(0, "draft", 600.0, border_pass=True))
     assert "border" not in plain.stats
     top = bordered.by_level["draft"]  # the highest level run is the result, border pass included
     np.testing.assert_array_equal(top[0], bordered.heights)
@@ -169,15 +169,15 @@ def test_the_border_pass_is_asked_for_when_the_whole_plate_fits(spec_dir: Path) 
     from compiler.spec.language import full_plate_cells, ray_counts
 
     spec = load_spec(spec_dir / "tiny.yaml")
-    assert to_problem(spec, load_targets(spec))[1].options["border_pass"] is True
+    assert to_problem(spec, load_targets(spec)).config.border_pass is True
     unit, full = ray_counts(spec)[0], full_plate_cells(spec)
     assert unit < full
     (spec_dir / "small.yaml").write_text(TINY + f"limits: {{ray_cells: {(unit + full) // 2}}}\n")
     small = load_spec(spec_dir / "small.yaml")
-    assert to_problem(small, load_targets(small))[1].options["border_pass"] is False
+    assert to_problem(small, load_targets(small)).config.border_pass is False
     (spec_dir / "flat.yaml").write_text(TINY.replace("repeat:\n  unit: [4, 4]\n", ""))
     flat = load_spec(spec_dir / "flat.yaml")
-    assert "border_pass" not in to_problem(flat, load_targets(flat))[1].options
+    assert to_problem(flat, load_targets(flat)).config.border_pass is None  # no repeating unit
 
 
 def test_the_border_pass_keeps_the_units_filaments(monkeypatch):
@@ -199,11 +199,31 @@ def test_the_border_pass_keeps_the_units_filaments(monkeypatch):
                     (1.0, 1.0, 1.0), (0.5, 0.5, 0.5)])
     from dataclasses import replace
 
+    from compiler.fdm.bands import BandRules
+
     p = replace(p, palette=pal, layer_mm=0.2, h_min=0.4)
     fdm = {"process": "fdm", "palette": ["#" + "".join(f"{int(v * 255):02x}" for v in c) for c in pal],
            "layer_mm": 0.2, "palette_max": 2}
-    out = optimize(p, OptimizeConfig(0, "draft", 600.0, {"border_pass": True, "fdm": fdm}))
+    out = optimize(p, OptimizeConfig(0, "draft", 600.0, border_pass=True, bands=BandRules.from_dict(fdm)))
     assert "border" in out.stats
     assert chosen_on and (16, 16) not in chosen_on, chosen_on
     used = set(np.unique(out.palette_index)) | {s.palette_index for s in out.segments if s.palette_index >= 0}
     assert len(used) <= 2, used
+
+
+def test_one_effort_table_means_the_same_tiled_and_untiled():
+    """Every reader of ``effort`` takes it from compiler/model/effort.py: the spec's choices,
+    the untiled ladder and rescues, and the tiled refine budget, which is each level's lead
+    search (before: ``best`` refined tiles at 80 iterations while its searches ran 60/40/40)."""
+    from compiler.model import effort
+    from compiler.optimize.options import EFFORT
+    from compiler.optimize.tiled.solve import tile_options
+    from compiler.spec import language
+
+    assert language.EFFORTS == effort.EFFORTS == tuple(EFFORT) == search_mod.ORDER
+    for level in effort.LEVELS:
+        assert search_mod.LADDER[level.name] == level.searches and search_mod.RESCUES[level.name] == level.rescues
+        opts, _ = tile_options(OptimizeConfig(0, level.name, 600.0))
+        lead = level.lead
+        assert (opts.iters, opts.phases, opts.anneal_sweeps) == (lead.iters, lead.phases, lead.anneal_sweeps)
+        assert search_mod.ladder(level.name)[-len(level.searches)] == (level.name, lead)

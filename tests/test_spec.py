@@ -268,7 +268,7 @@ def test_tiling_tuning_keys_reach_the_tiles(spec_dir: Path) -> None:
     s, targets = prepare(spec_dir / "t.yaml", {"seed": None, "effort": None})
     _, cfg = to_problem(s, targets)
     want = {"tile_sweeps": 3, "tile_refine_phases": 0, "tile_anneal_sweeps": 5}
-    assert {k: cfg.options[k] for k in want} == want
+    assert cfg.tiling.given() == {"tile": [4, 4], **want} and not set(want) & set(cfg.options)
     _, knobs = tile_options(cfg)  # what every tile solve and the driver read
     assert knobs == TileOptions(sweeps=3, refine_phases=0, anneal_sweeps=5)
     assert s.to_dict()["optimize"]["tile_sweeps"] == 3

@@ -18,13 +18,14 @@ import shutil
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from compiler.model.geometry import Grid
-from compiler.model.problem import OptimizeConfig, Problem, ViewTarget
+from compiler.model.problem import OptimizeConfig, Problem, Tiling, ViewTarget
 from compiler.optimize.colors import exact_mse
 from compiler.optimize.schedule import trace_all
 from compiler.optimize.tiled.cluster import Checkpoints, FailFirst, TileFailed, TileRunner
@@ -35,8 +36,9 @@ from compiler.render.exact import render_exact
 
 REPO = Path(__file__).resolve().parent.parent
 #: cheap optimiser settings: the tests check wiring and invariants, not quality
-FAST = {"portfolio": False, "anneal": False, "iters": 4, "phases": 2, "coarse_to_fine": False,
-        "tile_refine_phases": 1}
+FAST = {"portfolio": False, "anneal": False, "iters": 4, "phases": 2, "coarse_to_fine": False}
+#: the tiling knobs of the fast runs
+FAST_TILING = Tiling(refine_phases=1)
 
 
 def blobs(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -149,7 +151,7 @@ def test_pinned_objective_bounds():
 def tiled_inline(tmp_path_factory):
     """One inline tiled run of the small problem, with checkpoints."""
     p = make_problem(24)
-    cfg = OptimizeConfig(3, "draft", 600.0, dict(FAST))
+    cfg = OptimizeConfig(3, "draft", 600.0, dict(FAST), tiling=FAST_TILING)
     ck = tmp_path_factory.mktemp("ck")
     records = []
     out = optimize_tiled(p, cfg, tile=12, workers=0, checkpoint_dir=ck, progress=records.append)
@@ -178,8 +180,8 @@ def test_tiled_outcome_and_progress(tiled_inline):
 
 def test_refine_never_worsens_the_plate():
     p = make_problem(24)
-    cfg0 = OptimizeConfig(3, "draft", 600.0, {**FAST, "tile_sweeps": 0})
-    cfg2 = OptimizeConfig(3, "draft", 600.0, {**FAST, "tile_sweeps": 2})
+    cfg0 = OptimizeConfig(3, "draft", 600.0, FAST, tiling=replace(FAST_TILING, sweeps=0))
+    cfg2 = OptimizeConfig(3, "draft", 600.0, FAST, tiling=replace(FAST_TILING, sweeps=2))
     a = optimize_tiled(p, cfg0, tile=12, workers=0)
     b = optimize_tiled(p, cfg2, tile=12, workers=0)
     assert b.stats["exact_mse"] <= a.stats["exact_mse"] + 1e-12
@@ -190,12 +192,12 @@ def test_zero_refine_phases_and_anneal_sweeps_mean_none():
     """tile_refine_phases: 0 runs no L-BFGS-B phase and tile_anneal_sweeps: 0 no annealing, so a
     refine step only refits the core's colours (no objective evaluations, no proposals)."""
     p = make_problem(24)
-    out = optimize_tiled(p, OptimizeConfig(3, "draft", 600.0, {**FAST, "segments": False, "tile_refine_phases": 0,
-                                                               "tile_anneal_sweeps": 0}), tile=12, workers=0)
+    out = optimize_tiled(p, OptimizeConfig(3, "draft", 600.0, {**FAST, "segments": False},
+                                           tiling=Tiling(refine_phases=0, anneal_sweeps=0)), tile=12, workers=0)
     refine = [r for r in out.history if r["pass"] == "refine"]
     assert len(refine) == 4 and all(r["nfev"] == 0 for r in refine)
-    one = optimize_tiled(p, OptimizeConfig(3, "draft", 600.0, {**FAST, "segments": False, "tile_refine_phases": 1,
-                                                               "tile_anneal_sweeps": 0}), tile=12, workers=0)
+    one = optimize_tiled(p, OptimizeConfig(3, "draft", 600.0, {**FAST, "segments": False},
+                                           tiling=Tiling(refine_phases=1, anneal_sweeps=0)), tile=12, workers=0)
     assert all(r["nfev"] > 0 for r in one.history if r["pass"] == "refine")
 
 
@@ -219,7 +221,7 @@ def test_resume_reuses_checkpoints(tiled_inline, tmp_path):
     np.testing.assert_array_equal(out.heights, ref.heights)
     np.testing.assert_array_equal(out.colors, ref.colors)
     # another seed is another fingerprint: nothing reused
-    other = OptimizeConfig(4, cfg.effort, cfg.time_limit_s, cfg.options)
+    other = replace(cfg, seed=4)
     recs = []
     optimize_tiled(p, other, tile=12, workers=0, checkpoint_dir=tmp_path, progress=recs.append)
     assert not any(r["cached"] for r in recs)
@@ -256,7 +258,7 @@ def test_repeat_problems_are_not_tiled():
     rp = dataclasses.replace(p, views=tuple(dataclasses.replace(v, rgb=np.tile(v.rgb[:4, :4], (2, 2, 1)),
                                                                 alpha=np.ones((8, 8))) for v in p.views),
                              repeat=(4, 4))
-    out = optimize_tiled(rp, OptimizeConfig(0, "draft", 600.0, dict(FAST)), tile=2, workers=0)
+    out = optimize_tiled(rp, OptimizeConfig(0, "draft", 600.0, dict(FAST), tiling=FAST_TILING), tile=2, workers=0)
     assert "tiled" not in out.stats
 
 
@@ -328,11 +330,12 @@ def test_killed_build_resumes(tmp_path):
     script.write_text(
         "import sys\n"
         f"sys.path.insert(0, {str(REPO)!r}); sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
-        "from test_tiling import make_problem, FAST\n"
+        "from test_tiling import make_problem, FAST, FAST_TILING\n"
         "from compiler.model.problem import OptimizeConfig\n"
         "from compiler.optimize.tiled.driver import optimize_tiled\n"
         "if __name__ == '__main__':\n"
-        "    out = optimize_tiled(make_problem(24), OptimizeConfig(3, 'draft', 600.0, dict(FAST)), tile=12,\n"
+        "    cfg = OptimizeConfig(3, 'draft', 600.0, dict(FAST), tiling=FAST_TILING)\n"
+        "    out = optimize_tiled(make_problem(24), cfg, tile=12,\n"
         f"                         workers=int(sys.argv[1]), checkpoint_dir={str(tmp_path / 'ck')!r})\n"
         "    print(out.timings['cached_tiles'])\n"
     )
@@ -464,7 +467,8 @@ def test_runner_modes():
 def test_tiled_palette():
     pal = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.9, 0.2, 0.1], [0.1, 0.3, 0.9]])
     p = make_problem(24, palette=pal)
-    out = optimize_tiled(p, OptimizeConfig(1, "draft", 600.0, {**FAST, "segments": False}), tile=12, workers=0)
+    cfg = OptimizeConfig(1, "draft", 600.0, {**FAST, "segments": False}, tiling=FAST_TILING)
+    out = optimize_tiled(p, cfg, tile=12, workers=0)
     assert out.palette_index is not None and out.palette_index.shape == (24, 24)
     assert out.palette_index.min() >= 0 and out.palette_index.max() < 4
     np.testing.assert_array_equal(out.colors, pal[out.palette_index])
@@ -574,7 +578,7 @@ def test_time_limit_skips_whole_refine_rounds():
     the 2 sweeps none, and the design stays complete."""
     p = make_problem(48)
     limit = 16.0  # the free pass takes about 3 s on a loaded 2-core machine; each tile gets 1/16
-    cfg = OptimizeConfig(3, "draft", limit, {**FAST, "tile_sweeps": 2})
+    cfg = OptimizeConfig(3, "draft", limit, FAST, tiling=replace(FAST_TILING, sweeps=2))
     out = optimize_tiled(p, cfg, tile=12, workers=0, task_fn=_SlowRefine(limit))
     st = out.stats
     assert st["rounds"] == 4 and st["sweeps"] == 2

@@ -191,7 +191,7 @@ def optimise(request: Request, spec: Spec, targets: tuple[ViewTarget, ...]) -> O
     from .. import optimize as optimize_pkg
 
     problem, cfg = to_problem(spec, targets)
-    tile = cfg.options.get("tile")
+    tile = cfg.tiling.tile
     g = spec.grid
     notes: tuple[str, ...] = ()
     if budget.auto_tiled(tile, spec.repeat, g.nx, g.ny, AUTO_TILE_BARS):
@@ -207,8 +207,8 @@ def optimise(request: Request, spec: Spec, targets: tuple[ViewTarget, ...]) -> O
             notes += ("tiled optimisation designs for the ideal viewer of geometry.md; the "
                       "figures of viewing.md are measured as for every design",)
         outcome = driver.optimize_tiled(
-            replace(problem, viewing=IDEAL), cfg, tile=tuple(tile), workers=cfg.options.get("workers"),
-            scheduler=cfg.options.get("scheduler"),
+            replace(problem, viewing=IDEAL), cfg, tile=tuple(tile), workers=cfg.tiling.workers,
+            scheduler=cfg.tiling.scheduler,
             checkpoint_dir=request.out_root / f".ckpt-{spec.name}", progress=progress)
     else:
         outcome = optimize_pkg.optimize(problem, cfg, progress)

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from .geometry import Grid
 from .viewing import IDEAL, Viewing
+
+if TYPE_CHECKING:
+    from ..fdm.bands import BandRules
 
 
 @dataclass(frozen=True)
@@ -103,10 +108,82 @@ class Problem:
 
 
 @dataclass(frozen=True)
+class Tiling:
+    """How a tiled optimisation runs (spec ``optimize.tile``, ``workers``, ``scheduler`` and the
+    ``tile_*`` tuning keys; None = not given, the tiler's defaults apply).
+
+    Attributes
+    ----------
+    tile : (tx, ty) bars of a tile's core, or None (untiled unless the grid is auto-tiled).
+    workers : int or None, local worker processes (0: in-process).
+    scheduler : str or None, a Dask scheduler address.
+    sweeps, refine_phases, anneal_sweeps : int or None, refine sweeps over the colouring, the
+        last sharpness phases a refine step re-runs, its pinned annealing sweeps.
+    """
+
+    tile: tuple[int, int] | None = None
+    workers: int | None = None
+    scheduler: str | None = None
+    sweeps: int | None = None
+    refine_phases: int | None = None
+    anneal_sweeps: int | None = None
+
+    #: field -> the spec key it comes from
+    KEYS: ClassVar[dict[str, str]] = {"tile": "tile", "workers": "workers", "scheduler": "scheduler",
+                                      "sweeps": "tile_sweeps", "refine_phases": "tile_refine_phases",
+                                      "anneal_sweeps": "tile_anneal_sweeps"}
+
+    @classmethod
+    def of_keys(cls, keys: Mapping[str, Any]) -> Tiling:
+        """From the spec's ``optimize:`` keys (the tiling ones; the others are ignored)."""
+        given = {f: keys[k] for f, k in cls.KEYS.items() if keys.get(k) is not None}
+        if "tile" in given:
+            given["tile"] = (int(given["tile"][0]), int(given["tile"][1]))
+        return cls(**given)
+
+    def given(self) -> dict[str, Any]:
+        """The given keys by their spec names (``tile`` as a list), as the spec wrote them."""
+        out = {k: getattr(self, f) for f, k in self.KEYS.items() if getattr(self, f) is not None}
+        if "tile" in out:
+            out["tile"] = list(out["tile"])
+        return out
+
+
+@dataclass(frozen=True)
 class OptimizeConfig:
-    """How to optimise (spec ``optimize:`` section, resolved)."""
+    """How to optimise (spec ``optimize:`` section, resolved), every input typed.
+
+    Attributes
+    ----------
+    seed : int, the one seed of every Generator the optimiser makes.
+    effort : str, a level of the effort table (compiler.model.effort.EFFORTS).
+    time_limit_s : float, the wall-clock safety cap of the whole run, seconds.
+    options : mapping of optimiser knobs given explicitly (names of
+        compiler.optimize.options.Options fields; any other name is refused there).
+    bands : fdm.bands.BandRules, or None when the design is not printed in filament bands.
+    base_color : sRGB triple of the base plate, or None (then no filament is kept for it).
+    border_pass : bool, or None when the design has no repeating unit: re-optimise the
+        plate's border strip after the unit (the whole plate's rays fit limits.ray_cells).
+    tiling : Tiling, how a tiled optimisation runs.
+    provenance : mapping str -> str, inputs recorded as text beside the options in the
+        optimiser's stats (metrics.json ``optimizer.options``), never read.
+    """
 
     seed: int = 0
     effort: str = "normal"
     time_limit_s: float = 600.0
-    options: dict = field(default_factory=dict)
+    options: Mapping[str, Any] = field(default_factory=dict)
+    bands: BandRules | None = None
+    base_color: tuple[float, float, float] | None = None
+    border_pass: bool | None = None
+    tiling: Tiling = Tiling()
+    provenance: Mapping[str, str] = field(default_factory=dict)
+
+    def recorded(self) -> dict[str, Any]:
+        """What the optimiser's stats record of the inputs besides its knobs."""
+        out: dict[str, Any] = dict(self.provenance)
+        if self.base_color is not None:
+            out["base_color"] = tuple(self.base_color)
+        if self.border_pass is not None:
+            out["border_pass"] = self.border_pass
+        return {**out, **self.tiling.given()}

@@ -3,17 +3,15 @@ spec's ``optimize:`` keys (``resolve_options``)."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+from ..model.effort import EFFORT as LEVELS_BY_NAME
 from ..model.problem import OptimizeConfig
 
-#: deterministic work budgets: solver iterations per sharpness phase, phases, annealing sweeps
-EFFORT: dict[str, dict[str, Any]] = {
-    "draft": {"iters": 15, "phases": 3, "anneal": False, "anneal_sweeps": 0},
-    "normal": {"iters": 20, "phases": 3, "anneal": False, "anneal_sweeps": 0},
-    "best": {"iters": 80, "phases": 5, "anneal": True, "anneal_sweeps": 4},
-}
+#: effort -> its work budget as options: the lead search of the effort table (model/effort.py),
+#: the same tiled (every refine step) and untiled (the border pass, the options record)
+EFFORT: dict[str, dict[str, Any]] = {name: level.budget() for name, level in LEVELS_BY_NAME.items()}
 
 
 @dataclass(frozen=True)
@@ -36,8 +34,6 @@ class Options:
     iterations (None: once per phase; docs/viewing.md measures that this converges);
     ``floor_guard``: rescue searches while a view does not beat its floor (search.py).
     Regularisers ``lam_barrier`` and ``lam_neighbour``; ``coarse_images``: box-average the targets on coarse levels.
-
-    ``extra`` keeps the keys the optimiser passes through (tiling, ``base_color``).
     """
 
     solver: str = "lbfgs"
@@ -71,25 +67,31 @@ class Options:
     anneal_sweeps: int = 0
     light_refresh: int | None = None
     floor_guard: bool = True
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
-        """Every option as a flat dict (the record kept in the optimiser's stats)."""
-        d = asdict(self)
-        return {**{k: v for k, v in d.items() if k != "extra"}, **self.extra}
+        """Every option as a flat dict."""
+        return asdict(self)
 
 
-_FIELDS = frozenset(f.name for f in fields(Options)) - {"extra"}
+FIELDS = frozenset(f.name for f in fields(Options))
 
 
 def resolve_options(cfg: OptimizeConfig) -> Options:
-    """Defaults < effort budget < explicit options (None means not given)."""
+    """Defaults < effort budget < explicit options (None means not given).
+
+    Raises ValueError for an effort that is not in the table or an option that is not an
+    ``Options`` field (the spec reader checks the user's keys; this is the internal seam, where
+    a misspelt option would otherwise vanish).
+    """
     if cfg.effort not in EFFORT:
         raise ValueError(f"unknown effort {cfg.effort!r}; expected one of {sorted(EFFORT)}")
+    unknown = sorted(set(cfg.options) - FIELDS)
+    if unknown:
+        raise ValueError(f"unknown optimiser option {unknown[0]!r} (of {unknown}); expected one of "
+                         f"{sorted(FIELDS)} (band rules, base colour, border pass and tiling are "
+                         f"OptimizeConfig fields)")
     given = {k: v for k, v in cfg.options.items() if v is not None}
-    known = {k: v for k, v in {**EFFORT[cfg.effort], **given}.items() if k in _FIELDS}
-    extra = {k: v for k, v in given.items() if k not in _FIELDS}
-    return replace(Options(), **known, extra=extra)
+    return replace(Options(), **{**EFFORT[cfg.effort], **given})
 
 
 #: the default options as a dict (documentation and tests)

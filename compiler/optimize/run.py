@@ -48,6 +48,7 @@ class _Run:
     """Mutable state of one optimisation, shared with its progress reports."""
 
     problem: Problem
+    cfg: OptimizeConfig
     opts: Options
     weights: np.ndarray
     periodic: bool
@@ -274,7 +275,7 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
     weights = np.array([v.weight for v in problem.views], np.float64)
     weights = weights / weights.sum()
     deadline = time.monotonic() + float(cfg.time_limit_s)
-    shared = _Run(problem, opts, weights, periodic, np.random.default_rng([cfg.seed, _SCORING_STREAM]),
+    shared = _Run(problem, cfg, opts, weights, periodic, np.random.default_rng([cfg.seed, _SCORING_STREAM]),
                   deadline, progress)
     # one fixed, independently jittered set scores every candidate of every search
     scoring = shared.terms(problem.grid, opts.final_supersample)
@@ -304,11 +305,12 @@ def _optimize(problem: Problem, cfg: OptimizeConfig, progress: Callable[[dict], 
     h, c, pal_idx, segments = best.heights, best.colors, best.palette_index, best.segments
     if periodic:
         h, c, pal_idx, segments = _tile_unit(full.grid, h, c, pal_idx, segments)
-        if opts.extra.get("border_pass") and not shared.stopped:
+        if cfg.border_pass and not shared.stopped:
             h, c, pal_idx, segments = _border_pass(full, opts, weights, cfg.seed, deadline, progress,
                                                    h, c, pal_idx, segments, shared)
     fails = floor_failures(best.per_term, floor, kinds)
-    stats = {"nfev": shared.nfev, "options": _jsonable(opts.as_dict()), "stopped_by_time": shared.stopped,
+    stats = {"nfev": shared.nfev, "options": _jsonable({**opts.as_dict(), **cfg.recorded()}),
+             "stopped_by_time": shared.stopped,
              "chosen": best.name, "segments": len(segments), "score": best.score,
              "searches": [{"name": cand.name, "score": cand.score} for cand in candidates],
              "below_floor_scoring": [{"view": problem.views[v].name, "figure": k, "psnr": p, "floor": f}
@@ -418,7 +420,7 @@ def _final_colours(run: _Run, h: np.ndarray, c: np.ndarray, scoring: list[Term],
     segments: tuple[Segment, ...] = ()
     seg_mm = segment_length(problem, opts.segment_mm) if opts.segments else None
     phase = segment_phase(problem, seg_mm) if seg_mm else 0.0
-    rules = BandRules.of_spec({"printer": opts.extra["fdm"]}) if opts.extra.get("fdm") else None
+    rules = run.cfg.bands
     if rules is not None and pal is not None:
         return _final_bands(run, h, full_colour, dense, rules, filaments)
     c, segments, pal_idx = fit_colors(h, c, grid, dense, seg_mm, pal, run.periodic, seg_phase=phase)
@@ -439,7 +441,7 @@ def _final_bands(run: _Run, h: np.ndarray, c: np.ndarray, dense: list[Term], rul
         allowed = np.zeros(len(pal), bool)
         allowed[list(filaments)] = True
     elif rules.palette_max and rules.palette_max < len(pal):
-        base = run.opts.extra.get("base_color")
+        base = run.cfg.base_color
         keep = () if base is None else (int(nearest_index(pal, np.asarray(base, np.float64))),)
         chosen = choose_filaments(h, run.problem.grid, dense, pal, int(rules.palette_max), rules, keep,
                                   run.periodic, seen)
@@ -505,7 +507,8 @@ def _border_pass(full: Problem, opts: Options, weights: np.ndarray, seed: int, d
     tiled over the grid, and the border pass only mends its edge.
     """
     g = full.grid
-    run = _Run(full, opts, weights, False, np.random.default_rng([seed, _BORDER_STREAM]), deadline, progress)
+    run = _Run(full, shared.cfg, opts, weights, False, np.random.default_rng([seed, _BORDER_STREAM]), deadline,
+               progress)
     scoring = run.terms(g, opts.final_supersample)
     b = border_width(full)
     rows, cols = np.indices(g.shape)

@@ -13,55 +13,24 @@ The floor guard: a candidate that does not beat the best flat plate (viewing.md'
 level run its rescue searches (other starts: walls, criss-cross, random) while the time cap
 allows; the figures of the final design against their floors are reported by the pipeline
 (metrics.json ``below_floor``).
+
+The searches and rescues of every level are the one effort table, compiler/model/effort.py.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..build.metrics import FLOOR_MARGIN_DB, psnr
+from ..model.effort import EFFORTS, LEVELS, Search, ladder
+
+__all__ = ["LADDER", "ORDER", "RESCUES", "Search", "floor_failures", "ladder", "view_figures"]
 
 
-@dataclass(frozen=True)
-class Search:
-    """One start: ``plan`` "c2f" (coarse to fine) or "direct" (final grid), ``init`` an
-    initial configuration (optimize.init.INITS), and the work of each sharpness phase."""
-
-    plan: str
-    init: str
-    iters: int
-    phases: int
-    anneal_sweeps: int = 0
-
-    @property
-    def name(self) -> str:
-        return f"{self.plan}:{self.init}"
-
-
-#: effort -> the searches it adds to the level below (the default ``init`` is the spec's)
-LADDER: dict[str, tuple[Search, ...]] = {
-    "draft": (Search("c2f", "spec", 15, 3),),
-    "normal": (Search("direct", "flat", 20, 3),),
-    "best": (Search("c2f", "spec", 60, 5, anneal_sweeps=4), Search("c2f", "criss-cross", 40, 4),
-             Search("direct", "random", 40, 4)),
-}
-#: effort -> rescue searches tried, in order, while the best candidate fails the floor guard
-RESCUES: dict[str, tuple[Search, ...]] = {
-    "draft": (Search("c2f", "criss-cross", 15, 3),),
-    "normal": (Search("c2f", "wall-x", 20, 3),),
-    "best": (Search("c2f", "wall-y", 40, 4), Search("direct", "random", 40, 4)),
-}
-ORDER = ("draft", "normal", "best")
-
-
-def ladder(effort: str) -> list[tuple[str, Search]]:
-    """The searches of an effort level and the levels below, in order, with their level."""
-    out = []
-    for level in ORDER[: ORDER.index(effort) + 1]:
-        out += [(level, s) for s in LADDER[level]]
-    return out
+#: the effort table (compiler/model/effort.py), read here by level name
+LADDER: dict[str, tuple[Search, ...]] = {lv.name: lv.searches for lv in LEVELS}
+RESCUES: dict[str, tuple[Search, ...]] = {lv.name: lv.rescues for lv in LEVELS}
+ORDER = EFFORTS
 
 
 def view_figures(per_term: list[float], kinds: list[tuple[int, str]]) -> dict[tuple[int, str], float]:

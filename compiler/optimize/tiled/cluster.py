@@ -58,7 +58,8 @@ def fingerprint(problem, cfg, plan) -> str:
     g = problem.grid
     head = {"v": CHECKPOINT_VERSION, "grid": [g.size_x, g.size_y, g.nx, g.ny, g.base],
             "h": [problem.h_min, problem.h_max], "seed": cfg.seed, "effort": cfg.effort,
-            "options": {k: str(v) for k, v in sorted(cfg.options.items())},
+            "options": {k: str(v) for k, v in sorted({**cfg.options, **cfg.recorded()}.items())},
+            "bands": str(cfg.bands),
             "plan": [list(plan.tile), plan.halo, plan.period],
             "views": [[v.name, v.azimuth, v.elevation, v.weight] for v in problem.views]}
     d.update(json.dumps(head, sort_keys=True).encode())

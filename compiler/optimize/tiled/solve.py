@@ -20,14 +20,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ...model.problem import OptimizeConfig, ViewTarget
+from ...model.problem import OptimizeConfig, Tiling, ViewTarget
 from ...render.exact import render_exact, trace_hits
 from ...render.rays import ViewRays
 from ..objective import Objective
 from ..options import Options, resolve_options
 from .plan import anchor_mask, core_mask, masked, trace_tile, view_weights
 
-#: tiling options read from ``OptimizeConfig.options`` (defaults)
+#: the tiling knobs' defaults (``OptimizeConfig.tiling``: ``Tiling.sweeps``, ``refine_phases``,
+#: ``anneal_sweeps``, by their spec keys)
 TILE_DEFAULTS = {
     "tile_sweeps": 1,  # refine sweeps over the colouring after the free pass
     "tile_refine_phases": 2,  # last sharpness phases re-run in a refine step (0: colours and annealing only)
@@ -139,12 +140,12 @@ class TileOptions:
 
 
 def tile_options(cfg: OptimizeConfig) -> tuple[Options, TileOptions]:
-    """The optimiser's options of every tile solve, and the tiling knobs (TILE_DEFAULTS)."""
-    base = OptimizeConfig(cfg.seed, cfg.effort, cfg.time_limit_s,
-                          {k: v for k, v in cfg.options.items() if k not in TILE_DEFAULTS})
-    knobs = {k: int(cfg.options.get(k, d)) for k, d in TILE_DEFAULTS.items()}
-    return resolve_options(base), TileOptions(knobs["tile_sweeps"], knobs["tile_refine_phases"],
-                                              knobs["tile_anneal_sweeps"])
+    """The optimiser's options of every tile solve, and the tiling knobs (TILE_DEFAULTS where
+    ``cfg.tiling`` does not give them)."""
+    t = cfg.tiling
+    knobs = [int(d if v is None else v) for v, d in zip((t.sweeps, t.refine_phases, t.anneal_sweeps),
+                                                         TILE_DEFAULTS.values(), strict=True)]
+    return resolve_options(cfg), TileOptions(*knobs)
 
 
 def _tile_setup(task: dict) -> tuple:
@@ -173,9 +174,8 @@ def solve_free(task: dict) -> dict:
         nfev = 0
         stopped = False
     else:
-        tcfg = OptimizeConfig(task["seed"], cfg.effort, _budget(task),
-                              {**{k: v for k, v in cfg.options.items() if k not in TILE_DEFAULTS},
-                               "segments": False, "floor_guard": False})
+        tcfg = replace(cfg, seed=task["seed"], time_limit_s=_budget(task), tiling=Tiling(),
+                       options={**cfg.options, "segments": False, "floor_guard": False})
         out = optimize(prob, tcfg)
         h, c, pidx = out.heights, out.colors, out.palette_index
         if prob.palette is not None and pidx is None:
