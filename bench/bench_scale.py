@@ -68,12 +68,13 @@ def one(n: int, workers: int, tile: int, effort: str, options: dict) -> dict:
     import dask
     from dask.distributed import Client, LocalCluster
 
-    from compiler.model.problem import OptimizeConfig
+    from compiler.model.problem import OptimizeConfig, Tiling
     from compiler.optimize.tiled.cluster import DASK_CONFIG, SINGLE_THREAD_ENV
     from compiler.optimize.tiled.driver import optimize_tiled
 
     problem = make_problem(n)
-    cfg = OptimizeConfig(0, effort, 3600.0, dict(options))
+    knobs = {k: v for k, v in options.items() if k not in Tiling.KEYS.values()}
+    cfg = OptimizeConfig(0, effort, 3600.0, knobs, tiling=Tiling.of_keys(options))
     with tempfile.TemporaryDirectory(prefix="bench-scale-") as tmp, \
             dask.config.set({"temporary-directory": tmp, **DASK_CONFIG}):
         t0 = time.monotonic()

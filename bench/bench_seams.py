@@ -53,7 +53,7 @@ def band_errors(design_h, design_c, segments, problem, n: int) -> dict[str, floa
 def main() -> None:
     from bench_scale import make_problem
 
-    from compiler.model.problem import OptimizeConfig
+    from compiler.model.problem import OptimizeConfig, Tiling
     from compiler.optimize import optimize
     from compiler.optimize.tiled.driver import optimize_tiled
 
@@ -72,7 +72,7 @@ def main() -> None:
     print(json.dumps(rows[-1]), flush=True)
     for sweeps in args.sweeps:
         t0 = time.perf_counter()
-        res = optimize_tiled(problem, OptimizeConfig(0, "draft", 1e9, {"tile_sweeps": sweeps}),
+        res = optimize_tiled(problem, OptimizeConfig(0, "draft", 1e9, tiling=Tiling(sweeps=sweeps)),
                              tile=(n // 2, n // 2), workers=0, scheduler=None,
                              checkpoint_dir=None, progress=None)
         rows.append({"run": f"tiled, {sweeps} refine sweep(s)",
