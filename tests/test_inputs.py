@@ -10,6 +10,7 @@ No reference files: nothing to regenerate.
 from __future__ import annotations
 
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -76,3 +77,50 @@ def test_safe_open_bounds_size(tmp_path: Path) -> None:
         read_bytes(p, 100)
     assert info.value.reason == "too_large"
     assert read_bytes(p, 101) == b"x" * 101
+
+
+# ---- card.md: filament names escaped (issue 25 item 9) ------------------------------------
+
+HOSTILE_NAMES = ["<script>alert(1)</script>", "![x](http://evil.example/p.png)", "\x1b[2J red",
+                 "\u202eLP", "nul\x00here", "a | b", "[link](javascript:x)", "**bold** `code`",
+                 "# heading", "- item", "1. first", "&amp; &lt;", "line\u2028break"]
+
+
+def _unescape(md: str) -> str:
+    """What a CommonMark renderer shows for inline text made of backslash escapes and the
+    three entities (the only markup `escape` writes)."""
+    import re
+
+    md = re.sub(r"\\([!-/:-@\[-`{-~])", r"\1", md)
+    return md.replace("&lt;", "<").replace("&gt;", ">").replace("&amp;", "&")
+
+
+@pytest.mark.parametrize("name", HOSTILE_NAMES)
+def test_markdown_escape_is_inert_and_shows_the_text(name: str) -> None:
+    import re
+
+    from compiler.errors import printable
+    from compiler.fdm.markdown import escape
+
+    md = escape(name)
+    assert md.isprintable() and "<" not in md and ">" not in md
+    # no markup character is left unescaped (a backslash before each, or an entity)
+    assert not re.search(r"(?<!\\)[|\[\]()!`*_~#]", md.replace("\\\\", "")), md
+    assert not re.match(r"\s*([+\-=]|\d+[.)])", md)
+    assert _unescape(md) == printable(name)
+
+
+def test_card_md_escapes_filament_names(tmp_path: Path) -> None:
+    from compiler.fdm.card import card_design, card_md
+    from compiler.fdm.filaments import Filament
+
+    fils = tuple(Filament(color=f"#{k:02x}{k:02x}{k:02x}", brand="B|r", name=name)
+                 for k, name in enumerate(HOSTILE_NAMES[:6]))
+    d = card_design(fils, "card-t", steps=1, under_layers=1)
+    text = card_md(d, fils, 1, 1)
+    for bad in ("<script>", "![x](", "\x1b", "\u202e", "\x00", "a | b", "B|r"):
+        assert bad not in text, bad
+    rows = [ln for ln in text.splitlines() if ln.startswith("| ") and ln[2].isdigit()]
+    assert len(rows) == len(fils) ** 2
+    for ln in rows:  # every table row keeps its 6 cells: no name adds a column
+        assert len(re.split(r"(?<!\\)\|", ln)) == 6 + 2, ln

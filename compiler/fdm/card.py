@@ -19,6 +19,7 @@ import numpy as np
 from ..errors import SpecError
 from ..model.color import hex_to_rgb
 from .bands import BandRules, Bands, blend_over
+from .markdown import escape
 
 #: most filaments on one card (32 rows of 32 x steps swatches: at most 32 x 512 bars, well
 #: within what the banded mesher and the slicer projects take; the shipped 24-filament list
@@ -76,7 +77,8 @@ def card_design(filaments: tuple, name: str, swatch_mm: float = 8.0, steps: int 
 
 
 def card_md(design: Any, filaments: tuple, steps: int, under_layers: int) -> str:
-    """``card.md``: where every swatch is and what the TD model predicts for it."""
+    """``card.md``: where every swatch is and what the TD model predicts for it (filament
+    names escaped by `compiler.fdm.markdown.escape`: they are the user's file's text)."""
     lm = BandRules.of_spec(design.spec).layer_mm
     n = len(filaments)
     lines = [f"# Calibration card {design.name}", "",
@@ -98,7 +100,7 @@ def card_md(design: Any, filaments: tuple, steps: int, under_layers: int) -> str
                 else:
                     pred = top.color if i == j or top.td_mm is None else "-"
                 td = f"{top.td_mm:g}" if top.td_mm is not None else "-"
-                lines.append(f"| {i + 1} | {top.label} | {td} | {under.label} | {t} | "
+                lines.append(f"| {i + 1} | {escape(top.label)} | {td} | {escape(under.label)} | {t} | "
                              f"`{pred}` |")
     return "\n".join(lines) + "\n"
 
