@@ -21,9 +21,16 @@ TEST_JOBS ?= auto
 
 all: $(BUILT) ## compile every specs/*.yaml into out/<name>/ (only what changed)
 
+# Every spec is checked, and design names unique across specs/, before any build (issue 25):
+# a mistake in one spec stops make before anything is published.
+CHECKED := out/.stamps/.checked
+$(CHECKED): $(SPECS) $(STAMP)
+	$(PY) -m compiler check -q $(SPECS)
+	@mkdir -p $(@D) && touch $@
+
 # The compiler writes the depfile (spec, images, templates) and the stamp only after a
 # successful build, creating their folders; bad input leaves out/ untouched.
-out/.stamps/%: specs/%.yaml $(STAMP)
+out/.stamps/%: specs/%.yaml $(STAMP) | $(CHECKED)
 	$(PY) -m compiler build $< --out out --depfile out/.deps/$*.mk --stamp $@
 
 -include $(wildcard out/.deps/*.mk)

@@ -224,3 +224,27 @@ def test_fuzzed_design_json_never_traceback(tmp_path: Path, good: dict, data: st
     from compiler.spec.designcheck import summary
 
     assert summary(got, d)[0].startswith(got["name"])
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_design_json_not_a_regular_file_does_not_block(tmp_path: Path, kind: str) -> None:
+    """Issue 25, item 8: a FIFO (open would wait for a writer forever) or a device as
+    design.json is exit 2 at once, one line; run in a subprocess so that a hang fails the
+    test (timeout) instead of stopping the suite."""
+    import os
+    import subprocess
+
+    from conftest import run_cli
+
+    d = tmp_path / "design"
+    d.mkdir()
+    if kind == "fifo":
+        os.mkfifo(d / "design.json")
+    else:
+        (d / "design.json").symlink_to("/dev/zero")
+    try:
+        r = run_cli("info", str(d), timeout=30)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"info blocked on a {kind} design.json")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "design.json" in r.stderr and "not a regular file" in r.stderr and "Traceback" not in r.stderr

@@ -160,3 +160,20 @@ def test_aruco_markers_readable_from_both_sides(tmp_path: Path) -> None:
         big = np.pad(big, 40, constant_values=255)
         _, ids, _ = detector.detectMarkers(big)
         assert ids is not None and want in ids.ravel().tolist(), (view, figure, ids)
+
+
+def test_make_refuses_two_specs_with_one_name_before_building(make_tree: Path) -> None:
+    """Issue 25: every spec is checked (design names unique across specs/) before any build,
+    so `make -j2` cannot publish one and then fail, and `make -q` never says up to date."""
+    root = make_tree
+    b = root / "specs" / "b.yaml"
+    b.write_text(b.read_text().replace("name: design-b", "name: design-a"))
+    r = _make(root, "-j2")
+    assert r.returncode != 0
+    assert "specs/b.yaml:1:7: name: design name 'design-a' is also the name of specs/a.yaml" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    out = root / "out"
+    assert not out.exists() or not [p for p in out.iterdir() if p.name.startswith("design-")]
+    assert _make(root, "-q").returncode != 0
+    b.write_text(b.read_text().replace("name: design-a", "name: design-b"))
+    assert _make(root, "-n").returncode == 0

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import SpecError
+from .safe_open import FileRefused, open_regular
 
 SCHEMA = Path(__file__).with_name("design_schema.json")
 #: design.json is read only up to this many bytes unless ``info --max-mb`` says otherwise
@@ -46,8 +47,11 @@ def read_design(folder: str | Path, max_bytes: int = MAX_DESIGN_BYTES) -> dict[s
         raise SpecError("not a folder", file=str(folder),
                         hint="name a build folder such as out/paper-bw")
     try:
-        with open(f, "rb") as fh:
+        with open_regular(f) as fh:  # a FIFO or device is refused, never waited on
             raw = fh.read(max_bytes + 1)
+    except FileRefused as e:
+        raise SpecError(e.message.removeprefix(f"{file} "), file=file,
+                        hint="info reads the design.json a build wrote; rebuild it") from None
     except FileNotFoundError:
         raise SpecError("not a compiled design folder: no design.json", file=str(folder),
                         hint="build it first: python -m compiler build SPEC --out DIR") from None
