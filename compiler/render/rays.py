@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model import budget
 from ..model.geometry import (
     FACE_NX,
     FACE_NY,
@@ -148,8 +149,7 @@ def reach_of(grid: Grid, tan_el: np.ndarray, h_max: float, periodic: bool) -> np
     with ``tan_el``; capped at the footprint (or, wrapping, a few dozen units), since at grazing
     elevations h_max / tan(el) alone would allocate without bound."""
     span = math.hypot(grid.size_x, grid.size_y) + 2 * grid.w
-    with np.errstate(divide="ignore"):
-        reach = np.where(np.isinf(tan_el), 0.0, h_max / tan_el)
+    reach = budget.reach_mm(h_max, np.asarray(tan_el))
     return np.minimum(reach, span * (64 if periodic else 1))
 
 

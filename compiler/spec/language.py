@@ -22,14 +22,18 @@ from typing import Any
 import yaml
 
 from ..errors import SpecError
-from ..model.geometry import Grid, tan_elevation
+from ..model import budget
+from ..model.budget import AUTO_TILE as AUTO_TILE  # re-exported: the spec package's public names
+from ..model.budget import AUTO_TILE_BARS as AUTO_TILE_BARS
+from ..model.budget import ViewGrid
+from ..model.effort import EFFORTS as EFFORTS  # the effort table's levels (re-exported)
+from ..model.geometry import Grid
 from ..model.outputs import collisions, make_problem
 from ..model.viewing import DEFAULT_CONE_DEG, DEFAULT_DISTANCE_MM, FIGURES, LIGHTS, Viewing
 from .yamlnodes import HEX_RE as HEX_RE  # re-exported: part of this module's interface
 from .yamlnodes import NodeReader, fmt_num, read_document
 
 NAME_RE = re.compile(r"[a-z0-9_-]+")
-EFFORTS = ("draft", "normal", "best")
 OUTPUTS = ("scad", "step", "3mf", "stl", "obj", "pov")
 #: optimize: keys passed through to OptimizeConfig.options, with their allowed values
 OPTION_CHOICES: dict[str, tuple[str, ...]] = {
@@ -40,10 +44,6 @@ OPTION_CHOICES: dict[str, tuple[str, ...]] = {
 OPTION_BOOLS = ("coarse_to_fine", "block_coordinate", "anneal", "segments", "dither")
 #: largest grid side, bars: a 1.3 m poster at 300 dpi (tiled, see AUTO_TILE_BARS)
 MAX_BARS = 16384
-#: grids with more bars than this are optimised in tiles (AUTO_TILE) unless optimize.tile
-#: is given: the untiled optimiser's rays and state grow with the whole grid
-AUTO_TILE_BARS = 256 * 256
-AUTO_TILE = (128, 128)
 MAX_RESOLUTION = 2048
 #: lengths (size_mm, height_mm, base_mm, layer_mm, k_mm) above this are refused: 100 m is no
 #: print, and products of such numbers overflow (1e308 mm plates gave inf volumes)
@@ -1022,83 +1022,36 @@ def _read_optimize(rd: NodeReader, node: yaml.Node | None) -> OptimizeSpec:
 # ----------------------------------------------------------------------------- resources
 
 
-def _tiling(spec: Spec) -> tuple[int, int] | None:
-    """(tx, ty) of a tiled build (optimize.tile, or AUTO_TILE above AUTO_TILE_BARS), else None
-    (the rule of compiler.build.stages.optimise)."""
-    tile = spec.optimize.options.get("tile")
-    g = spec.grid
-    if not tile and spec.repeat is None and g.nx * g.ny > AUTO_TILE_BARS:
-        tile = AUTO_TILE
-    return (int(tile[0]), int(tile[1])) if tile else None
+def view_grids(spec: Spec) -> list[ViewGrid]:
+    """The budget's view records of a spec's views (direction and sample grid)."""
+    return [ViewGrid(v.azimuth, v.elevation, spec.view_shape(v)) for v in spec.views]
 
 
-def _halo_bars(spec: Spec) -> int:
-    """An upper bound of the tile halo (compiler.optimize.tiled.plan.halo_bars rounded up to
-    the pixel unit)."""
-    g = spec.grid
-    need, ur, uc = 1, 1, 1
-    for v in spec.views:
-        h, w = spec.view_shape(v)
-        t = tan_elevation(v.elevation)
-        reach = 0.0 if math.isinf(t) else spec.surface.height_mm[1] / t
-        p = max(g.size_y / h, g.size_x / w, g.w)
-        need = max(need, math.ceil((reach + p) / g.w))
-        ur = math.lcm(ur, g.ny // math.gcd(g.ny, h))
-        uc = math.lcm(uc, g.nx // math.gcd(g.nx, w))
-    u = math.lcm(ur, uc)
-    return math.ceil(need / u) * u + u
-
-
-def piece_shapes(spec: Spec) -> tuple[tuple[int, int], ...]:
-    """(H, W) per view of the pixels the optimiser holds at once: the whole view, the repeat
-    unit's share of it, or (tiled builds) an upper bound of one tile's box with its halo."""
-    g = spec.grid
-    tile = _tiling(spec)
-    halo = _halo_bars(spec) if tile else 0
-    out = []
-    for v in spec.views:
-        h, w = spec.view_shape(v)
-        if tile:
-            by, bx = min(g.ny, tile[1] + 2 * halo), min(g.nx, tile[0] + 2 * halo)
-            out.append((min(h, math.ceil(by * h / g.ny) + 1), min(w, math.ceil(bx * w / g.nx) + 1)))
-        elif spec.repeat:
-            out.append((h * spec.repeat[1] // g.ny, w * spec.repeat[0] // g.nx))
-        else:
-            out.append((h, w))
-    return tuple(out)
+def tiling(spec: Spec) -> tuple[int, int] | None:
+    """(tx, ty) of a tiled build (optimize.tile, or AUTO_TILE above AUTO_TILE_BARS), else None."""
+    return budget.tiling(spec.optimize.options.get("tile"), spec.repeat, spec.grid.nx, spec.grid.ny)
 
 
 def cells_per_ray(spec: Spec, v: ViewSpec) -> int:
-    """Bars a ray of view ``v`` crosses, at most (its slice: reach / w along the azimuth, plus
-    the anchor cell; within the grid unless the design repeats), at the lowest elevation the
-    optimiser looks from (the cone figure tilts the view by viewing.cone_deg)."""
-    g = spec.grid
-    el = max(min(v.elevation, 90.0) - spec.viewing.cone_deg, 1.0) if v.elevation < 90 else 90.0
-    t = tan_elevation(el)
-    reach = 0.0 if math.isinf(t) else spec.surface.height_mm[1] / t
-    a = math.radians(v.azimuth)
-    k = math.ceil(reach / g.w * (abs(math.cos(a)) + abs(math.sin(a))) + 1e-9) + 2
-    return k if spec.repeat else min(k, g.nx + g.ny + 1)
+    """Bars a ray of view ``v`` crosses, at most (compiler.model.budget.cells_per_ray)."""
+    return budget.cells_per_ray(spec.grid, spec.surface.height_mm[1], v.azimuth, v.elevation,
+                                spec.viewing.cone_deg, bool(spec.repeat))
 
 
 def full_plate_cells(spec: Spec) -> int:
-    """Optimiser ray cells of the whole plate (a repeating design's border pass: every view's
-    whole sample grid, non-periodic rays)."""
-    s = spec.render.supersample
-    g = spec.grid
-    return sum(math.prod(spec.view_shape(v)) * s * s * min(cells_per_ray(spec, v), g.nx + g.ny + 1)
-               for v in spec.views)
+    """Optimiser ray cells of the whole plate (a repeating design's border pass)."""
+    return budget.full_plate_cells(spec.grid, spec.surface.height_mm[1], view_grids(spec),
+                                   spec.render.supersample, spec.viewing.cone_deg)
 
 
 def ray_counts(spec: Spec) -> tuple[int, int]:
     """(optimiser ray cells, render rays): the rays the optimiser traces at once times the
     bars each crosses (limits.ray_cells), and the rays of the exact metrics and POV-Ray renders
     of all views (limits.render_rays)."""
-    s, ms = spec.render.supersample, spec.render.metrics_supersample
-    cells = sum(h * w * s * s * cells_per_ray(spec, v)
-                for (h, w), v in zip(piece_shapes(spec), spec.views, strict=True))
-    renders = sum(math.prod(spec.view_shape(v)) * ms * ms for v in spec.views)
-    return cells, renders
+    views = view_grids(spec)
+    cells = budget.ray_cells(spec.grid, spec.surface.height_mm[1], views, spec.render.supersample,
+                             spec.viewing.cone_deg, tiling(spec), spec.repeat)
+    return cells, budget.render_rays(views, spec.render.metrics_supersample)
 
 
 def _check_rays(spec: Spec) -> None:
@@ -1135,7 +1088,7 @@ def check_workers(spec: Spec, key: str | None = None) -> None:
             f"twice the {os.cpu_count() or 1} cores (limits.workers)"
         raise spec.error(key, f"{workers} workers, more than {why} = {lim}",
                          f"use at most {lim}, or 0 to run the tiles in this process")
-    tile = _tiling(spec)
+    tile = tiling(spec)
     if tile and spec.optimize.options.get("scheduler") is None:
         g = spec.grid
         tiles = math.ceil(g.nx / tile[0]) * math.ceil(g.ny / tile[1])

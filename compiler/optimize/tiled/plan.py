@@ -20,7 +20,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ...model.geometry import Grid, tan_elevation
+from ...model import budget
+from ...model.budget import ViewGrid
+from ...model.geometry import Grid
 from ...model.problem import Problem
 from ...render.rays import ViewRays
 
@@ -82,34 +84,23 @@ class TilePlan:
         return [groups[k] for k in sorted(groups)]
 
 
+def view_grids(problem: Problem) -> list[ViewGrid]:
+    """The budget's view records of a problem's views (direction and sample grid)."""
+    return [ViewGrid(v.azimuth, v.elevation, v.alpha.shape) for v in problem.views]
+
+
 def halo_bars(problem: Problem) -> int:
     """Halo width in bars: max over views of ``ceil((h_max / tan(el) + max(p, w)) / w)``.
 
-    With pixels no larger than bars (p <= w) this is ``ceil(reach / w) + 1``.  A pixel is
-    kept by a tile when one of its rays crosses the core; its other rays start up to a pixel
-    from that one and travel up to ``reach`` towards the viewer, so they stay inside
-    ``reach + p`` of the core, and so inside the box.
+    With pixels no larger than bars (p <= w) this is ``ceil(reach / w) + 1``
+    (:func:`compiler.model.budget.halo_bars`, the one copy of the rule).
     """
-    g = problem.grid
-    best = 1
-    for v in problem.views:
-        t = tan_elevation(v.elevation)
-        reach = 0.0 if math.isinf(t) else problem.h_max / t
-        h, wd = v.alpha.shape
-        p = max(g.size_y / h, g.size_x / wd, g.w)
-        best = max(best, math.ceil((reach + p) / g.w - 1e-9))
-    return best
+    return budget.halo_bars(problem.grid, problem.h_max, view_grids(problem))
 
 
 def pixel_unit(problem: Problem) -> tuple[int, int]:
     """(rows, cols): tile edges on multiples of these fall on every view's pixel edges."""
-    ny, nx = problem.grid.shape
-    ur = uc = 1
-    for v in problem.views:
-        h, w = v.alpha.shape
-        ur = math.lcm(ur, ny // math.gcd(ny, h))
-        uc = math.lcm(uc, nx // math.gcd(nx, w))
-    return ur, uc
+    return budget.pixel_unit(problem.grid, [v.alpha.shape for v in problem.views])
 
 
 def _split(n: int, size: int, unit: int) -> list[int]:
@@ -135,8 +126,7 @@ def plan_tiles(problem: Problem, tile: tuple[int, int] | int, halo: int | None =
     ny, nx = problem.grid.shape
     ur, uc = pixel_unit(problem)
     need = halo_bars(problem) if halo is None else int(halo)
-    u = math.lcm(ur, uc)
-    halo = math.ceil(need / u) * u
+    halo = budget.halo_on_unit(need, (ur, uc))
     re, ce = _split(ny, ty, ur), _split(nx, tx, uc)
     # cores along an axis with several tiles; an axis with one tile never repeats a colour
     inner = [b - a for e in (re, ce) if len(e) > 2 for a, b in itertools.pairwise(e)]
