@@ -90,3 +90,72 @@ def _heavy_names() -> dict:
     from compiler.optimize import Outcome
 
     return {"Mesh": Mesh, "Outcome": Outcome}
+
+
+def _segment_design() -> Design:
+    from compiler.model.design import Segment
+    from compiler.model.geometry import FACE_NY, FACE_PX
+
+    g = Grid(4.0, 2.0, 2, 1, 1.0)
+    segs = (Segment(0, 0, FACE_PX, 0.5, 1.0, (1.0, 0.0, 0.0)),
+            Segment(0, 0, FACE_PX, 0.1, 0.3, (0.0, 1.0, 0.0)),
+            Segment(0, 1, FACE_NY, 0.0, 0.4, (0.0, 0.0, 1.0)))
+    return Design("s", g, np.array([[1.5, 0.5]]), np.full((1, 2, 3), 0.5), segments=segs)
+
+
+def test_bars_faces_close_each_bar_with_outward_normals() -> None:
+    from compiler.model.surface import Bars, surface_of
+
+    d = _segment_design()
+    s = surface_of(d)
+    assert isinstance(s, Bars) and s.shape == "bars"
+    for r, c in ((0, 0), (0, 1)):
+        faces = s.faces(r, c)
+        w, h = d.grid.w, d.heights[r, c]
+        centre = np.array([(c + 0.5) * w, d.grid.size_y - (r + 0.5) * w, d.grid.base + h / 2])
+        area = 0.0
+        for f in faces:
+            p = f.corners
+            newell = 0.5 * np.cross(p, np.roll(p, -1, axis=0)).sum(axis=0)  # area-weighted normal
+            area += float(np.linalg.norm(newell))
+            np.testing.assert_allclose(newell / np.linalg.norm(newell), f.normal, atol=1e-12)
+            assert float(np.dot(p.mean(axis=0) - centre, f.normal)) > 0
+        assert area == pytest.approx(w * w + 4 * w * h)
+
+
+def test_bars_side_pieces_split_the_exposed_interval() -> None:
+    from compiler.model.geometry import FACE_PX
+    from compiler.model.surface import surface_of
+
+    s = surface_of(_segment_design())
+    grey, red, green = s.colors[0, 0], (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)
+    got = s.side_pieces(0, 0, FACE_PX, 0.2, 1.5)
+    want = [(0.2, 0.3, green), (0.3, 0.5, grey), (0.5, 1.0, red), (1.0, 1.5, grey)]
+    assert [(a, b) for a, b, _ in got] == [(a, b) for a, b, _ in want]
+    for (_, _, x), (_, _, y) in zip(got, want, strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert list(s.side_segments()) == [(0, 0, FACE_PX), (0, 1, 4)]
+
+
+@pytest.mark.parametrize("module, call", [
+    ("compiler.mesh.build", lambda d: __import__("compiler.mesh.build", fromlist=["x"]).design_field(d)),
+    ("compiler.report.viewer", lambda d: __import__("compiler.report.viewer", fromlist=["x"]).quads_of(d)),
+    ("compiler.emit.pov", lambda d: __import__("compiler.emit.pov", fromlist=["x"]).scene_context(
+        d, geometry="boxes")),
+])
+def test_readers_take_the_geometry_from_the_surface_model(monkeypatch, module, call) -> None:
+    """The mesher, the viewer and the POV-Ray scene read a design's geometry through
+    surface_of (the seam a second shape joins)."""
+    import importlib
+
+    from compiler.model.problem import View
+    from compiler.model.surface import surface_of
+
+    mod = importlib.import_module(module)
+    seen = []
+    monkeypatch.setattr(mod, "surface_of", lambda d: seen.append(d) or surface_of(d))
+    d = _segment_design()
+    from dataclasses import replace
+
+    call(replace(d, views=(View("v", 270.0, 45.0, 1.0),)))
+    assert len(seen) == 1

@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import BuildError
 from ..model.design import Design
 from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, view_dir
+from ..model.surface import surface_of
 from .registry import EmitContext
 
 _TEMPLATE = Path(__file__).resolve().parents[2] / "templates" / "scene.pov.tmpl"
@@ -187,15 +188,16 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh",
         "mesh_stream": False,
     }
     if geometry == "boxes":
+        surf = surface_of(design)
         by_bar: dict[tuple[int, int], list[Any]] = {}
-        for s in design.segments:
-            by_bar.setdefault((s.r, s.c), []).append(s)
+        for (r, c, _), segs in surf.side_segments().items():
+            by_bar.setdefault((r, c), []).extend(segs)
         w = g.w
         for r in range(g.ny):
             for c in range(g.nx):
                 lo = [c * w, g.size_y - (r + 1) * w, g.base]
-                hi = [(c + 1) * w, g.size_y - r * w, g.base + design.heights[r, c]]
-                color = design.colors[r, c]
+                hi = [(c + 1) * w, g.size_y - r * w, g.base + surf.heights[r, c]]
+                color = surf.colors[r, c]
                 if (r, c) in by_bar:
                     segs = []
                     for s in sorted(by_bar[(r, c)], key=lambda s: (s.face, s.z0, s.z1)):

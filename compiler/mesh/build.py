@@ -21,6 +21,7 @@ import numpy as np
 
 from ..model.color import hex_to_rgb
 from ..model.design import Design
+from ..model.surface import surface_of
 from .heightfield import Z_EPS as Z_EPS  # re-exported
 from .heightfield import Field, MeshChunk, band_rows_for, iter_mesh_field
 from .stacks import Stacks, iter_stacks, stacks_of
@@ -85,24 +86,25 @@ def _colour_table(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def design_field(design: Design) -> Field:
-    """The mesher's Field of a whole design (bars on the base plate, colours, segments)."""
-    g = design.grid
+    """The mesher's Field of a whole design (bars on the base plate, colours, segments), read
+    through its surface model (compiler.model.surface)."""
+    surf = surface_of(design)
+    g = surf.grid
     ny, nx = g.shape
-    heights = np.asarray(design.heights, dtype=np.float64)
-    pidx = (np.asarray(design.palette_index, dtype=np.int64) if design.palette_index is not None
+    heights = surf.heights
+    pidx = (np.asarray(surf.palette_index, dtype=np.int64) if surf.palette_index is not None
             else np.full((ny, nx), -1, np.int64))
     base_pal = base_palette_index(design)
-    rows = [np.column_stack([np.asarray(design.colors, np.float64).reshape(-1, 3),
-                             pidx.reshape(-1)])]
-    rows.append(np.array([[*design.base_color, base_pal]], dtype=np.float64))
-    if design.segments:
-        rows.append(np.array([[*s.color, s.palette_index] for s in design.segments],
-                             dtype=np.float64))
+    segments = surf.segments
+    rows = [np.column_stack([surf.colors.reshape(-1, 3), pidx.reshape(-1)])]
+    rows.append(np.array([[*surf.base_color, base_pal]], dtype=np.float64))
+    if segments:
+        rows.append(np.array([[*s.color, s.palette_index] for s in segments], dtype=np.float64))
     colors, palette, ids = _colour_table(np.vstack(rows))
     top_key = ids[: ny * nx].reshape(ny, nx)
     base_key = int(ids[ny * nx])
     segs: dict[tuple[int, int, int], list[tuple[float, float, int]]] = {}
-    for s, k in zip(design.segments, ids[ny * nx + 1:], strict=True):
+    for s, k in zip(segments, ids[ny * nx + 1:], strict=True):
         segs.setdefault((s.r, s.c, s.face), []).append((g.base + s.z0, g.base + s.z1, int(k)))
     return Field(w=g.w, size_y=g.size_y, base=g.base, tops=g.base + heights, top_key=top_key,
                  bottom_key=np.full((ny, nx), base_key, np.int64), base_key=base_key,

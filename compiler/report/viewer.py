@@ -39,6 +39,7 @@ from ..model.color import rgb8
 from ..model.design import Design
 from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
 from ..model.outputs import THREE_JS, VIEWER, VIEWER_DATA_JS, VIEWER_JS, view_render
+from ..model.surface import surface_of
 
 _REPO = Path(__file__).resolve().parents[2]
 _VIEWER_JS = _REPO / "templates" / "viewer.js"
@@ -169,35 +170,18 @@ def _side_rects(g: Grid, r: np.ndarray, c: np.ndarray, face: int) -> tuple[np.nd
     return x0, x0 + w, y1 - (0.0 if face == FACE_PY else w)
 
 
-def _split(lo: float, hi: float, bar: np.ndarray, segs: list) -> list[tuple[float, float, Any]]:
-    """Pieces (z0, z1, colour) of the exposed interval lo..hi (above the anchor plane) of one
-    side face: segment colours where segments lie, the bar colour elsewhere."""
-    out, cur = [], lo
-    for s in sorted(segs, key=lambda s: s.z0):
-        s0, s1 = max(s.z0, cur), min(s.z1, hi)
-        if s1 <= s0:
-            continue
-        if s0 > cur:
-            out.append((cur, s0, bar))
-        out.append((s0, s1, s.color))
-        cur = s1
-    if cur < hi:
-        out.append((cur, hi, bar))
-    return out
-
-
 def quads_of(design: Design) -> Quads:
-    """The surface of ``design`` as quads (``mesh_of`` cuts them into triangles)."""
-    g, h = design.grid, np.asarray(design.heights, np.float64)
+    """The surface of ``design`` as quads (``mesh_of`` cuts them into triangles), read through
+    its surface model (compiler.model.surface)."""
+    surf = surface_of(design)
+    g, h = surf.grid, surf.heights
     w, b = g.w, g.base
-    cols = rgb8(design.colors)
+    cols = rgb8(surf.colors)
     rr, cc = np.mgrid[0:g.ny, 0:g.nx]
     rr, cc = rr.ravel(), cc.ravel()
     parts = [(np.full(rr.size, FACE_TOP), cc * w, (cc + 1) * w, g.size_y - (rr + 1) * w,
               g.size_y - rr * w, b + h.ravel(), cols.reshape(-1, 3))]
-    by_face: dict[tuple[int, int, int], list] = {}
-    for s in design.segments:
-        by_face.setdefault((s.r, s.c, s.face), []).append(s)
+    by_face = surf.side_segments()
     seg_keys = np.array([(r * g.nx + c) * 5 + f for r, c, f in by_face], np.int64)
     for face in (FACE_PX, FACE_NX, FACE_PY, FACE_NY):
         lo = _neighbour(h, face)
@@ -209,14 +193,13 @@ def quads_of(design: Design) -> Quads:
         rows = []
         for k in np.nonzero(~plain)[0]:
             ri, ci = int(r[k]), int(c[k])
-            for z0, z1, col in _split(float(lo[ri, ci]), float(h[ri, ci]), design.colors[ri, ci],
-                                      by_face[(ri, ci, face)]):
+            for z0, z1, col in surf.side_pieces(ri, ci, face, float(lo[ri, ci]), float(h[ri, ci])):
                 rows.append((a0[k], a1[k], b + z0, b + z1, fixed[k], *rgb8(np.asarray(col))))
         if rows:
             t = np.array(rows, np.float64)
             parts.append((np.full(len(rows), face), t[:, 0], t[:, 1], t[:, 2], t[:, 3], t[:, 4],
                           t[:, 5:8].astype(np.uint8)))
-    base = rgb8(np.asarray(design.base_color))
+    base = rgb8(np.asarray(surf.base_color))
     sx, sy = g.size_x, g.size_y
     walls = [(FACE_PX, 0.0, sy, sx), (FACE_NX, 0.0, sy, 0.0), (FACE_PY, 0.0, sx, sy),
              (FACE_NY, 0.0, sx, 0.0)]
