@@ -29,7 +29,7 @@ from ..model.budget import ViewGrid
 from ..model.effort import EFFORTS as EFFORTS  # the effort table's levels (re-exported)
 from ..model.geometry import Grid
 from ..model.outputs import collisions, make_problem
-from ..model.viewing import DEFAULT_CONE_DEG, DEFAULT_DISTANCE_MM, FIGURES, LIGHTS, Viewing
+from ..model.viewing import DEFAULT_CONE_DEG, DEFAULT_DISTANCE_MM, FIGURES, LIGHTS, Viewing, is_infinite
 from .yamlnodes import HEX_RE as HEX_RE  # re-exported: part of this module's interface
 from .yamlnodes import NodeReader, fmt_num, read_document
 
@@ -614,7 +614,7 @@ def _read_viewing(rd: NodeReader, node: yaml.Node | None) -> Viewing:
     if "distance_mm" in m:
         dnode = m["distance_mm"]
         raw = rd.scalar(dnode, "viewing.distance_mm")
-        if raw == "inf" or (isinstance(raw, float) and math.isinf(raw) and raw > 0):
+        if is_infinite(raw):
             dist = math.inf
         else:
             dist = rd.positive(dnode, "viewing.distance_mm")
