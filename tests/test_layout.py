@@ -1,5 +1,5 @@
-"""The shape of compiler/: import graph, private names, module and function sizes, one copy
-of each shared helper (docs/INTERNALS.md states these rules and the exceptions kept).
+"""The shape of compiler/: import graph, layers, private names, module and function sizes, one
+copy of each shared helper (docs/INTERNALS.md states these rules and the exceptions kept).
 
 Everything is read with ``ast`` from the source files, so the checks see lazy imports inside
 functions too.  Negative controls feed each checker a small synthetic package that breaks its
@@ -19,6 +19,51 @@ PKG = ROOT / "compiler"
 #: longest function body allowed in compiler/ (docs/INTERNALS.md lists any exception)
 MAX_FUNCTION_LINES = 80
 MAX_PIPELINE_LINES = 300
+#: longest module allowed in compiler/ (STYLE.md 14: split above ~600)
+MAX_MODULE_LINES = 600
+#: the layers (docs/INTERNALS.md, "Layers"): package -> the packages its modules may import.
+#: Every module may import compiler.errors and compiler (the root: __version__ only);
+#: compiler.__main__ is the cli.  model <- render <- optimize <- build <- cli, with the
+#: feature packages placed between: emitters and mesh read the model only.
+LAYERS: dict[str, frozenset[str]] = {
+    "model": frozenset(),
+    "fdm": frozenset({"model"}),
+    "spec": frozenset({"model", "fdm"}),
+    "render": frozenset({"model"}),
+    "mesh": frozenset({"model"}),
+    "optimize": frozenset({"model", "fdm", "render"}),
+    "emit": frozenset({"model", "mesh", "fdm"}),
+    "validate": frozenset({"model", "emit"}),
+    "report": frozenset({"model", "fdm", "render"}),
+    "build": frozenset({"model", "fdm", "spec", "render", "mesh", "optimize", "emit", "validate", "report"}),
+    "cli": frozenset({"model", "fdm", "spec", "render", "mesh", "optimize", "emit", "validate", "report",
+                      "build"}),
+}
+ANYWHERE = frozenset({"errors", "compiler"})
+#: THE known violations of the size and layer rules, each with its reason; to be emptied (a
+#: fixed entry fails test_known_violations_are_still_violations, so delete it then).  Keys:
+#: "size <file>" or "layer <importing module or package> -> <imported module>".
+KNOWN_VIOLATIONS: dict[str, str] = {
+    "size compiler/spec/language.py": "1144 lines: keys, records, reading, printer rules, files, "
+                                      "budget in one module (being split, issue 21)",
+    "size compiler/render/smooth_nb.py": "624 lines: forward and adjoint kernels of both smooth renderers",
+    "layer compiler.model -> compiler.fdm.bands": "Design / Problem / Surface carry fdm's BandRules and "
+                                                  "Bands records: the records belong in model/",
+    "layer compiler.emit -> compiler.spec.language": "NAME_RE / HEX_RE (the name and colour rules emitters "
+                                                     "re-check) live in the spec language, not the model",
+    "layer compiler.emit.pov -> compiler.render.sky": "the scene's sky lights are render.sky's quadrature "
+                                                      "(sky_directions): it belongs in model/viewing",
+    "layer compiler.report.page -> compiler.spec.language": "HEX_RE (as emit's)",
+    "layer compiler.optimize -> compiler.build.metrics": "psnr, floor colours, FLOOR_MARGIN_DB live in "
+                                                         "build/metrics.py: pure figures belong in model/",
+    "layer compiler.validate.views -> compiler.build.metrics": "psnr, weighted_mse, agreement (as optimize's)",
+    "layer compiler.fdm.bandfit -> compiler.optimize.colors": "bandfit (exact band / palette steps, used by "
+                                                              "tests only) is an optimiser step",
+    "layer compiler.fdm.bandfit -> compiler.render.exact": "as bandfit -> optimize",
+    "layer compiler.fdm.card -> compiler.emit.registry": "`compiler card` writes a 3MF: a command, "
+                                                         "of the build / cli layer",
+    "layer compiler.fdm.card -> compiler.emit.threemf": "as card -> emit.registry",
+}
 #: helpers that must be defined exactly once in compiler/ (issue 12)
 SHARED = ("psnr", "weighted_mse", "save_png", "save_rgba_png", "hex_to_rgb", "rgb8", "agreement",
           "NAME_RE", "HEX_RE")
@@ -162,6 +207,40 @@ def definitions(root: Path, names: tuple[str, ...]) -> dict[str, list[str]]:
     return found
 
 
+def long_modules(root: Path, limit: int) -> list[str]:
+    """Modules over ``limit`` lines, as "size <file>"."""
+    out = []
+    for p in sorted(root.rglob("*.py")):
+        if len(p.read_text().splitlines()) > limit:
+            out.append(f"size {p.relative_to(root.parent)}")
+    return out
+
+
+def layer_of(module: str) -> str:
+    """The layer of a dotted module name: its package under the root, "cli" for __main__."""
+    parts = module.split(".")
+    if len(parts) == 1:
+        return "compiler"
+    return "cli" if parts[1] == "__main__" else parts[1]
+
+
+def layer_violations(root: Path, layers: dict[str, frozenset[str]], known: dict[str, str]) -> list[str]:
+    """Imports that cross the layers, as "layer <module> -> <imported>", but those that a key of
+    ``known`` covers ("layer <module or a package above it> -> <imported>")."""
+    out = []
+    for mod, deps in sorted(graph(root).items()):
+        src = layer_of(mod)
+        for dep in sorted(deps):
+            dst = layer_of(dep)
+            if dst == src or dst in ANYWHERE or dst in layers.get(src, frozenset()):
+                continue
+            parts = mod.split(".")
+            keys = {f"layer {'.'.join(parts[:i])} -> {dep}" for i in range(2, len(parts) + 1)}
+            if not keys & set(known):
+                out.append(f"layer {mod} -> {dep}")
+    return out
+
+
 def kept_exceptions() -> set[str]:
     """Function names docs/INTERNALS.md keeps above the size rule (its 'Long functions' list)."""
     text = (ROOT / "docs" / "INTERNALS.md").read_text()
@@ -189,6 +268,32 @@ def test_no_long_functions_but_the_listed_ones() -> None:
     found = {f.split(" (")[0]: f for f in long_functions(PKG, MAX_FUNCTION_LINES)}
     unlisted = sorted(v for k, v in found.items() if k not in kept_exceptions())
     assert not unlisted, f"functions over {MAX_FUNCTION_LINES} lines: {unlisted}"
+
+
+def test_no_long_modules() -> None:
+    found = [f for f in long_modules(PKG, MAX_MODULE_LINES) if f not in KNOWN_VIOLATIONS]
+    assert not found, f"modules over {MAX_MODULE_LINES} lines: {found}"
+
+
+def test_layers() -> None:
+    assert set(LAYERS) | {"errors", "compiler"} >= {layer_of(m) for m in modules(PKG)}, "a package has no layer"
+    assert layer_violations(PKG, LAYERS, KNOWN_VIOLATIONS) == []
+
+
+def test_known_violations_are_still_violations() -> None:
+    """An entry of KNOWN_VIOLATIONS that no longer happens is deleted (the list only shrinks)."""
+    sizes = set(long_modules(PKG, MAX_MODULE_LINES))
+    crossing = layer_violations(PKG, LAYERS, {})
+    stale = []
+    for key in KNOWN_VIOLATIONS:
+        if key.startswith("size "):
+            hit = key in sizes
+        else:
+            src, dep = key.removeprefix("layer ").split(" -> ")
+            hit = any(c.startswith(f"layer {src}") and c.endswith(f" -> {dep}") for c in crossing)
+        if not hit:
+            stale.append(key)
+    assert not stale, f"fixed, delete from KNOWN_VIOLATIONS: {stale}"
 
 
 def test_one_copy_of_each_shared_helper() -> None:
@@ -228,3 +333,28 @@ def test_a_package_importing_its_submodules_is_not_a_cycle(tmp_path: Path, code:
     root = _package(tmp_path, {"__init__.py": code, "sub/__init__.py": "from .c import g\n",
                                "sub/c.py": "def g():\n    pass\n"})
     assert import_cycles(root) == []
+
+
+def test_size_and_layer_rules_catch_what_they_forbid(tmp_path: Path) -> None:
+    """A 601-line module; a model module importing render, an emitter importing the optimiser
+    (lazily) and build importing the cli are caught; the allowed direction and errors are not;
+    a known violation is skipped only for the module or package it names."""
+    root = _package(tmp_path, {
+        "__init__.py": "",
+        "errors.py": "",
+        "__main__.py": "from .build import run\n",
+        "model/__init__.py": "", "model/geo.py": "from ..render.exact import f\nfrom ..errors import x\n",
+        "render/__init__.py": "", "render/exact.py": "from ..model import geo\n",
+        "optimize/__init__.py": "", "optimize/run.py": "from ..render.exact import f\n" + "x = 1\n" * 600,
+        "emit/__init__.py": "", "emit/stl.py": "def f():\n    from ..optimize.run import g\n",
+        "emit/obj.py": "from ..optimize.run import g\n",
+        "build/__init__.py": "", "build/run.py": "from .. import __main__\nfrom ..emit import stl\n",
+    })
+    assert long_modules(root, MAX_MODULE_LINES) == ["size pkg/optimize/run.py"]
+    assert long_modules(root, 601) == []
+    assert layer_violations(root, LAYERS, {}) == [
+        "layer pkg.build.run -> pkg.__main__", "layer pkg.emit.obj -> pkg.optimize.run",
+        "layer pkg.emit.stl -> pkg.optimize.run", "layer pkg.model.geo -> pkg.render.exact"]
+    known = {"layer pkg.emit.stl -> pkg.optimize.run": "", "layer pkg.model -> pkg.render.exact": ""}
+    assert layer_violations(root, LAYERS, known) == [
+        "layer pkg.build.run -> pkg.__main__", "layer pkg.emit.obj -> pkg.optimize.run"]
