@@ -184,6 +184,32 @@ def test_yaml_syntax_error_has_line_and_column(spec_dir: Path, capsys) -> None:
     assert head.count(":") == 2 and all(p.isdigit() for p in head.split(":")[1:]), err
 
 
+@pytest.mark.parametrize("flow", ['  - {name: back, azimuth: 90, elevation: 45, color: #000000}\n',
+                                  '  - {name: back, azimuth: 90, elevation: 45, color: #000000, weight: 2}\n'])
+def test_unquoted_colour_in_flow_style_hints_at_the_comment(spec_dir: Path, capsys, flow: str) -> None:
+    """Issue 25 item 12: ``{..., color: #ff0000}`` (the README's flow style) is a YAML error,
+    because ' #' starts a comment; the message points at the '#' and says to quote it."""
+    text = TINY.replace('  - name: back\n    azimuth: 90\n    elevation: 45\n    color: "#000000"\n', flow)
+    assert flow in text
+    f = spec_dir / "flow.yaml"
+    f.write_text(text)
+    assert main(["check", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    line = text.splitlines().index(flow.rstrip("\n")) + 1
+    assert err.startswith(f"error: {f}:{line}:{flow.index('#') + 1}: YAML syntax error"), err
+    assert "comment" in err and 'color: "#ff0000"' in err and len(err.splitlines()) == 1, err
+
+
+def test_comment_after_a_closed_flow_mapping_is_no_hint(spec_dir: Path, capsys) -> None:
+    """A comment after a closed {...} is fine YAML; a later, unrelated error gets no '#' hint."""
+    text = TINY.replace("  bars: [8, 8]\n", "  bars: [8, 8]  # x then y\n").replace("size_mm: [8, 8]", "size_mm: [8, 8")
+    f = spec_dir / "closed.yaml"
+    f.write_text(text)
+    assert main(["check", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "YAML syntax error" in err and "starts a YAML comment" not in err, err
+
+
 @pytest.mark.parametrize("text", ["", "# only a comment\n", "- 1\n- 2\n", "just text\n",
                                   "a: &x [*x]\n", "[" * 2000, "surface: !!python/object:os.system x\n",
                                   "views: 2020-13-45\n"])

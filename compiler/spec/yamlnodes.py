@@ -256,6 +256,11 @@ def read_document(text: str, file: str, read: Callable[[NodeReader, yaml.Node], 
         except yaml.MarkedYAMLError as e:
             mark = e.problem_mark or e.context_mark
             msg = f"YAML syntax error: {e.problem or e.context}"
+            hashed = flow_comment(text)
+            if hashed is not None:  # the likeliest cause: an unquoted colour in {...} or [...]
+                raise SpecError(msg, file=file, line=hashed[0], column=hashed[1],
+                                hint="' #' starts a YAML comment, which cuts this {...} or [...] short: "
+                                     "quote the colour, e.g. color: \"#ff0000\"") from None
             raise SpecError(msg, file=file, line=mark.line + 1 if mark else 1,
                             column=mark.column + 1 if mark else 1,
                             hint=_syntax_hint(e.problem or e.context or "")) from None
@@ -267,6 +272,27 @@ def read_document(text: str, file: str, read: Callable[[NodeReader, yaml.Node], 
         return read(NodeReader(file, loader, sections, required), root)
     finally:
         loader.dispose()
+
+
+def flow_comment(text: str) -> tuple[int, int] | None:
+    """(line, column), 1-based, of the first ``#`` that starts a comment inside a flow
+    collection (``{...}`` or ``[...]`` left open on its line), or None.  Quotes are skipped."""
+    for i, line in enumerate(text.splitlines()):
+        depth, quote = 0, ""
+        for j, ch in enumerate(line):
+            if quote:
+                quote = "" if ch == quote else quote
+            elif ch in "'\"" and (j == 0 or line[j - 1] in " ,[{:"):
+                quote = ch
+            elif ch in "{[":
+                depth += 1
+            elif ch in "}]":
+                depth = max(0, depth - 1)
+            elif ch == "#" and (j == 0 or line[j - 1] in " \t"):
+                if depth:
+                    return i + 1, j + 1
+                break
+    return None
 
 
 def _syntax_hint(problem: str) -> str | None:
