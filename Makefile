@@ -60,7 +60,7 @@ test: setup ## run the whole test suite (installs what it needs first)
 	$(PY) -m pytest -q -n $(TEST_JOBS) --dist worksteal $(PYTEST_ARGS)
 
 test-fast: setup ## fast tests only (no external programs, no slow builds)
-	$(PY) -m pytest -q -n $(TEST_JOBS) --dist worksteal -m "not slow and not povray and not openscad and not prusaslicer and not step and not chromium"
+	$(PY) -m pytest -q -n $(TEST_JOBS) --dist worksteal -m "not slow and not povray and not openscad and not prusaslicer and not curaengine and not step and not chromium"
 
 bench: bench-render bench-scale bench-mesh ## all benchmarks (about 45 minutes; bench-build last, alone)
 	$(MAKE) --no-print-directory bench-build

@@ -155,6 +155,42 @@ class StlSink:
         return paths
 
 
+def filament_sources(ctx: Any) -> list[tuple[int, Any]]:
+    """(palette index, () -> MeshChunks) of each filament solid as files without vertex
+    identity (STL, and the Cura 3MF, whose vertices Cura hands CuraEngine as positions) must
+    carry it: a banded design's band solids with every vertex copy moved
+    ``stacks.SEPARATION_MM`` into its own solid (``iter_stacks(separate=...)``), so that a
+    slicer merging vertices by position (CuraEngine: within 0.03 mm) still reads a
+    2-manifold; each checked as it streams (StreamCheck: closed, oriented).  Other palette
+    designs' parts as ``part_streams``."""
+    from ..mesh.stream import part_streams, streaming
+
+    d = ctx.design
+    if d.bands is None or not d.palette:
+        return part_streams(ctx)
+    from ..mesh.build import band_stacks
+    from ..mesh.check import StreamCheck
+    from ..mesh.heightfield import band_rows_for
+    from ..mesh.stacks import SEPARATION_MM, iter_stacks
+    from ..model.color import hex_to_rgb
+
+    rows = ctx.options.mesh_band_rows if streaming(ctx) else None
+    rows = int(rows) if rows else band_rows_for(d.grid.nx)
+
+    def stream(k: int, st: Any) -> Any:
+        from dataclasses import replace
+
+        rgb = np.array([hex_to_rgb(d.palette[k])])
+        check = StreamCheck()
+        for ch in iter_stacks(st, rows, separate=SEPARATION_MM):
+            check.feed(ch)
+            yield replace(ch, colors=rgb[ch.key], palette=np.full(len(ch.key), k, np.int64))
+        if check.triangles:
+            check.finish()
+
+    return [(k, lambda k=k, st=st: stream(k, st)) for k, st in band_stacks(d)]
+
+
 def write_stls(ctx: Any) -> list[Path]:
     """Write ``<name>.stl`` and, with a palette, one STL per filament.
 
@@ -169,12 +205,12 @@ def write_stls(ctx: Any) -> list[Path]:
     -------
     list of Path written, whole mesh first, then filaments by palette index.
     """
-    from ..mesh.stream import part_streams, whole_chunks
+    from ..mesh.stream import whole_chunks
 
     sink = StlSink(ctx)
     for ch in whole_chunks(ctx):
         sink(None, ch)
-    for k, stream in part_streams(ctx):
+    for k, stream in filament_sources(ctx):
         for ch in stream():
             sink(k, ch)
     return sink.close()

@@ -105,6 +105,37 @@ def _link_table() -> np.ndarray:
 
 LINK_TABLE = _link_table()
 
+# octant o = q * 2 + u as a direction from the vertex (x east, y north, z up)
+_OCTANT_DIR = np.array([[(-1, 1, 1, -1)[q] * 1.0, (1, 1, -1, -1)[q] * 1.0, 2.0 * u - 1.0]
+                        for q in range(4) for u in (0, 1)])
+
+
+def _copy_dirs() -> np.ndarray:
+    """(256, 8, 3): per configuration and copy, the unit direction into that copy's solid
+    (the sum over its arcs of the step from the empty octant to the filled one: minus the
+    arcs' outward normals), zero where the configuration has a single copy.  Over all 256
+    configurations two copies' directions are at least 1.63 apart (tests/test_mesh.py)."""
+    out = np.zeros((256, 8, 3))
+    for cfg in range(256):
+        n = int(LINK_TABLE[cfg].max()) + 1
+        if n < 2:
+            continue
+        for a in range(12):
+            k = int(LINK_TABLE[cfg, a])
+            if k >= 0:
+                o1, o2 = _arc_sides(a)
+                f, e = (o1, o2) if (cfg >> o1) & 1 else (o2, o1)
+                out[cfg, k] += _OCTANT_DIR[f] - _OCTANT_DIR[e]
+        norm = np.linalg.norm(out[cfg], axis=1, keepdims=True)
+        out[cfg] /= np.where(norm > 0, norm, 1.0)
+    return out
+
+
+COPY_DIRS = _copy_dirs()
+#: how far ``separate`` meshes move each vertex copy into its own solid, mm: more than
+#: CuraEngine's vertex_meld_distance (0.03 mm, mesh.cpp), far below a nozzle width
+SEPARATION_MM = 0.05
+
 
 @dataclass(frozen=True)
 class Stacks:
@@ -198,8 +229,9 @@ Wall = tuple[int, int, int, int, float, float, int]
 class _Solid:
     """The faces of a Stacks, by bands of rows, and the vertex copies of its corners."""
 
-    def __init__(self, s: Stacks):
+    def __init__(self, s: Stacks, separate: float = 0.0):
         self.s = s
+        self.separate = float(separate)
         self.ny, self.nx = s.shape
         self.iv = s.cells()
         self.cfg_cache: dict[tuple[int, int, float], int] = {}
@@ -340,11 +372,37 @@ class _Band:
 
     def _key_xyz(self, key: tuple) -> tuple[float, float, float]:
         if key[0] != "m":
-            return self._xyz(key[0], key[1], key[2])
-        _, axis, line, k, z, _ = key
-        s = self.solid.s
-        return ((line * s.w, s.size_y - (k + 0.5) * s.w, z) if axis == 0
-                else ((k + 0.5) * s.w, s.size_y - line * s.w, z))
+            x, y, z = self._xyz(key[0], key[1], key[2])
+        else:
+            _, axis, line, k, z, _ = key
+            s = self.solid.s
+            x, y = ((line * s.w, s.size_y - (k + 0.5) * s.w) if axis == 0
+                    else ((k + 0.5) * s.w, s.size_y - line * s.w))
+        return (x, y, z)
+
+    def shifts(self, n: int) -> np.ndarray | None:
+        """(n, 3) mm: how far ``separate`` moves each of the band's first n vertices (the
+        copies into their solids), or None when nothing moves."""
+        if not self.solid.separate:
+            return None
+        out = np.zeros((n, 3))
+        for key, v in self.vid.items():
+            out[v] = self._into(key) * self.solid.separate
+        return out
+
+    def _into(self, key: tuple) -> np.ndarray:
+        """Unit direction from a vertex copy's position into its own solid (zero for the
+        only copy of a position): corners by COPY_DIRS, a midpoint towards its cell across
+        the line and that cell's filled half."""
+        if key[0] != "m":
+            return COPY_DIRS[self.solid.config(key[0], key[1], key[2]), key[3]]
+        _, axis, line, k, z, side = key
+        if axis == 0:
+            cell, across = (k, line - 1 + side), np.array([2.0 * side - 1.0, 0.0, 0.0])
+        else:
+            cell, across = (line - 1 + side, k), np.array([0.0, 1.0 - 2.0 * side, 0.0])
+        up = _filled(self.solid.cell(*cell), z, True)
+        return (across + np.array([0.0, 0.0, 1.0 if up else -1.0])) / np.sqrt(2.0)
 
     def midpoint(self, axis: int, line: int, k: int, z: float, side: int) -> int:
         key = ("m", axis, line, k, z, side)
@@ -365,7 +423,7 @@ class _Band:
         v = self.vid.get(key)
         if v is None:
             v = self.vid[key] = len(self.pos)
-            self.pos.append(self._xyz(i, j, z))
+            self.pos.append(self._key_xyz(key))
         return v
 
     def side(self, axis: int, line: int, ks: list[int], z: float, solid_side: int,
@@ -430,14 +488,20 @@ def _on_row(key: tuple, row: int) -> bool:
     return key[0] == row or (key[0] == "m" and key[1] == 1 and key[2] == row)
 
 
-def iter_stacks(s: Stacks, band_rows: int | None = None) -> Iterator[MeshChunk]:
+def iter_stacks(s: Stacks, band_rows: int | None = None, separate: float = 0.0
+                ) -> Iterator[MeshChunk]:
     """Mesh a Stacks band by band (rows r0..r1-1 at a time): MeshChunks whose concatenation
     is a closed, outward-oriented 2-manifold (``key`` 0 on every face).  Memory is bounded by
-    a band; merging of faces stops at band boundaries."""
+    a band; merging of faces stops at band boundaries.
+
+    ``separate`` > 0 (mm; SEPARATION_MM for files without vertex identity, STL and what
+    Cura hands CuraEngine) moves every vertex copy that shares its position with another
+    that far into its own solid, so that merging vertices by position (below ``separate``)
+    keeps the mesh 2-manifold.  The same triangles, slightly dented: not the exact volume."""
     ny = s.shape[0]
     rows = int(band_rows) if band_rows else max(ny, 1)
     bands = [(r0, min(r0 + rows, ny)) for r0 in range(0, ny, rows)]
-    solid = _Solid(s)
+    solid = _Solid(s, separate)
     cache: dict[int, tuple[list[HFace], list[Wall]]] = {}
 
     def faces_of(b: int) -> tuple[list[HFace], list[Wall]] | None:
@@ -499,6 +563,9 @@ def _mesh_band(band: _Band, faces: tuple[list[HFace], list[Wall]], next_id: int,
         nrm = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
         flip = nrm[np.arange(len(local)), axis] * sign < 0
         local[flip] = local[flip][:, ::-1]
+    shift = band.shifts(len(verts))  # after triangulating: the same triangles either way
+    if shift is not None:
+        verts = verts + shift
     nc = band.n_carried
     glob = np.concatenate([np.asarray(band.glob, np.int64),
                            next_id + np.arange(len(verts) - nc, dtype=np.int64)])
@@ -509,9 +576,11 @@ def _mesh_band(band: _Band, faces: tuple[list[HFace], list[Wall]], next_id: int,
     return chunk, glob
 
 
-def mesh_stacks(s: Stacks, band_rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Mesh a Stacks whole: (vertices (V, 3) mm, faces (F, 3) outward)."""
-    chunks = list(iter_stacks(s, band_rows))
+def mesh_stacks(s: Stacks, band_rows: int | None = None, separate: float = 0.0
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Mesh a Stacks whole: (vertices (V, 3) mm, faces (F, 3) outward); ``separate`` as for
+    ``iter_stacks``."""
+    chunks = list(iter_stacks(s, band_rows, separate))
     if not chunks:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
     return np.vstack([c.vertices for c in chunks]), np.vstack([c.faces for c in chunks])

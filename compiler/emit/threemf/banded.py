@@ -48,13 +48,31 @@ from .parts import (
 from .prusa import PRUSA_CONFIG, PRUSA_PRINT_CONFIG, prusa_model_config, prusa_print_config
 
 
-def slot_parts(ctx: Any) -> list[tuple[int, int, Callable[[], Any]]]:
-    """(slot index, palette index, () -> chunks) of the band solids, in slot order."""
+def slot_parts(ctx: Any, separated: bool = False) -> list[tuple[int, int, Callable[[], Any]]]:
+    """(slot index, palette index, () -> chunks) of the band solids, in slot order;
+    ``separated``: with the vertex copies apart, for files read by position (STL, Cura:
+    ``stl.filament_sources``)."""
     from ...fdm.printing import slot_of
     from ...mesh.stream import part_streams
+    from ..stl import filament_sources
 
     slot = slot_of(ctx.design)
-    return sorted(((slot[k], k, src) for k, src in part_streams(ctx)), key=lambda t: t[0])
+    sources = filament_sources(ctx) if separated else part_streams(ctx)
+    return sorted(((slot[k], k, src) for k, src in sources), key=lambda t: t[0])
+
+
+def _tee(parts: list[tuple[int, int, Callable[[], Any]]],
+         sink: Callable[[int | None, Any], None] | None) -> list[tuple[int, int, Callable[[], Any]]]:
+    """The same parts, each chunk also handed to ``sink(k, chunk)`` as it is read."""
+    if sink is None:
+        return parts
+
+    def fed(k: int, src: Callable[[], Any]) -> Any:
+        for ch in src():
+            sink(k, ch)
+            yield ch
+
+    return [(t, k, lambda k=k, src=src: fed(k, src)) for t, k, src in parts]
 
 
 def write_prusa_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]],
@@ -127,9 +145,10 @@ def emit_banded(ctx: Any) -> list[Path]:
     parts = slot_parts(ctx)
     paths = [out / files["PrusaSlicer"], out / files["Bambu Studio / OrcaSlicer"],
              out / files["Cura"]]
-    write_prusa_3mf(ctx, paths[0], parts, sink)
+    write_prusa_3mf(ctx, paths[0], parts)
     write_bambu_3mf(ctx, paths[1], parts)
-    write_cura_3mf(ctx, paths[2], parts)
+    # Cura hands CuraEngine positions, which it merges within 0.03 mm: copies kept apart
+    write_cura_3mf(ctx, paths[2], _tee(slot_parts(ctx, separated=True), sink))
     colour = out / files["full colour (PolyJet, viewers)"]
     plain = replace(d, palette=None, palette_index=None)
     if streaming(ctx):
