@@ -85,6 +85,24 @@ BAD_FILES = [
     ("json-other-object", "a.json", '{"colours": []}\n', 1, 1, None, "list of filaments"),
     ("json-brand-number", "a.json", '[{"Color": "#000000", "Brand": [1]}]\n', 1, 32,
      "[0].Brand", "must be text"),
+    # issue 25 item 10: standard CSV, duplicates refused, row and column named
+    ("csv-dup-column", "a.csv", "Color,Name,Color\n#000000,Black,#ffffff\n", 1, 12, "Color",
+     "duplicate column"),
+    ("csv-dup-alias", "a.csv", "Color, Hex\n#000000,#ffffff\n", 1, 8, "Hex",
+     "duplicate column"),
+    ("csv-dup-ignored", "a.csv", "Color,Uuid,uuid\n#000000,a,b\n", 1, 12, "uuid",
+     "duplicate column"),
+    ("csv-quote-inside", "a.csv", 'Name,Color\n"Bl"ack,#000000\n', 2, 5, None,
+     "quoted field"),
+    ("csv-quote-open", "a.csv", 'Name,Color\n"Black,#000000\n', 2, 1, None, "never closed"),
+    ("csv-after-quoted-newline", "a.csv", 'Name,Color\n"Deep\nBlack",red\n', 3, 8, "Color",
+     "hex colour"),
+    ("csv-too-many-fields", "a.csv", "Name,Color\nBlack,#000000,1.7\n", 2, 15, None,
+     "3 fields"),
+    ("json-dup-key", "a.json", '[{"Color": "#000000",\n  "Color": "#ffffff"}]\n', 2, 3,
+     "[0].Color", "duplicate key"),
+    ("json-dup-alias", "a.json", '[{"Color": "#000000", "Hex": "#ffffff"}]\n', 1, 23, "[0].Hex",
+     "duplicate"),
 ]
 
 
@@ -111,6 +129,17 @@ def test_bad_filament_file_exit_2(spec_dir: Path, tmp_path: Path, capsys: pytest
 
 def test_bad_file_table_is_distinct() -> None:
     assert len({b[0] for b in BAD_FILES}) == len(BAD_FILES) >= 15
+
+
+def test_csv_is_standard_csv(tmp_path: Path) -> None:
+    """Quoted commas, quotes and newlines are field text; U+2028 (which str.splitlines splits
+    at) is text too; CRLF ends rows; line numbers count physical lines (a filament's is its colour's)."""
+    f = tmp_path / "q.csv"
+    f.write_bytes('Brand,Name,Color\r\nJayo,"Deep\r\nBlack, ""matte""",#000000\r\n'
+                  'X,Red\u2028Pink,#ff0000\r\n\r\nY,White,#ffffff\r\n'.encode())
+    fils = read_filaments(f)
+    assert [(x.name, x.line) for x in fils] == [('Deep\r\nBlack, "matte"', 3),
+                                                 ("Red\u2028Pink", 4), ("White", 6)]
 
 
 def test_unreadable_filament_files(tmp_path: Path) -> None:

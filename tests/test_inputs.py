@@ -124,3 +124,34 @@ def test_card_md_escapes_filament_names(tmp_path: Path) -> None:
     assert len(rows) == len(fils) ** 2
     for ln in rows:  # every table row keeps its 6 cells: no name adds a column
         assert len(re.split(r"(?<!\\)\|", ln)) == 6 + 2, ln
+
+
+# ---- reading never blocks (issue 25 item 8) and says what a path is (item 10) ------------
+
+def test_filament_list_that_is_a_device_or_fifo(tmp_path: Path) -> None:
+    from compiler.errors import SpecError
+    from compiler.fdm.filaments import read_filaments
+
+    with pytest.raises(SpecError, match="character device"):
+        read_filaments("/dev/zero")
+    fifo = tmp_path / "fifo.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(SpecError, match="FIFO"):
+        read_filaments(fifo)
+
+
+def test_card_of_a_fifo_exits_2_promptly(tmp_path: Path) -> None:
+    os.mkfifo(tmp_path / "fifo.csv")
+    r = run_cli("card", "fifo.csv", "--out", "o", cwd=tmp_path, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "FIFO" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_check_of_a_fifo_spec_exits_2_promptly(tmp_path: Path) -> None:
+    os.mkfifo(tmp_path / "ff.yaml")
+    r = run_cli("check", "ff.yaml", cwd=tmp_path, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "FIFO" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr

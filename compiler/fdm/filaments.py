@@ -17,6 +17,7 @@ Two filaments of one colour are one palette entry (the first wins).
 
 from __future__ import annotations
 
+import csv
 import json
 import re
 from dataclasses import dataclass
@@ -84,20 +85,7 @@ def read_filaments(path: str | Path, owned_only: bool = True) -> tuple[Filament,
     """
     p = Path(path)
     file = str(path)
-    try:
-        with open(p, "rb") as fh:
-            data = fh.read(MAX_BYTES + 1)
-    except FileNotFoundError:
-        raise SpecError("filament file not found", file=file,
-                        hint="paths are relative to the spec file") from None
-    except IsADirectoryError:
-        raise SpecError("is a directory, expected a .csv or .json filament list",
-                        file=file) from None
-    except OSError as e:
-        raise SpecError(f"cannot read filament file: {e.strerror}", file=file) from None
-    if len(data) > MAX_BYTES:
-        raise SpecError(f"filament file is larger than {MAX_BYTES} bytes", file=file, line=1,
-                        column=1, hint="a filament list is a short text file")
+    data = _read(p, file)
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
@@ -121,6 +109,28 @@ def read_filaments(path: str | Path, owned_only: bool = True) -> tuple[Filament,
     for f in fils:
         seen.setdefault(f.color, f)
     return tuple(seen.values())
+
+
+def _read(p: Path, file: str) -> bytes:
+    """The file's bytes (at most MAX_BYTES), never blocking on a FIFO or device."""
+    from ..spec.safe_open import FileRefused, read_bytes
+
+    try:
+        return read_bytes(p, MAX_BYTES)
+    except FileNotFoundError:
+        raise SpecError("filament file not found", file=file,
+                        hint="paths are relative to the spec file") from None
+    except FileRefused as e:
+        if e.reason == "too_large":
+            raise SpecError(f"filament file is larger than {MAX_BYTES} bytes", file=file, line=1,
+                            column=1, hint="a filament list is a short text file") from None
+        if p.is_dir():
+            raise SpecError("is a directory, expected a .csv or .json filament list",
+                            file=file) from None
+        raise SpecError(e.message, file=file, hint="name a .csv or .json filament list "
+                        "that is a regular file") from None
+    except OSError as e:
+        raise SpecError(f"cannot read filament file: {e.strerror}", file=file) from None
 
 
 # a field read from a file: (value, line, column, key path)
@@ -179,74 +189,175 @@ def _fail(cell: _Cell, file: str, message: str, hint: str | None = None) -> Spec
                      hint=hint)
 
 
-def _split_csv_line(line: str) -> list[tuple[str, int]]:
-    """Fields of one CSV line with the 1-based column where each starts (RFC 4180 quotes)."""
-    out: list[tuple[str, int]] = []
-    i, n = 0, len(line)
+class _Strict(csv.Dialect):
+    """RFC 4180 CSV as HueForge writes it, read strictly (a stray quote is an error)."""
+
+    delimiter = ","
+    quotechar = '"'
+    doublequote = True
+    skipinitialspace = True
+    lineterminator = "\n"
+    quoting = csv.QUOTE_MINIMAL
+    strict = True
+
+
+class _Lines:
+    """The physical lines of a text (only \\n and \\r\\n end one, unlike str.splitlines,
+    which also splits at U+2028 and friends), counting how many the CSV reader took."""
+
+    def __init__(self, text: str) -> None:
+        self.lines = re.split(r"(?<=\n)", text)
+        if self.lines and self.lines[-1] == "":
+            self.lines.pop()
+        self.taken = 0
+
+    def __iter__(self) -> _Lines:
+        return self
+
+    def __next__(self) -> str:
+        if self.taken >= len(self.lines):
+            raise StopIteration
+        self.taken += 1
+        return self.lines[self.taken - 1]
+
+
+def _scan(raw: str, line: int) -> tuple[list[tuple[int, int]], tuple[int, int, str] | None]:
+    """(line, column) where each field of one CSV record starts (its text, after spaces), and
+    the first quoting problem as (line, column, "open" | "after"), for messages: the csv
+    module reads the values but says nowhere where a field is."""
+    starts: list[tuple[int, int]] = []
+    col, i, n = 1, 0, len(raw)
+
+    def step() -> None:
+        nonlocal line, col, i
+        line, col = (line + 1, 1) if raw[i] == "\n" else (line, col + 1)
+        i += 1
+
     while True:
-        start = i
-        if i < n and line[i] == '"':
-            i += 1
-            buf = []
-            while i < n:
-                if line[i] == '"':
-                    if i + 1 < n and line[i + 1] == '"':
-                        buf.append('"')
-                        i += 2
-                        continue
-                    i += 1
+        while i < n and raw[i] == " ":
+            step()
+        starts.append((line, col))
+        if i < n and raw[i] == '"':
+            opened = (line, col)
+            step()
+            while True:
+                if i >= n:
+                    return starts, (*opened, "open")
+                if raw[i] == '"' and raw[i + 1:i + 2] == '"':
+                    step()
+                elif raw[i] == '"':
+                    step()
                     break
-                buf.append(line[i])
-                i += 1
-            while i < n and line[i] != ",":
-                buf.append(line[i])
-                i += 1
-            field = "".join(buf)
-        else:
-            j = line.find(",", i)
-            j = n if j < 0 else j
-            field = line[i:j]
-            i = j
-        out.append((field, start + 1))
-        if i >= n:
+                step()
+            if i < n and raw[i] not in ",\r\n":
+                return starts, (line, col, "after")
+        while i < n and raw[i] not in ",\n":
+            step()
+        if i >= n or raw[i] != ",":
+            return starts, None
+        step()
+
+
+def _records(text: str, file: str) -> list[tuple[int, list[str], list[tuple[int, int]]]]:
+    """(first line, fields, where each field starts) of every CSV record that is not blank."""
+    src = _Lines(text)
+    reader = csv.reader(src, dialect=_Strict)
+    out = []
+    while True:
+        first = src.taken
+        try:
+            fields = next(reader)
+        except StopIteration:
             return out
-        i += 1  # the comma
+        except csv.Error as e:
+            raw = "".join(src.lines[first:])
+            _, problem = _scan(raw, first + 1)
+            if problem is None:
+                raise SpecError(f"not CSV: {e}", file=file, line=first + 1, column=1,
+                                hint="save the list as plain CSV (comma-separated, "
+                                     "fields with commas in double quotes)") from None
+            line, col, what = problem
+            if what == "open":
+                raise SpecError("a quoted field is never closed", file=file, line=line,
+                                column=col, hint="add the closing double quote") from None
+            raise SpecError(f"a quoted field must end at its closing quote, found "
+                            f"{raw_char(src.lines, line, col)!r}", file=file, line=line,
+                            column=col, hint='write a quote inside a quoted field as "" and '
+                                             "quote the whole field") from None
+        if any(f.strip() for f in fields):
+            starts, _ = _scan("".join(src.lines[first:src.taken]), first + 1)
+            out.append((first + 1, fields, starts))
+
+
+def raw_char(lines: list[str], line: int, col: int) -> str:
+    """The character at 1-based (line, col) of the physical lines."""
+    text = lines[line - 1] if 0 < line <= len(lines) else ""
+    return text[col - 1:col] or "end of line"
+
+
+def _header(header: tuple[int, list[str], list[tuple[int, int]]], file: str
+            ) -> dict[int, tuple[str, str]]:
+    """Column index -> (field, column name) of the known fields; duplicates refused."""
+    _, names, starts = header
+    cols: dict[int, tuple[str, str]] = {}
+    seen: dict[str, int] = {}
+    for k, name in enumerate(names):
+        norm = re.sub(r"[\s_]", "", name).lower()
+        if not norm:
+            continue
+        key = FIELDS.get(norm, norm)
+        if key in seen:
+            j = seen[key]
+            same = "" if norm == re.sub(r"[\s_]", "", names[j]).lower() else \
+                f", the same field as {names[j].strip()!r}"
+            line, col = starts[k] if k < len(starts) else header[2][-1]
+            raise SpecError(f"duplicate column {name.strip()!r}{same} (column {j + 1} is "
+                            f"{names[j].strip()!r})", file=file, line=line, column=col,
+                            key_path=name.strip(), hint="keep one of the two columns")
+        seen[key] = k
+        if norm in FIELDS:
+            cols[k] = (key, name.strip())
+    return cols
 
 
 def _csv_rows(text: str, file: str) -> list[dict[str, _Cell | None]]:
-    lines = text.splitlines()
-    header_at = next((i for i, ln in enumerate(lines) if ln.strip()), None)
-    if header_at is None:
+    records = _records(text, file)
+    if not records:
         raise SpecError("empty filament file", file=file, line=1, column=1,
                         hint="a header row (Brand, Name, Color, TD) and one filament per row")
-    header = _split_csv_line(lines[header_at])
-    cols: dict[int, tuple[str, str]] = {}
-    for k, (name, _col) in enumerate(header):
-        key = FIELDS.get(re.sub(r"[\s_]", "", name).lower())
-        if key is not None and key not in {v[0] for v in cols.values()}:
-            cols[k] = (key, name.strip())
+    cols = _header(records[0], file)
     if "color" not in {v[0] for v in cols.values()}:
-        raise SpecError("no colour column in the header row", file=file, line=header_at + 1,
+        raise SpecError("no colour column in the header row", file=file, line=records[0][0],
                         column=1, hint="name one column Color (hex #rrggbb), as HueForge does")
+    width = len(records[0][1])
     rows = []
-    for i in range(header_at + 1, len(lines)):
-        if not lines[i].strip():
-            continue
-        fields = _split_csv_line(lines[i])
+    for line, fields, starts in records[1:]:
+        extra = [k for k in range(width, len(fields)) if fields[k].strip()]
+        if extra:
+            at = starts[extra[0]] if extra[0] < len(starts) else (line, 1)
+            raise SpecError(f"row has {len(fields)} fields, the header {width}", file=file,
+                            line=at[0], column=at[1],
+                            hint="quote fields that hold commas, or add the column's name "
+                                 "to the header")
         row: dict[str, _Cell | None] = {}
         for k, (key, name) in cols.items():
             if k < len(fields):
-                value, col = fields[k]
-                row[key] = (value.strip(), i + 1, col + len(value) - len(value.lstrip()), name)
+                at = starts[k] if k < len(starts) else (line, 1)
+                row[key] = (fields[k].strip(), at[0], at[1], name)
             else:
-                row[key] = ("", i + 1, len(lines[i]) + 1, name)
+                end = starts[-1] if starts else (line, 1)
+                row[key] = ("", end[0], end[1], name)
         rows.append(row)
     return rows
 
 
 def _json_rows(text: str, file: str) -> list[dict[str, _Cell | None]]:
     try:
-        data = json.loads(text)
+        data = json.loads(text, object_pairs_hook=_unique_pairs)
+    except _DuplicateKey as e:
+        line, col, path = _json_duplicate(text, e.key)
+        raise SpecError(f"duplicate key {e.key!r}", file=file, line=line, column=col,
+                        key_path=path, hint="keep one of them") from None
     except json.JSONDecodeError as e:
         raise SpecError(f"not JSON: {e.msg}", file=file, line=e.lineno, column=e.colno,
                         hint="check the brackets, commas and quotes near here") from None
@@ -275,7 +386,12 @@ def _json_rows(text: str, file: str) -> list[dict[str, _Cell | None]]:
         row: dict[str, _Cell | None] = {}
         for k, v in item.items():
             key = FIELDS.get(re.sub(r"[\s_]", "", str(k)).lower())
-            if key is not None and key not in row:
+            if key is not None and key in row:
+                kl, kc = where.get(f"{ip}.{k}@key", (line, col))
+                raise SpecError(f"duplicate: {k!r} is the same field as {row[key][3].split('.')[-1]!r}",
+                                file=file, key_path=f"{ip}.{k}", line=kl, column=kc,
+                                hint="keep one of them")
+            if key is not None:
                 vl, vc = where.get(f"{ip}.{k}", (line, col))
                 row[key] = (v, vl, vc, f"{ip}.{k}")
         if not row:
@@ -286,9 +402,53 @@ def _json_rows(text: str, file: str) -> list[dict[str, _Cell | None]]:
     return rows
 
 
+class _DuplicateKey(Exception):
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
+
+
+def _unique_pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """json's object_pairs_hook: an object, refusing a key given twice."""
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(k)
+        out[k] = v
+    return out
+
+
+def _json_duplicate(text: str, key: str) -> tuple[int, int, str | None]:
+    """(line, column, key path) of the second ``key`` of an object, as far as YAML finds it."""
+    import yaml
+
+    try:
+        root = yaml.compose(text.replace("\t", " "), Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return 1, 1, None
+
+    def walk(node: Any, path: str) -> tuple[int, int, str] | None:
+        found = None
+        if isinstance(node, yaml.MappingNode):
+            seen: set[str] = set()
+            for k, v in node.value:
+                sub = f"{path}.{k.value}" if path else str(k.value)
+                if k.value == key and key in seen:
+                    return k.start_mark.line + 1, k.start_mark.column + 1, sub
+                seen.add(k.value)
+                found = found or walk(v, sub)
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                found = found or walk(v, f"{path}[{i}]")
+        return found
+
+    return (walk(root, "") if root is not None else None) or (1, 1, None)
+
+
 def _json_positions(text: str) -> dict[str, tuple[int, int]]:
-    """Key path -> (line, column) of each value of a JSON text (composed as YAML, with tabs
-    read as spaces); empty when YAML cannot compose it."""
+    """Key path -> (line, column) of each value of a JSON text, and ``path@key`` -> where
+    its key is (composed as YAML, with tabs read as spaces); empty when YAML cannot compose
+    it."""
     import yaml
 
     try:
@@ -298,10 +458,13 @@ def _json_positions(text: str) -> dict[str, tuple[int, int]]:
     out: dict[str, tuple[int, int]] = {}
 
     def walk(node: Any, path: str) -> None:
-        out[path] = (node.start_mark.line + 1, node.start_mark.column + 1)
+        out.setdefault(path, (node.start_mark.line + 1, node.start_mark.column + 1))
         if isinstance(node, yaml.MappingNode):
             for k, v in node.value:
-                walk(v, f"{path}.{k.value}" if path else str(k.value))
+                sub = f"{path}.{k.value}" if path else str(k.value)
+                at = (k.start_mark.line + 1, k.start_mark.column + 1)
+                out.setdefault(f"{sub}@key", at)
+                walk(v, sub)
         elif isinstance(node, yaml.SequenceNode):
             for i, v in enumerate(node.value):
                 walk(v, f"{path}[{i}]")
