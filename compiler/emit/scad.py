@@ -31,7 +31,8 @@ import numpy as np
 
 from ..model.design import Design, Segment
 from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
-from ..spec.language import HEX_RE, NAME_RE
+from ..spec.keys import HEX_RE, NAME_RE
+from .registry import EmitContext
 
 #: part codes understood by the template (palette filaments are 0..P-1)
 PART_ALL, PART_BASE, PART_BARS = -1, -2, -3
@@ -349,23 +350,22 @@ def render_scad(design: Design, skin: float = 0.05, mesh: Any = None,
     return env.get_template(_TEMPLATE.name).render(**scad_context(design, skin, mesh, solid_bars))
 
 
-def emit(ctx: Any) -> list[Path]:
+def emit(ctx: EmitContext) -> list[Path]:
     """Write ``<name>.scad`` into ``ctx.out_dir``.
 
     Parameters
     ----------
     ctx : EmitContext, uses ``design``, ``out_dir``, ``mesh`` (None: meshed here),
-        ``options["scad_skin"]`` (float, default 0.05) and ``options["scad_solid_bars"]``
-        (int, default ``SOLID_BARS``).
+        ``options.scad_skin`` (float, default 0.05) and ``options.scad_solid_bars``
+        (int, default ``SOLID_BARS`` when None).
 
     Returns
     -------
     list of Path, the one file written.
     """
     design: Design = ctx.design
-    options = ctx.options or {}
-    skin = float(options.get("scad_skin", 0.05))
-    solid_bars = int(options.get("scad_solid_bars", SOLID_BARS))
+    skin = float(ctx.options.scad_skin)
+    solid_bars = int(ctx.options.get("scad_solid_bars", SOLID_BARS))
     path = Path(ctx.out_dir) / f"{_check_name(design.name)}.scad"
     text = render_scad(design, skin, getattr(ctx, "mesh", None), solid_bars)
     path.write_bytes(text.encode("ascii"))

@@ -6,19 +6,19 @@ read back into the same solids, names, colours, faces and volumes (tests/test_em
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 from ...model.design import Design
+from ..registry import EmitContext
 from .common import DEFAULT_MAX_SOLIDS, solid_count
 
 
-def emit(ctx: Any) -> list[Path]:
+def emit(ctx: EmitContext) -> list[Path]:
     """Write ``<name>.step`` into ``ctx.out_dir``, or skip a design that is too large.
 
     Parameters
     ----------
-    ctx : EmitContext, uses ``design``, ``out_dir``, ``options["step_max_solids"]``
-        (int, default `DEFAULT_MAX_SOLIDS`) and ``options["step_writer"]`` (``"text"``,
+    ctx : EmitContext, uses ``design``, ``out_dir``, ``options.step_max_solids``
+        (int, default `DEFAULT_MAX_SOLIDS` when None) and ``options.step_writer`` (``"text"``,
         the default: `write_step_text`, the entities OCCT would write, written from templates,
         10 to 40 times faster; ``"xcaf"``: OCCT's STEPCAFControl_Writer).
 
@@ -32,9 +32,8 @@ def emit(ctx: Any) -> list[Path]:
         When the design needs more solids than ``step_max_solids``.
     """
     design: Design = ctx.design
-    options = ctx.options or {}
-    limit = int(options.get("step_max_solids", DEFAULT_MAX_SOLIDS))
-    writer = options.get("step_writer", "text")
+    limit = int(ctx.options.get("step_max_solids", DEFAULT_MAX_SOLIDS))
+    writer = ctx.options.step_writer
     if writer not in ("xcaf", "text"):
         raise ValueError(f"step_writer must be 'xcaf' or 'text', got {writer!r}")
     n = solid_count(design)
