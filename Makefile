@@ -17,7 +17,7 @@ PYTEST_ARGS ?=
 # pytest processes (pytest-xdist): one per core; TEST_JOBS=0 runs in this process
 TEST_JOBS ?= auto
 
-.PHONY: all setup test test-fast bench bench-render bench-scale bench-mesh bench-build experiments lint sz clean help
+.PHONY: all setup docs test test-fast bench bench-render bench-scale bench-mesh bench-build experiments lint sz clean help
 
 all: $(BUILT) ## compile every specs/*.yaml into out/<name>/ (only what changed)
 
@@ -80,6 +80,9 @@ bench-mesh: setup ## 3MF + STL writers, whole vs streamed, vs grid size -> bench
 
 experiments: setup ## reproduce the paper's studies -> docs/results.md
 	$(PY) tools/experiments.py --out docs/results.md
+
+docs: setup ## README / docs/viewing.md tables from out/*/metrics.json (via docs/data/examples.json)
+	$(PY) tools/docs_tables.py --out out
 
 lint: setup ## ruff
 	$(PY) -m ruff check compiler tests bench tools

@@ -1,0 +1,70 @@
+"""The generated tables (tools/docs_tables.py, ``make docs``) are what is committed.
+
+README.md's "Measured" table and docs/viewing.md's example table are generated from the
+committed summary docs/data/examples.json (which ``make docs`` writes from out/*/metrics.json);
+these tests regenerate them from that file, never from out/, and compare with the text between
+the marker comments.  Negative controls: a changed figure in the summary, or a hand edit of
+the table, is caught; collecting from a build folder replaces only the examples built there.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools"))
+
+import docs_tables as dt  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def data() -> dict:
+    return json.loads(dt.DATA.read_text())
+
+
+@pytest.mark.parametrize("name", sorted(dt.TARGETS))
+def test_committed_table_is_the_generated_one(name: str, data: dict) -> None:
+    committed = dt.committed_block(dt.TARGETS[name].read_text(), name)
+    assert committed == dt.TABLES[name](data), f"run `make docs`: {dt.TARGETS[name].name}'s {name} table"
+
+
+def test_every_example_spec_is_in_the_summary(data: dict) -> None:
+    assert set(data["examples"]) == set(dt.example_names())
+
+
+def test_a_change_is_caught(data: dict) -> None:
+    changed = copy.deepcopy(data)
+    first = next(iter(changed["examples"].values()))
+    next(iter(first["views"].values()))["ideal"] += 0.5
+    for name in dt.TARGETS:
+        assert dt.committed_block(dt.TARGETS[name].read_text(), name) != dt.TABLES[name](changed)
+    text = dt.TARGETS["measured"].read_text()
+    edited = text.replace(" s |", " s (typed) |", 1)
+    assert dt.committed_block(edited, "measured") != dt.measured_table(data)
+    # and writing the block back restores the generated table
+    assert dt.committed_block(dt.replace_block(edited, "measured", dt.measured_table(data)), "measured") \
+        == dt.measured_table(data)
+
+
+def test_collect_reads_metrics_and_keeps_the_rest(tmp_path: Path, data: dict) -> None:
+    """A build folder's metrics.json / timings.json replace that example's entry (viewcheck kept
+    when the folder has none); examples not built stay as they were."""
+    name = "paper-bw"
+    folder = tmp_path / name
+    folder.mkdir()
+    views = {"sun": {"psnr_ideal": 21.234, "psnr_cone": 19.0, "psnr_cone_worst": 17.0, "psnr_persp": 21.0,
+                     "psnr_lit": 18.0, "psnr_floor_ideal": 11.3, "psnr_floor_lit": 11.31}}
+    (folder / "metrics.json").write_text(json.dumps({"views": views}))
+    (folder / "timings.json").write_text(json.dumps({"total_s": 12.345}))
+    got = dt.collect(tmp_path, data, dt.example_names())
+    entry = got["examples"][name]
+    assert entry["build_s"] == 12.35 and entry["views"]["sun"]["ideal"] == 21.23
+    assert entry["viewcheck"] == data["examples"][name]["viewcheck"]
+    others = {k: v for k, v in got["examples"].items() if k != name}
+    assert others == {k: v for k, v in data["examples"].items() if k != name}
+    assert "| paper-bw | sun | 21.2 | 19.0 (17.0) | 21.0 | 18.0 | 11.3 / 11.3 | 12 s |" in dt.measured_table(got)
