@@ -61,9 +61,14 @@ def bambu_model_config(object_id: int, name: str, parts: list[tuple[int, str, in
     return "\n".join(lines).encode("utf-8")
 
 
-def write_bambu_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]]) -> list[int]:
+def write_bambu_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]],
+                    swaps: list[Any] | None = None) -> list[int]:
     """Write the project; ``parts`` are (slot t, palette index k, () -> chunks) in slot
-    order.  Returns the slots written (a solid without triangles is left out)."""
+    order; with ``swaps`` (a layer-swap design, swaps.py) every part is on filament 1 and
+    the project carries a pause per change.  Returns the slots written (a solid without
+    triangles is left out)."""
+    from .swaps import BAMBU_SWAPS, bambu_swaps_xml
+
     d = ctx.design
     check_names(d)
     mesh_parts = [MeshPart(i + 1, f"{d.name}-{t}-{d.palette[k].lstrip('#').lower()}", src)
@@ -83,6 +88,9 @@ def write_bambu_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]]) -> 
                       f' <build>\n  <item objectid="{top}"/>\n </build>\n</model>\n'
                       ).encode())
         zf.writestr(zinfo(BAMBU_CONFIG), bambu_model_config(
-            top, d.name, [(p.oid, p.name, t + 1, n) for p, n, t in kept]))
+            top, d.name, [(p.oid, p.name, 1 if swaps is not None else t + 1, n)
+                          for p, n, t in kept]))
+        if swaps is not None:
+            zf.writestr(zinfo(BAMBU_SWAPS), bambu_swaps_xml(swaps))
         zf.writestr(zinfo("_rels/.rels"), RELS)
     return [t for _, _, t in kept]

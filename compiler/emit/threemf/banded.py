@@ -46,6 +46,7 @@ from .parts import (
     zip64,
 )
 from .prusa import PRUSA_CONFIG, PRUSA_PRINT_CONFIG, prusa_model_config, prusa_print_config
+from .swaps import PRUSA_SWAPS, Swap, prusa_swaps_xml, single_extruder, swap_plan
 
 
 def slot_parts(ctx: Any, separated: bool = False) -> list[tuple[int, int, Callable[[], Any]]]:
@@ -76,11 +77,13 @@ def _tee(parts: list[tuple[int, int, Callable[[], Any]]],
 
 
 def write_prusa_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]],
-                    sink: Callable[[int | None, Any], None] | None = None) -> list[int]:
+                    sink: Callable[[int | None, Any], None] | None = None,
+                    swaps: list[Swap] | None = None) -> list[int]:
     """Write the PrusaSlicer project: one object whose volumes are the band solids in slot
     order, written as 3MF XML by hand (band by band, so any size streams).  ``sink(k,
-    chunk)`` gets every chunk (k the palette index) for the STLs.  Returns the slots
-    written."""
+    chunk)`` gets every chunk (k the palette index) for the STLs.  With ``swaps`` (a
+    layer-swap design, swaps.py) every volume is on extruder 1 and the project carries the
+    colour changes.  Returns the slots written."""
     d = ctx.design
     check_names(d)
     table = colour_table(d, [k for _, k, _ in parts])
@@ -107,7 +110,8 @@ def write_prusa_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]],
                     nf += len(ch.faces)
                 if nf > f0:
                     hexc = d.palette[k].lstrip("#").lower()
-                    volumes.append((f0, nf - 1, f"{d.name}-{t}-{hexc}", t + 1))
+                    volumes.append((f0, nf - 1, f"{d.name}-{t}-{hexc}",
+                                    1 if swaps is not None else t + 1))
                     written.append(t)
             fh.write(b"    </vertices>\n    <triangles>\n")
             tri.seek(0)
@@ -117,7 +121,10 @@ def write_prusa_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]],
                       f' <build>\n  <item objectid="{OBJECT_ID}"/>\n </build>\n</model>\n'
                       ).encode())
         zf.writestr(zinfo(PRUSA_CONFIG), prusa_model_config(OBJECT_ID, d.name, volumes))
-        zf.writestr(zinfo(PRUSA_PRINT_CONFIG), prusa_print_config(d, len(parts)))
+        zf.writestr(zinfo(PRUSA_PRINT_CONFIG),
+                    prusa_print_config(d, 1 if swaps is not None else len(parts)))
+        if swaps is not None:
+            zf.writestr(zinfo(PRUSA_SWAPS), prusa_swaps_xml(swaps))
         zf.writestr(zinfo("_rels/.rels"), RELS)
     return written
 
@@ -145,8 +152,13 @@ def emit_banded(ctx: Any) -> list[Path]:
     parts = slot_parts(ctx)
     paths = [out / files["PrusaSlicer"], out / files["Bambu Studio / OrcaSlicer"],
              out / files["Cura"]]
-    write_prusa_3mf(ctx, paths[0], parts)
-    write_bambu_3mf(ctx, paths[1], parts)
+    swaps = None
+    if single_extruder(d):
+        from ...fdm.bands import BandRules
+
+        swaps = swap_plan(d, (BandRules.of_spec(d.spec) or BandRules()).layer_mm)
+    write_prusa_3mf(ctx, paths[0], parts, swaps=swaps)
+    write_bambu_3mf(ctx, paths[1], parts, swaps=swaps)
     # Cura hands CuraEngine positions, which it merges within 0.03 mm: copies kept apart
     write_cura_3mf(ctx, paths[2], _tee(slot_parts(ctx, separated=True), sink))
     colour = out / files["full colour (PolyJet, viewers)"]
