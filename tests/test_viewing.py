@@ -43,15 +43,43 @@ def design(seed: int, nx: int = 6, ny: int = 5, w: float = 1.5):
     return g, rng.uniform(0.3, 5.0, (ny, nx)), rng.uniform(0, 1, (ny, nx, 3)), rng
 
 
+def _reference_hits(g: Grid, h: np.ndarray, rs, idx: np.ndarray, periodic: bool):
+    """(cell, face, z) of rays ``idx`` of a RaySet by reference.trace_ray, the slow per-ray slab
+    loop written from geometry.md alone (periodic: the centre unit of a 5 x 5 tiling)."""
+    k = 2 if periodic else 0
+    n = 2 * k + 1
+    big = Grid(n * g.size_x, n * g.size_y, n * g.nx, n * g.ny, g.base)
+    hh = np.tile(h, (n, n))
+    out = []
+    for i in idx:
+        t = rs.tan_el[i]
+        d = (0.0, 0.0, 1.0) if np.isinf(t) else tuple(np.array([rs.ux[i], rs.uy[i], t]) / math.hypot(1.0, t))
+        p = (rs.px[i] + k * g.size_x, rs.py[i] + k * g.size_y, g.base)
+        r, c, f, z = reference.trace_ray(p, d, hh, big)
+        out.append(((r % g.ny) * g.nx + c % g.nx, f, z))
+    cell, face, z = map(np.array, zip(*out, strict=True))
+    return cell, face, z
+
+
 @pytest.mark.parametrize(("az", "el"), VIEWS)
 @pytest.mark.parametrize("periodic", [False, True])
 def test_one_direction_rays_are_trace_view(az, el, periodic):
-    g = design(1)[0]
+    """trace_view's slot arrays (and the RaySet route, which must give the same slots) meet,
+    ray by ray, the bar, face and height the reference renderer finds with its own anchors
+    (render_reference / _tile: the sub-cell centres of geometry.md)."""
+    g, h, _, _ = design(1)
     a = trace_view(g, az, el, 5.0, 7, 9, 3, periodic)
-    rs = sample_rays(g, az, el, 7, 9, 3)
-    b = trace_rays(g, rs, 5.0, periodic)
+    b = trace_rays(g, sample_rays(g, az, el, 7, 9, 3), 5.0, periodic)
     for f in ("cell", "off", "off_out", "face"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    got = trace_hits(h, a)
+    ref = (reference.render_reference_tile if periodic else reference.render_reference)(
+        h, np.zeros((*h.shape, 3)), g, az, el, 7, 9, 3)
+    np.testing.assert_array_equal(got.cell, (ref.row * g.nx + ref.col).ravel())
+    np.testing.assert_array_equal(got.face, ref.face.ravel())
+    np.testing.assert_allclose(got.z, ref.z.ravel(), atol=1e-9)
+    # negative control: the same rays over other heights do not meet the reference's surface
+    assert not np.allclose(trace_hits(h[::-1].copy(), a).z, ref.z.ravel(), atol=1e-9)
 
 
 @pytest.mark.parametrize("kernel", ["numba", "numpy"])
@@ -59,14 +87,28 @@ def test_one_direction_rays_are_trace_view(az, el, periodic):
 @pytest.mark.parametrize("dist", [math.inf, 60.0])
 @pytest.mark.parametrize("periodic", [False, True])
 def test_compiled_hits_are_the_reference_hits(monkeypatch, kernel, az, el, dist, periodic):
+    """Both kernels' hits of jittered (and near-eye) rays against reference.trace_ray per ray
+    (40 rays), and the compiled kernel bit for bit the NumPy route; negative control: the
+    reference of rays with the azimuth turned 180 degrees disagrees."""
     monkeypatch.setenv("PARALLAX_KERNEL", kernel)
     g, h, c, rng = design(2)
     rs = sample_rays(g, az, el, 10, 12, 2, dist, rng)
     got = hits_of(Surface(g, h, c, (), periodic), rs, 5.0)
-    want = trace_hits(h, trace_rays(g, rs, 5.0, periodic))
-    np.testing.assert_array_equal(got.cell, want.cell)
-    np.testing.assert_array_equal(got.face, want.face)
-    np.testing.assert_array_equal(got.z, want.z)
+    idx = np.random.default_rng(0).choice(rs.n_rays, 40, replace=False)
+    cell, face, z = _reference_hits(g, h, rs, idx, periodic)
+    np.testing.assert_array_equal(got.cell[idx], cell)
+    np.testing.assert_array_equal(got.face[idx], face)
+    np.testing.assert_allclose(got.z[idx], z, atol=1e-9)
+    if kernel == "numba":
+        monkeypatch.setenv("PARALLAX_KERNEL", "numpy")
+        want = hits_of(Surface(g, h, c, (), periodic), rs, 5.0)
+        for f in ("cell", "face", "z", "x", "y"):
+            np.testing.assert_array_equal(getattr(got, f), getattr(want, f))
+    if el < 90:
+        from dataclasses import replace
+
+        turned = replace(rs, ux=-rs.ux, uy=-rs.uy)
+        assert not np.array_equal(_reference_hits(g, h, turned, idx, periodic)[0], cell)
 
 
 def _points(g: Grid, h: np.ndarray, rng: np.random.Generator, n: int):
