@@ -80,8 +80,9 @@ def test_rescues_run_exactly_when_the_floor_is_not_beaten(monkeypatch):
     plain = optimize(p, cfg).stats["searches"]
     assert [s["name"] for s in plain] == ["c2f:spec"]
     # nothing beats a floor by 100 dB
-    monkeypatch.setattr("compiler.optimize.run.floor_failures",
-                        lambda a, b, c: search_mod.floor_failures(a, b, c, 100.0))
+    for where in ("run", "portfolio"):  # the floor guard (portfolio) and the record (run)
+        monkeypatch.setattr(f"compiler.optimize.{where}.floor_failures",
+                            lambda a, b, c: search_mod.floor_failures(a, b, c, 100.0))
     rescued = optimize(p, cfg).stats
     assert [s["name"] for s in rescued["searches"]] == ["c2f:spec", "c2f:criss-cross"]
     assert rescued["below_floor_scoring"], "the floor guard should still report the failure"
@@ -135,7 +136,7 @@ def test_the_border_strip_of_a_repeating_design_is_optimised_with_the_plate():
     and is kept only when the whole plate's exact loss drops; the independent ideal figure
     (another seed) agrees that the plate got better.  Without the option nothing changes."""
     from compiler.build.metrics import figures_of
-    from compiler.optimize.run import border_width
+    from compiler.optimize.border import border_width
     from compiler.render.figures import Surface
 
     p = _cmyk_repeat()
@@ -166,7 +167,7 @@ def test_the_border_strip_of_a_repeating_design_is_optimised_with_the_plate():
 def test_the_border_pass_is_asked_for_when_the_whole_plate_fits(spec_dir: Path) -> None:
     from compiler.build.problem import to_problem
     from compiler.spec import load_spec, load_targets
-    from compiler.spec.language import full_plate_cells, ray_counts
+    from compiler.spec.resources import full_plate_cells, ray_counts
 
     spec = load_spec(spec_dir / "tiny.yaml")
     assert to_problem(spec, load_targets(spec)).config.border_pass is True
@@ -184,7 +185,7 @@ def test_the_border_pass_keeps_the_units_filaments(monkeypatch):
     """An FDM design limited to K filaments of a longer list: the border pass bands the border
     with the filaments the tiled unit uses (it never chooses filaments for the whole plate), so
     the plate uses at most K."""
-    from compiler.optimize import run as run_mod
+    from compiler.optimize import finish as run_mod
 
     chosen_on = []
     real = run_mod.choose_filaments
@@ -218,7 +219,7 @@ def test_one_effort_table_means_the_same_tiled_and_untiled():
     from compiler.model import effort
     from compiler.optimize.options import EFFORT
     from compiler.optimize.tiled.solve import tile_options
-    from compiler.spec import language
+    from compiler.spec import keys as language
 
     assert language.EFFORTS == effort.EFFORTS == tuple(EFFORT) == search_mod.ORDER
     for level in effort.LEVELS:
