@@ -17,7 +17,7 @@ from compiler.__main__ import main
 from compiler.build.pipeline import prepare
 from compiler.build.problem import to_problem
 from compiler.errors import SpecError
-from compiler.spec import language as spec_mod
+from compiler.spec import keys as spec_mod
 from compiler.spec import load_spec, parse_spec
 from compiler.spec.images import box_resample, load_targets
 
