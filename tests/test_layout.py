@@ -44,16 +44,13 @@ ANYWHERE = frozenset({"errors", "compiler"})
 #: fixed entry fails test_known_violations_are_still_violations, so delete it then).  Keys:
 #: "size <file>" or "layer <importing module or package> -> <imported module>".
 KNOWN_VIOLATIONS: dict[str, str] = {
-    "size compiler/spec/language.py": "1144 lines: keys, records, reading, printer rules, files, "
-                                      "budget in one module (being split, issue 21)",
-    "size compiler/render/smooth_nb.py": "624 lines: forward and adjoint kernels of both smooth renderers",
     "layer compiler.model -> compiler.fdm.bands": "Design / Problem / Surface carry fdm's BandRules and "
                                                   "Bands records: the records belong in model/",
-    "layer compiler.emit -> compiler.spec.language": "NAME_RE / HEX_RE (the name and colour rules emitters "
+    "layer compiler.emit -> compiler.spec.keys": "NAME_RE / HEX_RE (the name and colour rules emitters "
                                                      "re-check) live in the spec language, not the model",
     "layer compiler.emit.pov -> compiler.render.sky": "the scene's sky lights are render.sky's quadrature "
                                                       "(sky_directions): it belongs in model/viewing",
-    "layer compiler.report.page -> compiler.spec.language": "HEX_RE (as emit's)",
+    "layer compiler.report.page -> compiler.spec.keys": "HEX_RE (as emit's)",
     "layer compiler.optimize -> compiler.build.metrics": "psnr, floor colours, FLOOR_MARGIN_DB live in "
                                                          "build/metrics.py: pure figures belong in model/",
     "layer compiler.validate.views -> compiler.build.metrics": "psnr, weighted_mse, agreement (as optimize's)",
