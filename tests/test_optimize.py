@@ -290,3 +290,22 @@ def test_outcome_status_comes_from_the_table():
     assert not cut.success and cut.stopped_by_time and cut.message == MESSAGES[TIME_LIMIT]
     with pytest.raises(AssertionError, match="unknown status"):
         Outcome(h, c, status=7)
+
+
+@pytest.mark.parametrize("effort", ["draft", "normal"])
+def test_nfev_counts_each_objective_evaluation_once(effort, monkeypatch):
+    """stats["nfev"] equals the objective calls counted by a wrapper, with one search (draft)
+    and with two (normal), where the run's count used to be added back onto each search's."""
+    calls = []
+    original = Objective.__call__
+
+    def counting(self, x):
+        calls.append(1)
+        return original(self, x)
+
+    monkeypatch.setattr(Objective, "__call__", counting)
+    p = _problem(n=8)
+    opts = {"anneal": False, "segments": False, "iters": 4, "phases": 2, "floor_guard": False}
+    out = optimize(p, OptimizeConfig(seed=0, effort=effort, options=opts))
+    assert len(out.stats["searches"]) == (1 if effort == "draft" else 2)
+    assert out.stats["nfev"] == len(calls) > 0

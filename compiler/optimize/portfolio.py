@@ -92,6 +92,7 @@ def rescue(ctx: Context, tally: Tally, level: str, candidates: list[Candidate], 
 
 
 def merge(shared: Tally, search: Tally) -> Tally:
-    """The run's tally after a search that started from it (AS BEFORE THE SPLIT: the search's
-    evaluations, which include the run's, are added to the run's)."""
-    return Tally(shared.nfev + search.nfev, search.step, shared.stopped or search.stopped)
+    """The run's tally after a search that started from it: the search's tally continues the
+    run's (its evaluations already include the run's, so they are not added again)."""
+    assert search.nfev >= shared.nfev, f"a search's tally ({search.nfev}) continues the run's ({shared.nfev})"
+    return Tally(search.nfev, search.step, shared.stopped or search.stopped)
