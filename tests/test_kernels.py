@@ -162,8 +162,8 @@ def test_faces_matches_reference(kind, view, gained, numpy_kernel):
 @pytest.mark.parametrize("kind", DETERMINISTIC)
 @pytest.mark.parametrize("view", [VIEWS[4], VIEWS[8], VIEWS[9]], ids=[VIEW_IDS[4], VIEW_IDS[8], VIEW_IDS[9]])
 def test_several_chunks_match_reference(kind, view, numpy_kernel, monkeypatch):
-    """A 24 x 24 image of a 6 x 6 grid in chunks of 128 pixels (5 chunks whose bands overlap,
-    all of the unit when periodic), and with chunks forced to merge (a tiny buffer cap)."""
+    """A 24 x 24 image of a 6 x 6 grid in chunks of FWD_BLOCK pixels (9 chunks whose bands
+    overlap, all of the unit when periodic), and with chunks forced to merge (a tiny buffer cap)."""
     p = make_problem(*view, seed=3, size=24)
     want_s = numpy_kernel(smooth_pair, p, kind, True)
     want_f = numpy_kernel(faces_pair, p, kind, True)
@@ -179,10 +179,15 @@ def test_several_chunks_match_reference(kind, view, numpy_kernel, monkeypatch):
 
 
 def test_plan_chunks_bands_and_merging(monkeypatch):
-    """Chunk bands are the union of their blocks' bands; over the cap, neighbours merge."""
+    """Chunk bands are the union of their blocks' bands; over the cap, neighbours merge; a
+    view with few blocks gets smaller chunks (MIN_CHUNKS of them at most one block each)."""
     monkeypatch.setattr(smooth_nb, "CHUNK_PIXELS", 2 * smooth_nb.FWD_BLOCK)
     lo = np.array([0, 3, 10, 12, 64], np.int64)
     hi = np.array([4, 8, 11, 20, -1], np.int64)  # the last block touches no bar
+    chunk, c_lo, c_hi, span = smooth_nb.plan_chunks(lo, hi, 64, 4)
+    assert chunk == smooth_nb.FWD_BLOCK and c_lo.size == 5  # 5 blocks < MIN_CHUNKS: one each
+    np.testing.assert_array_equal(span, [0, 20, 44, 52, 88, 88])
+    monkeypatch.setattr(smooth_nb, "MIN_CHUNKS", 1)
     chunk, c_lo, c_hi, span = smooth_nb.plan_chunks(lo, hi, 64, 4)
     assert chunk == 2 * smooth_nb.FWD_BLOCK
     np.testing.assert_array_equal(c_lo, [0, 10, 64])
@@ -194,6 +199,24 @@ def test_plan_chunks_bands_and_merging(monkeypatch):
     chunk, c_lo, c_hi, span = smooth_nb.plan_chunks(np.zeros(4, np.int64), np.full(4, 20), 21, 1)
     assert chunk == 4 * smooth_nb.FWD_BLOCK
     np.testing.assert_array_equal(span, [0, 21])
+
+
+def test_parallel_twins_restore_the_callers_chunk_size(monkeypatch):
+    """The parallel drivers run under numba's chunk size _PAR_CHUNK and give the caller's back,
+    also when a driver raises."""
+    monkeypatch.setattr(smooth_nb, "PARALLEL_SLOTS", 0)
+    p = make_problem(250.0, 30.0, 2, False, 0.05, seed=5, size=16)
+    saved = numba.set_parallel_chunksize(7)
+    try:
+        smooth_pair(p, "tanh", True)
+        faces_pair(p, "tanh", True)
+        assert numba.get_parallel_chunksize() == 7
+        with pytest.raises(ZeroDivisionError), smooth_nb._scheduled(True):
+            assert numba.get_parallel_chunksize() == smooth_nb._PAR_CHUNK
+            _ = 1 / 0
+        assert numba.get_parallel_chunksize() == 7
+    finally:
+        numba.set_parallel_chunksize(saved)
 
 
 def test_float32_rays_match_reference(numpy_kernel):

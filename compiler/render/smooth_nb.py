@@ -67,7 +67,9 @@ __all__ = ["KINDS", "NEVER", "SATURATE", "FacesKernelCache", "SmoothKernelCache"
 #: of FWD_BLOCK)
 CHUNK_PIXELS = 1024
 #: pixels per forward block (parallel work, and the unit of the adjoint's bands)
-FWD_BLOCK = 128
+FWD_BLOCK = 64
+#: chunks a view's adjoint is cut into at least, when it has that many forward blocks
+MIN_CHUNKS = 16
 #: cells per block of the final reduction
 _BLOCK = 4096
 #: views with fewer ray slots (N * K) run the serial twins of the drivers
@@ -300,27 +302,39 @@ def faces_adjoint_serial(h, f, cell, off, off_out, face, gt, gs, has_gt, has_gs,
 # --- Python side: caches and the functions smooth.py / faces.py dispatch to -----------------------
 
 
+@nb.njit(**OPTS)
+def _chunk_bands(lo, hi, per, stride, cap):
+    """plan_chunks' loop: chunks of per blocks, doubled until their buffers fit in cap."""
+    while True:
+        n_q = (lo.shape[0] + per - 1) // per
+        c_lo, c_hi = np.empty(n_q, np.int64), np.empty(n_q, np.int64)
+        span = np.zeros(n_q + 1, np.int64)
+        for q in range(n_q):
+            b0, b1 = q * per, min(lo.shape[0], (q + 1) * per)
+            c_lo[q], c_hi[q] = lo[b0:b1].min(), hi[b0:b1].max()
+            span[q + 1] = span[q] + max(c_hi[q] - c_lo[q] + 1, 0) * stride
+        if span[-1] <= cap or n_q <= 1:
+            return per, c_lo, c_hi, span
+        per *= 2
+
+
 def plan_chunks(lo: np.ndarray, hi: np.ndarray, n_cells: int, stride: int
                 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """(pixels per chunk, lo, hi, buffer offsets) of the adjoint's chunks, from the forward's
     bands (lo, hi) per FWD_BLOCK pixels.
 
-    Depends on the rays and heights only, never on the thread count (so the sums are the same
-    with any number of threads).  Where bands are wide (wrapping rays touch the whole unit)
-    neighbouring chunks merge until the buffers hold at most _BUF_FACTOR values per output.
+    Chunks are CHUNK_PIXELS, or smaller so that a view has MIN_CHUNKS of them when it has that
+    many blocks (small views still give both threads work).  Depends on the image size, rays
+    and heights only, never on the thread count (so the sums are the same with any number of
+    threads).  Where bands are wide (wrapping rays touch the whole unit) neighbouring chunks
+    merge until the buffers hold at most _BUF_FACTOR values per output.
     """
-    chunk = max(CHUNK_PIXELS // FWD_BLOCK, 1) * FWD_BLOCK
+    per = max(CHUNK_PIXELS // FWD_BLOCK, 1)
+    per = max(min(per, -(-lo.size // MIN_CHUNKS)), 1)
     cap = max(_BUF_FACTOR * n_cells * stride, _BUF_MIN)
-    while True:
-        at = np.arange(0, lo.size, chunk // FWD_BLOCK)
-        c_lo, c_hi = np.minimum.reduceat(lo, at), np.maximum.reduceat(hi, at)
-        sizes = np.maximum(c_hi - c_lo + 1, 0) * stride
-        if int(sizes.sum()) <= cap or c_lo.size <= 1:
-            break
-        chunk *= 2
-    span = np.zeros(c_lo.size + 1, np.int64)
-    np.cumsum(sizes, out=span[1:])
-    return chunk, c_lo, c_hi, span
+    per, c_lo, c_hi, span = _chunk_bands(np.ascontiguousarray(lo, np.int64),
+                                         np.ascontiguousarray(hi, np.int64), per, stride, cap)
+    return per * FWD_BLOCK, c_lo, c_hi, span
 
 
 def _parallel(rays: ViewRays) -> bool:
