@@ -24,6 +24,7 @@ import json
 import logging
 import os
 import resource
+import signal
 import warnings
 import zipfile
 from collections.abc import Callable, Iterable, Iterator
@@ -172,6 +173,14 @@ class TileRunner:
             scratch.mkdir(parents=True, exist_ok=True)
             conf["temporary-directory"] = str(scratch)
         self._stack.enter_context(dask.config.set(conf))
+        # Ctrl-C goes to the whole process group: worker processes started while SIGINT is
+        # ignored ignore it for life (Python keeps an inherited SIG_IGN), so only this process
+        # handles it and closes the cluster, without a traceback per worker (issue 25; a
+        # Ctrl-C while the cluster starts is lost, and the cluster is never left half-built)
+        try:
+            old_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:  # not the main thread: signals are not ours to handle
+            old_int = None
         try:
             if self.scheduler is not None:
                 self.client = self._stack.enter_context(Client(self.scheduler, timeout="30s"))
@@ -183,7 +192,10 @@ class TileRunner:
                     warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
                     cluster = self._stack.enter_context(LocalCluster(
                         n_workers=self.workers, threads_per_worker=1, processes=True,
-                        host="127.0.0.1", dashboard_address=None, silence_logs=logging.WARNING,
+                        # CRITICAL: a tile's failure reaches us as its exception (retried,
+                        # then TileFailed); distributed's own shutdown noise (heartbeats to a
+                        # closed scheduler, nannies killing slow workers) is not the user's
+                        host="127.0.0.1", dashboard_address=None, silence_logs=logging.CRITICAL,
                         env=dict(SINGLE_THREAD_ENV),
                         local_directory=None if self.scratch_dir is None
                         else str(self.scratch_dir / "dask-scratch"),
@@ -192,6 +204,9 @@ class TileRunner:
         except BaseException:
             self._stack.close()
             raise
+        finally:
+            if old_int is not None:
+                signal.signal(signal.SIGINT, old_int)
         return self
 
     def __exit__(self, *exc: object) -> None:
