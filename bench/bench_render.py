@@ -30,6 +30,8 @@ THREADS = (1, 2)
 IMPLS = ("parallax", "numba", "jax")
 #: the configuration of the issue's targets (grid, views, elevation)
 TARGET = (128, 4, 30.0)
+#: issue 24: two-thread wall time at most this fraction of one thread's
+SCALING = 0.6
 S = 2
 K_MM = 0.05
 #: view azimuths (degrees): spread around the plate, none axis-aligned
@@ -358,6 +360,26 @@ def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+def write_kernel_markdown(records: list[dict], path: Path, wall_s: float) -> None:
+    """The compiled kernel's section alone (a run with --impls numba; NumPy / JAX columns '-')."""
+    runs = [r for r in records if "grid" in r]
+    by = {(r["impl"], r["grid"], r["views"], r["elevation"], r["threads"]): r for r in runs}
+    loads = [r["load_avg_1min"] for r in runs]
+    head = [f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+            f"Python {platform.python_version()}; numba {_numba_layer()}; whole run {wall_s:.0f} s; "
+            f"1-min load average during the run {min(loads):.1f} .. {max(loads):.1f}."]
+    path.write_text("\n".join(head + numba_section(records, by)) + "\n")
+
+
+def _numba_layer() -> str:
+    """numba's version and the threading layer a parallel kernel runs on here."""
+    out = subprocess.run([sys.executable, "-c", "import numba as nb\n@nb.njit(parallel=True)\n"
+                          "def f(n):\n    s = 0\n    for i in nb.prange(n):\n        s += i\n    return s\n"
+                          "f(4); print(nb.__version__, nb.threading_layer())"],
+                         capture_output=True, text=True, check=False, env=_env(2, "numba"))
+    return " (".join(out.stdout.split()) + " threading layer)" if out.returncode == 0 else "?"
+
+
 def numba_section(records: list[dict], by: dict) -> list[str]:
     """The compiled kernel's rows, first-call times and targets (markdown lines)."""
     probes = [r for r in records if r["impl"] == "numba-first-call"]
@@ -425,9 +447,32 @@ def numba_section(records: list[dict], by: dict) -> list[str]:
                 line += f", target >= 10 with both cores: {'met' if ratio >= 10 else 'MISSED'}"
             line += f"; peak {nb_['peak_mb']:.1f} MB vs jax {j['peak_mb']:.0f} MB"
         lines.append(line)
+    lines += scaling_targets(by)
     loads = [r["load_avg_1min"] for r in records if r["impl"] == "numba"]
     if loads:
         lines.append(f"- 1-min load average during the numba runs: {min(loads):.1f} .. {max(loads):.1f}")
+    return lines
+
+
+def scaling_targets(by: dict) -> list[str]:
+    """Issue 24's two-core target: f+a wall with 2 threads / with 1 thread <= SCALING at every
+    grid size (markdown lines, one per views x elevation; medians, and of the fastest runs)."""
+    lines = []
+    for views in VIEWS:
+        for el in ELEVATIONS:
+            pairs = [(n, by.get(("numba", n, views, el, 1)), by.get(("numba", n, views, el, 2)))
+                     for n in GRIDS]
+            pairs = [(n, a, b) for n, a, b in pairs if a and b]
+            if not pairs:
+                continue
+            med = [b["forward_adjoint_s"] / a["forward_adjoint_s"] for _, a, b in pairs]
+            mins = [b["forward_adjoint_min_s"] / a["forward_adjoint_min_s"] for _, a, b in pairs]
+            ok = all(r <= SCALING for r in med)
+            lines.append(
+                f"- 2 / 1 thread(s) f+a wall, {views} views, el {el:g}, grids "
+                f"{' / '.join(str(n) for n, _, _ in pairs)}: {' / '.join(f'{r:.2f}' for r in med)} "
+                f"(of fastest runs {' / '.join(f'{r:.2f}' for r in mins)}); target <= {SCALING} at "
+                f"every grid: {'met' if ok else 'MISSED'}")
     return lines
 
 
@@ -437,6 +482,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     ap.add_argument("--grids", type=int, nargs="*", default=list(GRIDS))
     ap.add_argument("--quick", action="store_true", help="one config per grid, 1 thread")
+    ap.add_argument("--impls", nargs="*", choices=IMPLS, default=list(IMPLS),
+                    help="a subset; numba alone writes only the kernel's section")
+    ap.add_argument("--views", type=int, nargs="*", default=list(VIEWS))
+    ap.add_argument("--elevations", type=float, nargs="*", default=list(ELEVATIONS))
+    ap.add_argument("--threads", type=int, nargs="*", default=list(THREADS))
+    ap.add_argument("--no-probe", action="store_true",
+                    help="skip the first-call probes; the numba runs use the user's kernel cache")
     args = ap.parse_args(argv)
     if args.worker:
         cfg = json.loads(args.worker)
@@ -445,18 +497,23 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     cache_dir = tempfile.mkdtemp(prefix="parallax-numba-")  # empty: the first probe compiles
     probe = {"probe": "compile", "impl": "numba", "threads": max(THREADS)}
-    records = [run_one(probe, cache_dir) for _ in range(2)]
-    for label, r in zip(("compile", "cached"), records, strict=True):
+    records = [] if args.no_probe else [run_one(probe, cache_dir) for _ in range(2)]
+    if args.no_probe:
+        shutil.rmtree(cache_dir, ignore_errors=True)
+        cache_dir = None
+    for label, r in zip(("compile", "cached"), records, strict=False):
         print(f"numba first calls ({label}): " + ", ".join(
             f"{k[:-8]} {v:.2f} s" for k, v in r.items() if k.endswith("_first_s")), flush=True)
-    threads = (1,) if args.quick else THREADS
-    views_list = (4,) if args.quick else VIEWS
-    els = (30.0,) if args.quick else ELEVATIONS
-    for thr in threads:
-        for views in views_list:
-            for el in els:
-                for n in args.grids:
-                    for impl in IMPLS:
+    threads = (1,) if args.quick else tuple(args.threads)
+    views_list = (4,) if args.quick else tuple(args.views)
+    els = (30.0,) if args.quick else tuple(args.elevations)
+    # one configuration's thread counts back to back, so that a change of the machine's load
+    # between them shows in both
+    for views in views_list:
+        for el in els:
+            for n in args.grids:
+                for thr in threads:
+                    for impl in args.impls:
                         cfg = {"impl": impl, "grid": n, "views": views, "elevation": el,
                                "threads": thr, "repeats": 7 if n <= 64 else 5}
                         rec = run_one(cfg, cache_dir if impl == "numba" else None)
@@ -467,10 +524,14 @@ def main(argv: list[str] | None = None) -> int:
                               f"{rec['peak_mb']:7.1f} MB  {rec['ns_per_crossing']:6.0f} ns/x",
                               flush=True)
     wall = time.perf_counter() - t0
-    shutil.rmtree(cache_dir, ignore_errors=True)
+    if cache_dir is not None:
+        shutil.rmtree(cache_dir, ignore_errors=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(records, indent=1) + "\n")
-    write_markdown(records, args.out.with_suffix(".md"), wall)
+    if set(args.impls) == {"numba"}:
+        write_kernel_markdown(records, args.out.with_suffix(".md"), wall)
+    else:
+        write_markdown(records, args.out.with_suffix(".md"), wall)
     print(f"wrote {args.out} and {args.out.with_suffix('.md')} in {wall:.0f} s")
     return 0
 

@@ -168,6 +168,7 @@ def test_several_chunks_match_reference(kind, view, numpy_kernel, monkeypatch):
     want_s = numpy_kernel(smooth_pair, p, kind, True)
     want_f = numpy_kernel(faces_pair, p, kind, True)
     monkeypatch.setattr(smooth_nb, "CHUNK_PIXELS", smooth_nb.FWD_BLOCK)
+    monkeypatch.setattr(smooth_nb, "REDUCE_PARALLEL", 0)  # the parallel twins' parallel reduction
     for parallel_slots in (1 << 40, 0):  # the serial drivers, then the parallel ones
         monkeypatch.setattr(smooth_nb, "PARALLEL_SLOTS", parallel_slots)
         assert_close(smooth_pair(p, kind, True), want_s)
@@ -265,16 +266,18 @@ def test_cache_is_not_aliased_to_the_inputs():
 
 @pytest.mark.parametrize("kind", DETERMINISTIC)
 def test_deterministic_runs_and_thread_counts(kind, monkeypatch):
-    """Same bytes from two parallel runs, one thread, and the serial drivers (fixed chunks,
-    fixed order of the sums)."""
+    """Same bytes from two parallel runs, one thread, the serial drivers, and the parallel ones
+    with the reduction serial or parallel (fixed chunks, fixed order of the sums)."""
     monkeypatch.setattr(smooth_nb, "CHUNK_PIXELS", smooth_nb.FWD_BLOCK)
     p = make_problem(300.0, 25.0, 3, True, 0.05, seed=7, size=24)
     before = numba.get_num_threads()
     runs = []
     try:
-        for threads, parallel_slots in ((0, 0), (0, 0), (1, 0), (0, 1 << 40)):
+        for threads, parallel_slots, reduce_parallel in ((0, 0, 0), (0, 0, 0), (1, 0, 0),
+                                                         (0, 1 << 40, 0), (0, 0, 1 << 40)):
             numba.set_num_threads(threads or numba.config.NUMBA_NUM_THREADS)
             monkeypatch.setattr(smooth_nb, "PARALLEL_SLOTS", parallel_slots)
+            monkeypatch.setattr(smooth_nb, "REDUCE_PARALLEL", reduce_parallel)
             runs.append((*smooth_pair(p, kind, True), *faces_pair(p, kind, True)))
     finally:
         numba.set_num_threads(before)

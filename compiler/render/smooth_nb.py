@@ -74,6 +74,9 @@ MIN_CHUNKS = 16
 _BLOCK = 4096
 #: views with fewer ray slots (N * K) run the serial twins of the drivers
 PARALLEL_SLOTS = 1 << 17
+#: chunk buffers with fewer values are summed on the calling thread (a parallel region costs
+#: more than such a sum)
+REDUCE_PARALLEL = 1 << 16
 #: the chunk buffers may hold at most this many values per cell slot (else chunks merge)
 _BUF_FACTOR = 8
 _BUF_MIN = 1 << 21
@@ -438,7 +441,7 @@ def smooth_vjp(cache: SmoothKernelCache, d_image: np.ndarray) -> tuple[np.ndarra
     cell, off, _, _ = _slots(rays)
     par = _parallel(rays)
     adjoint = smooth_adjoint if par else smooth_adjoint_serial
-    reduce = reduce_bands if par else reduce_bands_serial
+    reduce = reduce_bands if par and span[-1] >= REDUCE_PARALLEL else reduce_bands_serial
     with _scheduled(par):
         buf = adjoint(cache.heights, cache.colors, cell, off, cache.gain, cache.has_gain,
                       rays.s * rays.s, cache.k, cache.kind, cache.start, d_img, chunk, lo, span)
@@ -472,7 +475,7 @@ def faces_vjp(cache: FacesKernelCache, d_image: np.ndarray) -> tuple[np.ndarray,
     chunk, lo, hi, span = plan_chunks(*cache.bands, rays.n_cells, FACES_STRIDE)
     par = _parallel(rays)
     adjoint = faces_adjoint if par else faces_adjoint_serial
-    reduce = reduce_bands if par else reduce_bands_serial
+    reduce = reduce_bands if par and span[-1] >= REDUCE_PARALLEL else reduce_bands_serial
     with _scheduled(par):
         buf = adjoint(cache.heights, cache.faces, *_slots(rays), cache.gain_top, cache.gain_side,
                       cache.has_top, cache.has_side, rays.s * rays.s, cache.k, cache.kind,
