@@ -591,3 +591,101 @@ def test_time_limit_skips_whole_refine_rounds():
     assert st["rounds_skipped"] == 7
     assert out.stopped_by_time and st["cut_passes"] == ["refine", "segments"] and st["segments_skipped"]
     _complete(p, out)
+
+
+# ----------------------------------------------------------------------------- the viewing model on tiles
+
+def _person(distance_mm: float = 40.0, cone_deg: float = 5.0):
+    """The person of ../shared/viewing.md, the eye near enough that its parallax matters here."""
+    from compiler.model.viewing import Viewing
+
+    return Viewing.from_dict({"cone_deg": cone_deg, "distance_mm": distance_mm, "light": "overcast"})
+
+
+def test_halo_grows_with_the_cone_and_the_near_eye():
+    from compiler.model.viewing import IDEAL
+
+    p = make_problem(24, el=20.0)
+    ideal = halo_bars(replace(p, viewing=IDEAL))
+    cone = halo_bars(replace(p, viewing=_person(float("inf"))))  # lowest ray at 15 degrees
+    near = halo_bars(replace(p, viewing=_person(40.0, 0.0)))  # the far corner sees the eye at 18.1
+    both = halo_bars(replace(p, viewing=_person(40.0)))
+    assert ideal == halo_bars(p) == 8  # a problem's default viewing is the ideal viewer
+    assert (cone, near, both) == (10, 9, 10)
+
+
+def test_tile_keeps_the_plates_eye():
+    """A tile's persp rays at the anchors of its box are the plate's rays at the same anchors
+    (negative control: an eye recentred on the box differs)."""
+    from compiler.model.viewing import sample_rays
+
+    p = replace(make_problem(24), viewing=_person())
+    t = plan_tiles(p, 8).tiles[0]
+    sub = tile_problem(p, t)
+    v = p.views[0]
+    full = sample_rays(p.grid, v.azimuth, v.elevation, 24, 24, 1, 40.0)
+    R0, R1, C0, C1 = t.box
+    idx = (np.arange(24)[:, None] * 24 + np.arange(24)[None, :])[R0:R1, C0:C1].ravel()
+    for centre, same in ((sub.centre, True), (None, False)):
+        box = sample_rays(sub.grid, v.azimuth, v.elevation, R1 - R0, C1 - C0, 1, 40.0, centre=centre)
+        np.testing.assert_allclose(box.px + C0 * p.grid.w, full.px[idx], atol=1e-12)
+        got = np.stack([box.ux, box.uy, box.tan_el])
+        want = np.stack([full.ux[idx], full.uy[idx], full.tan_el[idx]])
+        assert np.allclose(got, want, atol=1e-12) == same
+
+
+def test_box_renders_every_terms_kept_pixels_like_the_plate():
+    """The locality lemma for every term of the viewing model (ideal, the cone's four
+    directions, the near eye): each kept pixel renders in the box as on the plate."""
+    from compiler.optimize.terms import make_terms
+    from compiler.optimize.tiled.plan import kept_pixels
+
+    n = 48
+    p = replace(make_problem(n, el=20.0), viewing=_person(), h_max=1.2)
+    rng = np.random.default_rng(1)
+    # sparse tall bars on a low field: rays travel their whole reach before they meet one
+    h = np.where(rng.random(p.grid.shape) < 0.05, p.h_max, p.h_min)
+    c = rng.random((*p.grid.shape, 3))
+    w = np.full(2, 0.5)
+    full = [render_exact(h, c, t.rays) for t in make_terms(p, p.grid, p.viewing, w, 2, None, False)]
+    for t in plan_tiles(p, 8).tiles:
+        sub = tile_problem(p, t)
+        R0, R1, C0, C1 = t.box
+        kept = kept_pixels(sub, t.local_core(), trace_tile(sub, 2), 2)
+        terms = make_terms(sub, sub.grid, sub.viewing, w, 2, None, False)
+        assert {tm.kind for tm in terms} == {"ideal", "cone", "lit"}
+        for tm, img_full in zip(terms, full, strict=True):
+            img = render_exact(h[R0:R1, C0:C1], c[R0:R1, C0:C1], tm.rays).reshape(*tm.target.alpha.shape, 3)
+            img_full = img_full.reshape(n, n, 3)[R0:R1, C0:C1]
+            m = kept[tm.view]
+            np.testing.assert_array_equal(img[m], img_full[m])
+
+
+#: how far a core bar's sky irradiance computed in its box may be from the plate's: the sky's
+#: shadow rays reach to the horizon, past any halo (measured 0.0043 here, of E in [0, 1])
+SKY_TOL = 0.01
+
+
+def test_tile_sky_near_the_plate_sky():
+    """The lit term's sky is computed on the box: occluders in the halo are seen, farther ones
+    (only shadow rays a few degrees above the horizon reach them) are not.  The core bars' top
+    and side irradiance in the box is within SKY_TOL of the plate's."""
+    from compiler.optimize.lighting import LightTable
+
+    p = replace(make_problem(24, el=35.0), viewing=_person())
+    rng = np.random.default_rng(2)
+    h = rng.uniform(p.h_min, p.h_max, p.grid.shape)
+    plate = LightTable.build(h, p.grid)
+    worst = 0.0
+    for t in plan_tiles(p, 8).tiles:
+        sub = tile_problem(p, t)
+        R0, R1, C0, C1 = t.box
+        box = LightTable.build(h[R0:R1, C0:C1], sub.grid)
+        r0, r1, c0, c1 = t.core
+        cells = (np.arange(r0, r1)[:, None] * 24 + np.arange(c0, c1)[None, :]).ravel()
+        lr0, lr1, lc0, lc1 = t.local_core()
+        local = (np.arange(lr0, lr1)[:, None] * (C1 - C0) + np.arange(lc0, lc1)[None, :]).ravel()
+        nb = min(plate.side.shape[2], box.side.shape[2])
+        worst = max(worst, float(np.abs(box.top[local] - plate.top[cells]).max()),
+                    float(np.abs(box.side[local, :, :nb] - plate.side[cells, :, :nb]).max()))
+    assert 0 < worst <= SKY_TOL, worst

@@ -94,6 +94,8 @@ class Problem:
     layer_mm : float or None, heights are multiples of it when given.
     viewing : viewing.Viewing the design is optimised for (default the paper's ideal viewer;
         a spec's default is the person of ../shared/viewing.md).
+    centre : (x, y) mm of the anchor-plane centre c that the near eye is placed from, in this
+        grid's frame, or None for the grid's own centre (a tile's sub-problem keeps the plate's).
     """
 
     grid: Grid
@@ -105,6 +107,7 @@ class Problem:
     min_feature_mm: float = 25.4 / 300
     layer_mm: float | None = None
     viewing: Viewing = IDEAL
+    centre: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)

@@ -136,14 +136,15 @@ def jittered_anchors(grid: Grid, height: int, width: int, s: int, rng: np.random
 def sample_rays(grid: Grid, azimuth: float, elevation: float, height: int, width: int, s: int,
                 distance_mm: float = math.inf, rng: np.random.Generator | None = None,
                 rows: tuple[int, int] | None = None, shift: tuple[float, float] | None = None,
-                ) -> RaySet:
+                centre: tuple[float, float] | None = None) -> RaySet:
     """The rays of a view: orthographic along (azimuth, elevation) when ``distance_mm`` is inf,
     else from the anchors towards the eye E = c + D d(azimuth, elevation).
 
     ``rng`` jitters the anchors inside their strata (a fresh, unbiased area estimate per
     draw); without it the anchors are geometry.pixel_anchors' fixed lattice (moved by
     ``shift`` sub-cells).  ``rows`` gives only image rows i0..i1-1 (the result has height
-    i1 - i0).
+    i1 - i0).  ``centre`` is the anchor-plane centre c of the eye in this grid's frame (mm;
+    default the grid's own centre: a tile of a plate keeps the plate's eye).
     """
     if rng is None:
         ax, ay = pixel_anchors(grid, height, width, s, shift, rows)
@@ -158,8 +159,9 @@ def sample_rays(grid: Grid, azimuth: float, elevation: float, height: int, width
         return RaySet(height, width, s, px, py, np.full(n, ux), np.full(n, uy),
                       np.full(n, tan_elevation(elevation)))
     d = view_dir(azimuth, elevation)
-    ex = 0.5 * grid.size_x + distance_mm * d[0]
-    ey = 0.5 * grid.size_y + distance_mm * d[1]
+    cx, cy = (0.5 * grid.size_x, 0.5 * grid.size_y) if centre is None else centre
+    ex = cx + distance_mm * d[0]
+    ey = cy + distance_mm * d[1]
     ez = distance_mm * d[2]  # above the anchor plane
     vx, vy = ex - px, ey - py
     run = np.hypot(vx, vy)

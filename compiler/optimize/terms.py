@@ -87,7 +87,7 @@ def make_terms(problem: Problem, grid: Grid, viewing: Viewing, weights: np.ndarr
             else:
                 dirs = [(t.azimuth, t.elevation, viewing.distance_mm, s)]
             for az, el, dist, ss in dirs:
-                rs = sample_rays(grid, az, el, hgt, wid, ss, dist, rng)
+                rs = sample_rays(grid, az, el, hgt, wid, ss, dist, rng, centre=problem.centre)
                 rays = trace_rays(grid, rs, problem.h_max, periodic)
                 terms.append(Term(kind, i, t, float(wv) * share / len(dirs), rays, rs,
                                   kind == "lit" and viewing.light == "overcast"))

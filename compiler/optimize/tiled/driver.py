@@ -354,6 +354,8 @@ class TiledRun:
             "nfev": int(sum(r.get("nfev", 0) for r in history)),
             "accepted": int(sum(1 for r in history if r["pass"] == "refine" and r["accepted"])),
             "time_limit_s": float(self.cfg.time_limit_s), **self.clock.stats(),
+            # what the tiles were optimised for (the figures are measured for the spec's viewing)
+            "viewing": problem.viewing.to_dict(),
         }
         # wall clock and cache state differ between reruns (and a resumed run): timings.json only
         timings = {"wall_s": time.monotonic() - self.t_start, **self.times,

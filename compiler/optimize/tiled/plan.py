@@ -22,7 +22,7 @@ import numpy as np
 
 from ...model import budget
 from ...model.budget import ViewGrid
-from ...model.geometry import Grid
+from ...model.geometry import Grid, view_dir
 from ...model.problem import Problem
 from ...render.rays import ViewRays
 
@@ -89,13 +89,43 @@ def view_grids(problem: Problem) -> list[ViewGrid]:
     return [ViewGrid(v.azimuth, v.elevation, v.alpha.shape) for v in problem.views]
 
 
+def lowest_elevations(problem: Problem) -> list[float]:
+    """Per view, the lowest elevation (degrees) of any ray the objective traces (terms.py): the
+    view's own; the cone's lowest (``budget.lowest_elevation``) when the cone term is on; and,
+    with a near eye, the eye's elevation seen from the plate corner farthest from it (persp
+    and lit rays converge to the eye E = c + D d(az, el) of the whole plate)."""
+    from ..terms import kinds
+
+    mix = kinds(problem.viewing)
+    vw, g = problem.viewing, problem.grid
+    cx, cy = (0.5 * g.size_x, 0.5 * g.size_y) if problem.centre is None else problem.centre
+    out = []
+    for v in problem.views:
+        els = [v.elevation]
+        if "cone" in mix:
+            els.append(budget.lowest_elevation(v.elevation, vw.cone_deg))
+        if "lit" in mix and vw.near and v.elevation < 90:
+            d = view_dir(v.azimuth, v.elevation)
+            ex, ey, ez = cx + vw.distance_mm * d[0], cy + vw.distance_mm * d[1], vw.distance_mm * d[2]
+            run = max(math.hypot(ex - x, ey - y) for x in (0.0, g.size_x) for y in (0.0, g.size_y))
+            els.append(math.degrees(math.atan2(ez, run)))
+        out.append(min(els))
+    return out
+
+
 def halo_bars(problem: Problem) -> int:
-    """Halo width in bars: max over views of ``ceil((h_max / tan(el) + max(p, w)) / w)``.
+    """Halo width in bars: max over views of ``ceil((h_max / tan(el) + max(p, w)) / w)``, at
+    the lowest elevation of the view's rays (:func:`lowest_elevations`: the cone and the near
+    eye's parallax widen it).
 
     With pixels no larger than bars (p <= w) this is ``ceil(reach / w) + 1``
-    (:func:`compiler.model.budget.halo_bars`, the one copy of the rule).
+    (:func:`compiler.model.budget.halo_bars`, the one copy of the rule).  The sky's shadow
+    rays reach farther still (down to the horizon); they are not covered: a tile's sky
+    irradiance sees the occluders in its box only (``test_tile_sky_near_the_plate_sky``).
     """
-    return budget.halo_bars(problem.grid, problem.h_max, view_grids(problem))
+    views = [ViewGrid(v.azimuth, el, v.alpha.shape) for v, el in zip(problem.views, lowest_elevations(problem),
+                                                                       strict=True)]
+    return budget.halo_bars(problem.grid, problem.h_max, views)
 
 
 def pixel_unit(problem: Problem) -> tuple[int, int]:
@@ -149,16 +179,20 @@ def pixel_rows(n_bars: int, n_px: int, a: int, b: int) -> slice:
 
 
 def tile_problem(problem: Problem, tile: Tile) -> Problem:
-    """The sub-problem of a tile's box: sub-grid and cropped targets (alpha not yet masked)."""
+    """The sub-problem of a tile's box: sub-grid and cropped targets (alpha not yet masked),
+    and the plate's anchor-plane centre in the box's frame (the near eye stays the plate's)."""
     g = problem.grid
     r0, r1, c0, c1 = tile.box
     sub = Grid((c1 - c0) * g.w, (r1 - r0) * g.w, c1 - c0, r1 - r0, g.base)
+    cx, cy = (0.5 * g.size_x, 0.5 * g.size_y) if problem.centre is None else problem.centre
+    # box x = plate x - c0 w; box y = plate y - (ny - r1) w (y grows towards row 0)
+    centre = (cx - c0 * g.w, cy - (g.ny - r1) * g.w)
     views = []
     for v in problem.views:
         h, w = v.alpha.shape
         rs, cs = pixel_rows(g.ny, h, r0, r1), pixel_rows(g.nx, w, c0, c1)
         views.append(replace(v, rgb=np.ascontiguousarray(v.rgb[rs, cs]), alpha=np.ascontiguousarray(v.alpha[rs, cs])))
-    return replace(problem, grid=sub, views=tuple(views), repeat=None)
+    return replace(problem, grid=sub, views=tuple(views), repeat=None, centre=centre)
 
 
 def trace_tile(problem: Problem, s: int) -> list[ViewRays]:
@@ -178,6 +212,23 @@ def core_mask(problem: Problem, core: tuple[int, int, int, int], rays: list[View
         rr, cc = np.divmod(np.where(valid, ry.cell, 0), nx)
         hit = valid & (rr >= r0) & (rr < r1) & (cc >= c0) & (cc < c1)
         out.append(hit.any(axis=1).reshape(v.alpha.shape[0], v.alpha.shape[1], -1).any(axis=2))
+    return out
+
+
+def kept_pixels(problem: Problem, core: tuple[int, int, int, int], rays: list[ViewRays], s: int
+                ) -> list[np.ndarray]:
+    """Per view, (H, W) bool: the pixels a tile's loss keeps, those one of whose rays crosses
+    a core bar: the ideal rays ``rays`` and, with the viewing model on, the lattice rays (at
+    ``s``) of every other term the objective traces (cone directions, the plate's near eye)."""
+    out = core_mask(problem, core, rays)
+    if problem.viewing.ideal:
+        return out
+    from ..terms import make_terms
+
+    n = len(problem.views)
+    for t in make_terms(problem, problem.grid, problem.viewing, np.full(n, 1.0 / n), s, None, False):
+        if t.kind != "ideal":
+            out[t.view] = out[t.view] | core_mask(replace(problem, views=(t.target,)), core, [t.rays])[0]
     return out
 
 

@@ -23,9 +23,10 @@ import numpy as np
 from ...model.problem import OptimizeConfig, Tiling, ViewTarget
 from ...render.exact import render_exact, trace_hits
 from ...render.rays import ViewRays
+from ..context import gains
 from ..objective import Objective
 from ..options import Options, resolve_options
-from .plan import anchor_mask, core_mask, masked, trace_tile, view_weights
+from .plan import anchor_mask, core_mask, kept_pixels, masked, trace_tile, view_weights
 
 #: the tiling knobs' defaults (``OptimizeConfig.tiling``: ``Tiling.sweeps``, ``refine_phases``,
 #: ``anneal_sweeps``, by their spec keys)
@@ -155,7 +156,7 @@ def _tile_setup(task: dict) -> tuple:
     sub, core, cfg = task["problem"], task["core"], task["cfg"]
     opts, knobs = tile_options(cfg)
     fine = trace_tile(sub, opts.final_supersample)
-    prob = masked(sub, core_mask(sub, core, fine), task["alpha_totals"])
+    prob = masked(sub, kept_pixels(sub, core, fine, opts.final_supersample), task["alpha_totals"])
     return core, cfg, opts, knobs, fine, prob, view_weights(prob)
 
 
@@ -189,6 +190,48 @@ def solve_free(task: dict) -> dict:
                       "stopped_by_time": stopped, "seconds": time.monotonic() - t0}}
 
 
+@dataclass(frozen=True)
+class RefineSets:
+    """What a refine step optimises and scores (ideal viewer: the ideal rays, as always; with the
+    viewing model on: the terms of terms.py on the box, the plate's eye kept).
+
+    obj : (rays, targets, weights) of the pinned objective; lit : the terms whose slot gains
+    the objective needs (None: none are lit).  phase_color, color : (rays, targets, weights) of
+    the pinned colour step after each phase and of the final refit (unlit terms); score :
+    exact loss of (h, c) that decides whether a step is kept.
+    """
+
+    obj: tuple[list, list, np.ndarray]
+    lit: list | None
+    phase_color: tuple[list, list, np.ndarray]
+    color: tuple[list, list, np.ndarray]
+    score: Callable[[np.ndarray, np.ndarray], float]
+
+
+def refine_sets(prob, opts: Options, wts: np.ndarray, fine: list[ViewRays], rays: list[ViewRays], seed) -> RefineSets:
+    """The sets of a refine step (see :class:`RefineSets`)."""
+    targets = list(prob.views)
+    if prob.viewing.ideal:
+        return RefineSets((rays, targets, wts), None, (rays, targets, wts), (fine, targets, wts),
+                          lambda h, c: _exact(h, c, fine, targets, wts))
+    from ..fit import exact_loss
+    from ..terms import make_terms
+
+    g = prob.grid
+    terms = make_terms(prob, g, prob.viewing, wts, opts.supersample, np.random.default_rng([*seed, 1]), False)
+    scoring = make_terms(prob, g, prob.viewing, wts, opts.final_supersample, np.random.default_rng([*seed, 2]),
+                         False)
+
+    def unlit(ts: list) -> tuple[list, list, np.ndarray]:
+        ts = [t for t in ts if not t.lit] or ts
+        uw = np.array([t.weight for t in ts])
+        return [t.rays for t in ts], [t.target for t in ts], uw / uw.sum()
+
+    return RefineSets(([t.rays for t in terms], [t.target for t in terms], np.array([t.weight for t in terms])),
+                      terms if any(t.lit for t in terms) else None, unlit(terms), unlit(scoring),
+                      lambda h, c: exact_loss(h, c, g, scoring, (), False)[0])
+
+
 def solve_refine(task: dict) -> dict:
     """Re-optimise a tile's core with its halo pinned; keep the result only if it is better."""
     from ..colors import best_colors
@@ -206,10 +249,11 @@ def solve_refine(task: dict) -> dict:
         keep["stats"] = {"mse": 0.0, "mse_before": 0.0, "accepted": False, "nfev": 0,
                          "stopped_by_time": False, "seconds": time.monotonic() - t0}
         return keep
-    before = _exact(h0, col0, fine, targets, wts)
+    sets = refine_sets(prob, opts, wts, fine, trace_tile(prob, opts.supersample), np.atleast_1d(task["seed"]).tolist())
+    before = sets.score(h0, col0)
     pinned = np.ones(h0.shape, bool)
     pinned[r0:r1, c0:c1] = False
-    rays = trace_tile(prob, opts.supersample)
+    rays, o_targets, o_wts = sets.obj
     rng = np.random.default_rng(task["seed"])
     deadline = t0 + _budget(task)
     h, c = h0.copy(), col0.copy()
@@ -219,8 +263,9 @@ def solve_refine(task: dict) -> dict:
     ks = k_schedule(opts, prob, prob.grid.w)
     ks = ks[max(0, len(ks) - knobs.refine_phases):]  # the last ones (none for 0)
     for k in ks:
-        obj = PinnedObjective(prob.grid, rays, targets, wts, prob.h_min, prob.h_max, k, opts.heaviside,
+        obj = PinnedObjective(prob.grid, rays, o_targets, o_wts, prob.h_min, prob.h_max, k, opts.heaviside,
                               lam_barrier=opts.lam_barrier, lam_neighbour=opts.lam_neighbour, rng=rng,
+                              gains=None if sets.lit is None else gains(sets.lit, h, prob.grid, False),
                               pinned=pinned, pin_h=h0, pin_c=col0)
         obj.free = "heights" if palette is not None else "both"
         obj.fixed_h, obj.fixed_c = h, c
@@ -229,19 +274,21 @@ def solve_refine(task: dict) -> dict:
         h[pinned], c[pinned] = h0[pinned], col0[pinned]
         nfev += obj.nfev
         if palette is None and opts.color_step:
-            c = pinned_ls_colors(h, c, rays, targets, wts, pinned)
+            c = pinned_ls_colors(h, c, *sets.phase_color, pinned)
         if res.timed_out:  # out of time: skip the remaining phases and the annealing
             stopped = True
             break
 
+    c_rays, c_targets, c_wts = sets.color
+
     def refit(hh: np.ndarray, cc: np.ndarray) -> np.ndarray:
         if palette is None:
-            return pinned_ls_colors(hh, cc, fine, targets, wts, pinned)
-        c_new, _ = best_colors(hh, cc, fine, targets, wts, palette)
+            return pinned_ls_colors(hh, cc, c_rays, c_targets, c_wts, pinned)
+        c_new, _ = best_colors(hh, cc, c_rays, c_targets, c_wts, palette)
         return np.where(pinned[..., None], cc, c_new)
 
     if knobs.anneal_sweeps > 0 and not stopped:
-        h, c, ann = anneal_core(h, c, fine, targets, wts, prob.h_min, prob.h_max, rng,
+        h, c, ann = anneal_core(h, c, c_rays, c_targets, c_wts, prob.h_min, prob.h_max, rng,
                                 np.flatnonzero(~pinned.ravel()), refit, knobs.anneal_sweeps, deadline)
         nfev += ann["proposals"]
         stopped = bool(ann["stopped"])
@@ -251,7 +298,7 @@ def solve_refine(task: dict) -> dict:
     pidx = None
     if palette is not None:
         _, pidx = best_colors(h, c, fine, targets, wts, palette)
-    after = _exact(h, c, fine, targets, wts)
+    after = sets.score(h, c)
     stats = {"mse_before": float(before), "nfev": nfev, "stopped_by_time": stopped}
     if after < before:
         keep.update(h=h[r0:r1, c0:c1].copy(), c=c[r0:r1, c0:c1].copy(),
