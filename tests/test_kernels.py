@@ -32,7 +32,7 @@ import numpy as np
 import pytest
 
 from compiler.model.geometry import Grid
-from compiler.render import faces, smooth, smooth_nb
+from compiler.render import faces, smooth, smooth_nb, smooth_ray_nb
 from compiler.render.rays import trace_view
 from compiler.render.smooth import DETERMINISTIC
 
@@ -157,6 +157,17 @@ def test_faces_matches_reference(kind, view, gained, numpy_kernel):
         np.testing.assert_array_equal(got[2], want[2])
     if view[1] == 90.0:
         np.testing.assert_array_equal(got[0], want[0])
+
+
+@pytest.mark.parametrize("el", [3.0, 6.0], ids=["108-slots", "55-slots"])
+@pytest.mark.parametrize("kind", DETERMINISTIC)
+def test_long_and_short_rays_keep_their_events(kind, el, numpy_kernel):
+    """Rays of more than MASK_SLOTS slots keep their first event slot and the adjoint walks
+    them again; shorter ones keep their events as bits: both agree with the reference."""
+    p = make_problem(37.0, el, 1, True, 0.3, seed=2, size=12)
+    assert (p.rays.cell.shape[1] > smooth_ray_nb.MASK_SLOTS) == (el == 3.0)
+    assert_close(smooth_pair(p, kind, True), numpy_kernel(smooth_pair, p, kind, True))
+    assert_close(faces_pair(p, kind, True), numpy_kernel(faces_pair, p, kind, True))
 
 
 @pytest.mark.parametrize("kind", DETERMINISTIC)

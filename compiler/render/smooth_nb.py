@@ -14,9 +14,10 @@ only events cost a Heaviside, a colour gather and scatters.  Per ray (smooth_ray
    and a run of slots between events sends sum_j (d_w_j - d_w_{j+1}) A' = (d_w_start -
    d_w_next_event) A' to the bar holding M, so d_w is only needed at events.
 
-The forward keeps the first slot of step 2 per ray (4 bytes a ray) and the range of bars the
-events of each block of pixels touch; the adjoint recomputes the rest from the inputs (the
-cache holds no (N, K) intermediates).  The Heaviside expressions are smooth.heaviside's, but
+The forward keeps each ray's events (8 bytes a ray: their slots as the bits of a uint64 for
+rays of at most 64 slots, so the adjoint does not walk the slots again; else the first slot of
+step 2) and the range of bars the events of each block of pixels touch; the adjoint recomputes
+the rest from the inputs (the cache holds no (N, K) intermediates).  The Heaviside expressions are smooth.heaviside's, but
 tanh's A is computed as 1 / (1 + exp(-2z)) (libm's tanh is 4x slower, and NumPy's own SIMD
 tanh differs from libm's in the last bit anyway) and every kind saturates exactly beyond
 |x / k| > SATURATE.  Sums run in a different order than NumPy's einsum / bincount: results
@@ -55,8 +56,10 @@ from .smooth_ray_nb import (
     events,
     face_ray_adjoint,
     face_ray_rgb,
+    keep_events,
     ray_adjoint,
     ray_rgb,
+    recall_events,
     skip_seen,
 )
 
@@ -96,7 +99,7 @@ def _fwd_out(cell, ss):
     its own pixels, starts and band)."""
     n_pix = cell.shape[0] // ss
     n_blk = (n_pix + FWD_BLOCK - 1) // FWD_BLOCK
-    return (np.empty((n_pix, 3)), np.empty(cell.shape[0], np.int32), np.empty(n_blk, np.int64),
+    return (np.empty((n_pix, 3)), np.empty(cell.shape[0], np.uint64), np.empty(n_blk, np.int64),
             np.empty(n_blk, np.int64))
 
 
@@ -110,8 +113,8 @@ def _smooth_block(blk, h, c, cell, off, gain, has_gain, ss, k, kind, img, start,
         s0 = s1 = s2 = 0.0
         for r in range(p * ss, (p + 1) * ss):
             i0 = skip_seen(h, cell, off, r, k, inv_k, kind, sat)
-            start[r] = i0
             cnt = events(h, cell, off, r, i0, k, inv_k, kind, sat, ev)
+            start[r] = keep_events(ev, cnt, cell.shape[1])
             b_lo, b_hi = band(cell, r, ev, cnt, n_cells, b_lo, b_hi)
             r0, r1, r2 = ray_rgb(h, c, cell, off, gain, has_gain, r, ev, cnt, k, inv_k, kind, sat)
             s0 += r0
@@ -132,8 +135,8 @@ def _faces_block(blk, h, f, cell, off, off_out, face, gt, gs, has_gt, has_gs, ss
         s0 = s1 = s2 = 0.0
         for r in range(p * ss, (p + 1) * ss):
             i0 = skip_seen(h, cell, off, r, k, inv_k, kind, sat)
-            start[r] = i0
             cnt = events(h, cell, off, r, i0, k, inv_k, kind, sat, ev)
+            start[r] = keep_events(ev, cnt, cell.shape[1])
             b_lo, b_hi = band(cell, r, ev, cnt, n_cells, b_lo, b_hi)
             r0, r1, r2 = face_ray_rgb(h, f, cell, off, off_out, face, gt, gs, has_gt, has_gs, r,
                                       ev, cnt, k, inv_k, kind, sat)
@@ -146,7 +149,7 @@ def _faces_block(blk, h, f, cell, off, off_out, face, gt, gs, has_gt, has_gs, ss
 
 # The drivers, each in a parallel and a serial twin (small problems: a parallel region costs
 # more than the work, and far more on a loaded machine).  Returns of the forwards: (image
-# (n_pixels, 3), first event slot of each ray, (lo, hi) of the bars the events of each block
+# (n_pixels, 3), each ray's events (keep_events), (lo, hi) of the bars the events of each block
 # of FWD_BLOCK pixels touch); h (n + 1,) and c (n + 1, 3) end with the sentinel (NEVER, black).
 # The Python side runs the parallel twins under numba's parallel chunk size _PAR_CHUNK (set
 # from Python: a kernel that sets it cannot be cached).
@@ -237,7 +240,7 @@ def _smooth_chunk(q, h, c, cell, off, gain, has_gain, ss, k, kind, start, d_img,
     for p in range(q * chunk_pix, min(d_img.shape[0], (q + 1) * chunk_pix)):
         g0, g1, g2 = d_img[p, 0] / ss, d_img[p, 1] / ss, d_img[p, 2] / ss
         for r in range(p * ss, (p + 1) * ss):
-            cnt = events(h, cell, off, r, start[r], k, inv_k, kind, sat, ev)
+            cnt = recall_events(h, cell, off, r, start[r], k, inv_k, kind, sat, ev)
             ray_adjoint(h, c, cell, off, gain, has_gain, r, ev, cnt, k, inv_k, kind, sat, g0, g1,
                         g2, part, lo[q])
 
@@ -253,7 +256,7 @@ def _faces_chunk(q, h, f, cell, off, off_out, face, gt, gs, has_gt, has_gs, ss, 
     for p in range(q * chunk_pix, min(d_img.shape[0], (q + 1) * chunk_pix)):
         g0, g1, g2 = d_img[p, 0] / ss, d_img[p, 1] / ss, d_img[p, 2] / ss
         for r in range(p * ss, (p + 1) * ss):
-            cnt = events(h, cell, off, r, start[r], k, inv_k, kind, sat, ev)
+            cnt = recall_events(h, cell, off, r, start[r], k, inv_k, kind, sat, ev)
             face_ray_adjoint(h, f, cell, off, off_out, face, gt, gs, has_gt, has_gs, r, ev, cnt,
                              k, inv_k, kind, sat, g0, g1, g2, part, lo[q])
 
@@ -396,7 +399,7 @@ class SmoothKernelCache:
     kind: int
     gain: np.ndarray  # (N, K), or a dummy when has_gain is False
     has_gain: bool
-    start: np.ndarray  # (N,) int32
+    start: np.ndarray  # (N,) uint64: each ray's events (smooth_ray_nb.keep_events)
     bands: tuple[np.ndarray, np.ndarray]  # (lo, hi) per FWD_BLOCK pixels
 
 

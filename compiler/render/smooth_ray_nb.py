@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 
 import numba as nb
+import numpy as np
+from numba.cpython.unsafe.numbers import trailing_zeros
 
 #: kind -> code of the deterministic Heavisides the kernels implement
 KINDS = {"tanh": 0, "erfc": 1, "circle": 2}
@@ -25,6 +27,9 @@ _SQRT_2PI = math.sqrt(2.0 * math.pi)
 #: options of every kernel (compiled once per machine: cache=True)
 OPTS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 INLINE = {**OPTS, "inline": "always"}
+#: rays of at most this many slots keep their events as the bits of a uint64 (else the first
+#: event slot, and the adjoint walks the slots again)
+MASK_SLOTS = 64
 
 
 @nb.njit(**OPTS)
@@ -79,6 +84,33 @@ def events(h, cell, off, r, i0, k, inv_k, kind, sat, ev):
             return cnt
     ev[cnt] = kk - 1
     return cnt + 1
+
+
+@nb.njit(**INLINE)
+def keep_events(ev, cnt, kk):
+    """What the forward keeps of a ray's events for the adjoint (8 bytes): their slots as
+    bits when the ray has at most MASK_SLOTS slots, else the first one (ev[0], i0)."""
+    if kk > MASK_SLOTS:
+        return np.uint64(ev[0])
+    m = np.uint64(0)
+    for e in range(cnt):
+        m |= np.uint64(1) << np.uint64(ev[e])
+    return m
+
+
+@nb.njit(**INLINE)
+def recall_events(h, cell, off, r, kept, k, inv_k, kind, sat, ev):
+    """Ray r's events into ev from what keep_events kept (the bits in increasing order, or the
+    slots walked again from the first event); returns their number."""
+    if cell.shape[1] > MASK_SLOTS:
+        return events(h, cell, off, r, np.int64(kept), k, inv_k, kind, sat, ev)
+    cnt = 0
+    m = kept
+    while m:
+        ev[cnt] = trailing_zeros(m)
+        cnt += 1
+        m &= m - np.uint64(1)
+    return cnt
 
 
 @nb.njit(**OPTS)
