@@ -80,3 +80,34 @@ def test_tiled_builds_are_byte_reproducible_and_resume_from_checkpoints(tmp_path
     assert first == tree_hashes(tmp_path / "a" / "tiny", skip=("timings.json",))
     assert not {"cached", "free_s", "wall_s"} & set(resumed.metrics["optimizer"])
     assert timings["details_s"]["optimizer cached_tiles"] > 0  # the resumed build's cache state is kept here
+
+
+#: 32 x 32 bars, the spec's default viewing model (the person of ../shared/viewing.md)
+AGREE = (TINY.replace("size_mm: [8, 8]", "size_mm: [16, 16]")
+         .replace("bars: [8, 8]", "bars: [32, 32]")
+         .replace("repeat:\n  unit: [4, 4]\n", ""))
+#: how far (dB) a tiled build's figure may fall below the untiled build's, per figure: a tile
+#: sees its halo pinned or free, not the whole plate, and is optimised from its own seed
+AGREE_DB = {"ideal": 1.0, "cone": 1.0, "persp": 1.0, "lit": 1.0}
+
+
+def test_tiled_build_agrees_with_untiled_in_every_figure(tmp_path):
+    """A 32 x 32 spec built in 16 x 16 tiles is within AGREE_DB of its untiled build in each
+    figure of viewing.md (ideal, cone, persp, lit), and its metrics.json says that the tiles
+    were optimised for the viewing model.  Measured (PSNR dB, ideal / cone / persp / lit):
+    untiled 19.12 / 16.76 / 19.30 / 16.56, tiled 21.29 / 17.48 / 21.14 / 15.71; tiles designed
+    for the ideal viewer (before issue 24) gave lit 15.20, 1.36 dB below: this test fails."""
+    from compiler.build import pipeline
+    from compiler.build.metrics import psnr
+
+    untiled = pipeline.compile_spec(_spec(tmp_path, AGREE), tmp_path / "u").metrics
+    tiled_text = AGREE.replace("effort: draft", "effort: draft\n  tile: [16, 16]\n  workers: 0")
+    tiled = pipeline.compile_spec(_spec(tmp_path, tiled_text), tmp_path / "t").metrics
+    assert tiled["optimizer"]["tiled"] and "tiled" not in untiled["optimizer"]
+    assert tiled["optimizer"]["viewing"] == {k: v for k, v in tiled["viewing"].items()
+                                             if k in tiled["optimizer"]["viewing"]}
+    assert tiled["optimizer"]["viewing"]["cone_deg"] > 0 and tiled["optimizer"]["viewing"]["light"] == "overcast"
+    assert not any("ideal viewer" in n for n in tiled.get("notes", []))
+    got = {f: (psnr(tiled["mse"][f]), psnr(untiled["mse"][f])) for f in AGREE_DB}
+    for f, (t, u) in got.items():
+        assert t >= u - AGREE_DB[f], (f, got)
