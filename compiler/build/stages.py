@@ -200,14 +200,10 @@ def optimise(request: Request, spec: Spec, targets: tuple[ViewTarget, ...]) -> O
                  f"{AUTO_TILE[0]} x {AUTO_TILE[1]} (optimize.tile sets the size)",)
     progress = request.progress
     if tile:
-        from ..model.viewing import IDEAL
         from ..optimize.tiled import driver
 
-        if problem.viewing != IDEAL:
-            notes += ("tiled optimisation designs for the ideal viewer of geometry.md; the "
-                      "figures of viewing.md are measured as for every design",)
         outcome = driver.optimize_tiled(
-            replace(problem, viewing=IDEAL), cfg, tile=tuple(tile), workers=cfg.tiling.workers,
+            problem, cfg, tile=tuple(tile), workers=cfg.tiling.workers,
             scheduler=cfg.tiling.scheduler,
             checkpoint_dir=request.out_root / f".ckpt-{spec.name}", progress=progress)
     else:
