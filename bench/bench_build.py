@@ -114,7 +114,7 @@ def child(spec: str, out_root: str, result: str) -> int:
     pipeline.run_stage = measured
     t_build = time.perf_counter()
     try:
-        rc = main(["build", spec, "--out", out_root, "--quiet"])
+        rc = main(["build", spec, "--out", out_root, "--quiet", "--allow-outside"])  # bench specs read specs/images
     finally:
         pipeline.run_stage = run_stage
     t_end = time.perf_counter()
@@ -185,7 +185,7 @@ def warm_up(out_root: Path) -> float:
         spec.write_text(WARMUP_SPEC.replace("IMAGE", str(ROOT / "specs/images/fruit.jpg")))
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "compiler", "build", str(spec), "--out",
-                        str(out_root), "--quiet"], cwd=ROOT, check=True, capture_output=True)
+                        str(out_root), "--quiet", "--allow-outside"], cwd=ROOT, check=True, capture_output=True)
         return time.perf_counter() - t0
     finally:
         shutil.rmtree(folder, ignore_errors=True)

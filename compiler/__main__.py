@@ -10,6 +10,20 @@ from __future__ import annotations
 
 import os
 import platform
+import signal
+
+
+def _early_exit(signum: int, _frame: object) -> None:
+    """Until main installs its handlers (and after it restores them): a SIGINT or SIGTERM
+    ends the process at once, "interrupted", 128 + signal, no traceback (nothing is written
+    before main's handlers are in place, so there is nothing to clean up)."""
+    os.write(2, b"interrupted\n")
+    os._exit(128 + signum)
+
+
+if __name__ == "__main__":  # python -m compiler: before the heavy imports (numpy, yaml, ...)
+    for _sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(_sig, _early_exit)
 
 
 def _pin_blas_kernel() -> None:
@@ -50,7 +64,6 @@ _pin_blas_kernel()
 
 import argparse  # noqa: E402  (after the kernel is pinned: numpy may come with any import)
 import logging  # noqa: E402
-import signal  # noqa: E402
 import sys  # noqa: E402
 import traceback  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -80,7 +93,9 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("-q", "--quiet", action="store_true", help="no progress and no summary: only warnings and errors")
     g.add_argument("-v", "--verbose", action="store_true", help="stage-by-stage log, tracebacks")
     common.add_argument("--allow-outside", action="store_true",
-                        help="read images outside each spec's folder (as allow_outside: true)")
+                        help="read files outside each spec's folder (lets a spec's allow_outside: true count)")
+    common.add_argument("--limits", metavar="FILE", help="YAML/JSON file of limits: keys for every spec "
+                        "(a spec's own limits: can only lower them)")
 
     b = sub.add_parser("build", parents=[common], help="compile specs into DIR/<name>/")
     b.add_argument("specs", nargs="+", metavar="SPEC", help="spec YAML file(s)")
@@ -118,7 +133,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _scheduler(text: str) -> str:
-    from .spec.language import SCHEDULER_RE
+    from .spec.keys import SCHEDULER_RE
 
     if not SCHEDULER_RE.fullmatch(text):
         raise argparse.ArgumentTypeError(f"not a Dask scheduler address: {text!r} (expected tcp://HOST:PORT)")
@@ -377,9 +392,9 @@ def main(argv: list[str] | None = None) -> int:
     log.setLevel(level)
     log.propagate = False
     commands = {"build": cmd_build, "check": cmd_check, "info": cmd_info, "card": cmd_card}
-    from .spec.language import ALLOW_OUTSIDE
+    from .spec.trust import GRANT, Grant
 
-    token = ALLOW_OUTSIDE.set(bool(args.allow_outside))
+    token = GRANT.set(Grant(bool(getattr(args, "allow_outside", False)), getattr(args, "limits", None)))
     reset_interrupts()
     old = _install_signals()
     hook, sys.unraisablehook = sys.unraisablehook, _unraisable
@@ -391,7 +406,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         sys.unraisablehook = hook
         _restore_signals(old)
-        ALLOW_OUTSIDE.reset(token)
+        GRANT.reset(token)
         log.removeHandler(handler)
 
 

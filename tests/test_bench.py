@@ -80,7 +80,10 @@ def test_section_replaces_the_last_one_and_keeps_the_renderer_tables(tmp_path: P
 def test_bench_specs_load(n: int) -> None:
     from compiler.build.pipeline import prepare
 
-    spec, targets = prepare(ROOT / f"bench/specs/photo4-{n}.yaml")
+    from compiler.spec.trust import granted
+
+    with granted(allow_outside=True):  # as bench_build.py runs them (--allow-outside)
+        spec, targets = prepare(ROOT / f"bench/specs/photo4-{n}.yaml")
     assert spec.name == f"photo4-{n}" and (spec.grid.nx, spec.grid.ny) == (n, n)
     assert [v.azimuth for v in spec.views] == [0, 90, 180, 270]
     assert {v.elevation for v in spec.views} == {40}

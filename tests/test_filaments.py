@@ -172,8 +172,11 @@ def test_palette_file_outside_the_spec_folder_needs_allow_outside(spec_dir: Path
     text = TINY.replace("  dpi: 254\n", "  dpi: 254\n  palette: ../far.csv\n")
     with pytest.raises(SpecError, match="outside the spec's folder"):
         parse_spec(text, file=str(spec_dir / "t.yaml"), base_dir=spec_dir, stem="t")
-    s = parse_spec(text + "allow_outside: true\n", file=str(spec_dir / "t.yaml"),
-                   base_dir=spec_dir, stem="t")
+    from compiler.spec.trust import granted
+
+    with granted(allow_outside=True):  # the command line's --allow-outside
+        s = parse_spec(text + "allow_outside: true\n", file=str(spec_dir / "t.yaml"),
+                       base_dir=spec_dir, stem="t")
     assert len(s.printer.palette) == 3
 
 

@@ -39,7 +39,7 @@ from compiler.model import outputs
 from compiler.model.design import Design, Segment, quantize
 from compiler.model.geometry import FACE_PX, Grid
 from compiler.spec import load_spec, parse_spec
-from compiler.spec.language import ray_counts
+from compiler.spec.resources import ray_counts
 
 CONTROL = [chr(c) for c in range(0x20) if c != 0x20] + ["\x7f", "\u202e", "\u2066", "\u200b"]
 
@@ -78,7 +78,7 @@ def _fifo(d: Path) -> str:
 
 
 def _device(d: Path) -> str:
-    return TINY.replace("image: img.png", "image: /dev/zero") + "allow_outside: true\n"
+    return TINY.replace("image: img.png", "image: /dev/zero")  # refused before the folder check
 
 
 def _bomb(d: Path) -> str:
@@ -104,8 +104,8 @@ HOSTILE = [
      + "render: {supersample: 1, metrics_supersample: 16}\n", "render.metrics_supersample", 25,
      "more than limits.render_rays"),
     ("workers-vs-tiles", TINY.replace("repeat:\n  unit: [4, 4]\n", "").replace(
-        "effort: draft", "effort: draft\n  tile: [4, 4]\n  workers: 8") + "limits: {workers: 16}\n",
-     "optimize.workers", 22, "8 workers for 4 tiles"),
+        "effort: draft", "effort: draft\n  tile: [8, 8]\n  workers: 2"),  # a spec cannot raise limits.workers
+     "optimize.workers", 22, "2 workers for 1 tiles"),
     ("workers-vs-cores", TINY.replace("effort: draft", "effort: draft\n  workers: 256"),
      "optimize.workers", 23, "more than twice the"),
     ("workers-limit", TINY.replace("effort: draft", "effort: draft\n  workers: 3")
@@ -184,9 +184,41 @@ def test_hostile_spec_exit_2_at_check_and_build(spec_dir: Path, tmp_path: Path, 
     assert not (tmp_path / "out").exists(), "nothing may be written for bad input"
 
 
+#: the table's rows by the finding of issue 18 each reproduces (the module docstring's list)
+FINDINGS = {
+    2: ("image-pixels", "image-pixels-limit", "ray-cells", "render-rays", "workers-vs-tiles", "workers-vs-cores",
+        "workers-limit", "bars-limit", "spec-bytes", "spec-bytes-default", "yaml-nodes"),
+    3: ("view-sun-exact", "view-heightmap", "view-colormap", "view-photo", "view-target", "view-lit"),
+    4: ("depfile-semicolon", "depfile-newline", "depfile-equals"),
+    5: ("name-too-long", "view-name-too-long", "size-huge", "name-limit-ceiling"),
+    9: ("outside-dotdot", "outside-absolute", "outside-symlink"),
+    12: ("image-fifo", "image-device", "non-square-digits", "deep-nesting", "huge-integer", "huge-float"),
+}
+
+
+def _claimed_findings(doc: str) -> set[int]:
+    """The findings the module docstring says the HOSTILE table reproduces."""
+    import re
+
+    bullet = doc.split("- ``HOSTILE``", 1)[1].split("\n- ", 1)[0]
+    return {int(n) for n in re.findall(r"\d+", bullet.split("(findings", 1)[1].split(")", 1)[0])}
+
+
 def test_hostile_table_covers_every_finding() -> None:
-    assert len({h[0] for h in HOSTILE}) == len(HOSTILE)
-    assert len(HOSTILE) >= 30
+    """Every row belongs to exactly one finding, every finding the docstring claims has rows
+    (finding 10, escaping, is a property every row's message is checked for), ids are unique."""
+    ids = [h[0] for h in HOSTILE]
+    assert len(set(ids)) == len(ids), "duplicate row ids"
+    grouped = [i for rows in FINDINGS.values() for i in rows]
+    assert sorted(grouped) == sorted(ids), set(grouped) ^ set(ids)
+    assert all(FINDINGS.values()), "a finding without a row"
+    assert _claimed_findings(__doc__) == set(FINDINGS) | {10}
+
+
+def test_finding_claims_are_read_from_the_docstring() -> None:
+    """Negative control: a docstring claiming a finding with no rows is caught."""
+    doc = "x\n- ``HOSTILE``: rows (findings 2, 7).\n- other (finding 3)\n"
+    assert _claimed_findings(doc) == {2, 7} != set(FINDINGS) | {10}
 
 
 # ----------------------------------------------------------------------------- 10: escapes
@@ -323,13 +355,16 @@ def test_limits_raise_the_bounds(spec_dir: Path, capsys) -> None:
     f = spec_dir / "big.yaml"
     f.write_text(big + "render: {supersample: 8}\n")
     assert main(["check", str(f)]) == 2
-    f.write_text(big + "render: {supersample: 8, metrics_supersample: 1}\n"
-                 "limits: {ray_cells: 1000000000000}\n")
-    assert main(["check", str(f)]) == 0, capsys.readouterr().err
-    s = load_spec(f)
-    assert ray_counts(s)[0] > 2**22 and s.to_dict()["limits"] == {"ray_cells": 10**12}
-    f.write_text(TINY.replace("name: tiny", "name: " + "a" * 100) + "limits: {name_chars: 100}\n")
-    assert main(["check", str(f)]) == 0
+    f.write_text(big + "render: {supersample: 8, metrics_supersample: 1}\n")
+    (spec_dir / "lim.yaml").write_text("ray_cells: 1000000000000\nname_chars: 100\n")
+    assert main(["check", "--limits", str(spec_dir / "lim.yaml"), str(f)]) == 0, capsys.readouterr().err
+    from compiler.spec.trust import granted
+
+    with granted(limits_file=str(spec_dir / "lim.yaml")):  # only the command line raises limits
+        s = load_spec(f)
+    assert ray_counts(s)[0] > 2**22 and s.to_dict()["limits"] == {"name_chars": 100, "ray_cells": 10**12}
+    f.write_text(TINY.replace("name: tiny", "name: " + "a" * 100))
+    assert main(["check", "--limits", str(spec_dir / "lim.yaml"), str(f)]) == 0
 
 
 def test_spec_without_limits_records_none() -> None:
@@ -351,8 +386,12 @@ def test_allow_outside_key_and_flag(spec_dir: Path, capsys) -> None:
     assert main(["check", str(f)]) == 2
     assert main(["check", "--allow-outside", str(f)]) == 0
     f.write_text(f.read_text() + "allow_outside: true\n")
-    assert main(["check", str(f)]) == 0
-    assert load_spec(f).to_dict()["allow_outside"] is True
+    assert main(["check", str(f)]) == 2  # a spec cannot allow itself (issue 25 item 6)
+    assert main(["check", "--allow-outside", str(f)]) == 0
+    from compiler.spec.trust import granted
+
+    with granted(allow_outside=True):
+        assert load_spec(f).to_dict()["allow_outside"] is True
     capsys.readouterr()
     # a symlink inside the folder to a file inside the folder is fine
     (spec_dir / "alias.png").symlink_to(spec_dir / "img.png")
@@ -762,3 +801,83 @@ def test_25_12_card_takes_the_shipped_24_filament_list(tmp_path: Path, capsys) -
     assert code == 0, capsys.readouterr().err
     d = json.loads((tmp_path / "o" / "card-pla-24" / "design.json").read_text())
     assert len(d["palette"]) == 24
+
+
+def _sigint_after_import(root: Path, spec: Path, module: str = "compiler") -> tuple[int, str]:
+    """Start ``python -X importtime -m compiler check SPEC`` and send SIGINT as soon as the
+    package ``module`` is imported (its import-time line: then __main__ runs and imports
+    numpy, yaml, ...); -> (exit status, stderr without the import-time lines)."""
+    import signal
+
+    env = dict(os.environ, PYTHONPATH=str(root))
+    p = subprocess.Popen([sys.executable, "-X", "importtime", "-m", "compiler", "check", str(spec)],
+                         env=env, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    assert p.stderr is not None
+    while True:
+        line = p.stderr.readline()
+        assert line, "the process ended before importing the package"
+        if line.startswith("import time:") and line.rsplit("|", 1)[-1].strip() == module:
+            break
+    p.send_signal(signal.SIGINT)
+    _, rest = p.communicate(timeout=120)
+    return p.returncode, "\n".join(x for x in rest.splitlines() if not x.startswith("import time:"))
+
+
+@pytest.mark.parametrize("module", ["compiler.errors", "argparse", "yaml", "numpy"])
+def test_25_11_sigint_in_the_first_moments_is_quiet(spec_dir: Path, module: str) -> None:
+    code, err = _sigint_after_import(REPO, spec_dir / "tiny.yaml", module)
+    assert code == 130 and "Traceback" not in err and err.strip() == "interrupted", (code, err)
+
+
+def _tiled_spec(spec_dir: Path, workers: int) -> Path:
+    """A 16 x 16 plate in 16 tiles on ``workers`` local Dask worker processes."""
+    text = (TINY.replace("repeat:\n  unit: [4, 4]\n", "").replace("bars: [8, 8]", "bars: [16, 16]")
+            .replace("size_mm: [8, 8]", "size_mm: [16, 16]")
+            .replace("effort: draft", f"effort: draft\n  tile: [4, 4]\n  workers: {workers}"))
+    f = spec_dir / f"tiled{workers}.yaml"
+    f.write_text(text)
+    return f
+
+
+@pytest.mark.slow
+def test_25_11_tiled_build_on_workers_is_quiet(spec_dir: Path, tmp_path: Path) -> None:
+    """A successful build on 8 local Dask workers (2 cores here) prints nothing on stderr
+    with -q (before: 38 lines, heartbeat tracebacks of workers whose scheduler closed first
+    and nannies killing workers that were slow to stop)."""
+    limits = tmp_path / "limits.yaml"
+    limits.write_text("workers: 8\n")
+    r = run_cli("build", str(_tiled_spec(spec_dir, 8)), "--out", str(tmp_path / "o"), "-q",
+                "--limits", str(limits))
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr and "distributed." not in r.stderr, r.stderr
+
+
+@pytest.mark.slow
+def test_25_11_ctrl_c_on_a_tiled_build_is_quiet(spec_dir: Path, tmp_path: Path) -> None:
+    """Ctrl-C reaches the whole process group (the workers too): exit 130, "interrupted",
+    no traceback from any worker or from Dask's exit handlers, nothing left in out/."""
+    import signal
+
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    out = tmp_path / "o"
+    p = subprocess.Popen([sys.executable, "-m", "compiler", "build", str(_tiled_spec(spec_dir, 2)),
+                          "--out", str(out), "-v"], env=env, stderr=subprocess.PIPE,
+                         stdout=subprocess.DEVNULL, text=True, start_new_session=True)
+    assert p.stderr is not None
+    while True:
+        line = p.stderr.readline()
+        assert line, "the build ended before its optimise stage"
+        if line.rstrip().endswith(": optimise"):
+            break
+    # Ctrl-C, again each second while the build runs (one while the workers start is ignored)
+    for _ in range(120):
+        os.killpg(p.pid, signal.SIGINT)
+        try:
+            p.wait(timeout=1)
+            break
+        except subprocess.TimeoutExpired:
+            pass
+    _, rest = p.communicate(timeout=300)
+    assert p.returncode == 130 and rest.strip().splitlines()[-1] == "interrupted", rest
+    assert "Traceback" not in rest and "KeyboardInterrupt" not in rest, rest
+    assert not out.exists() or not [q for q in out.iterdir() if q.name.startswith(".tmp-")]

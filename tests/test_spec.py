@@ -491,3 +491,68 @@ def test_viewing_defaults_and_values(spec_dir: Path, text: str, want: tuple) -> 
     v = load_spec(spec_dir / "v.yaml").viewing
     assert (v.cone_deg, v.distance_mm, v.light) == want
     assert v.ideal == (want == (0.0, float("inf"), "none"))
+
+
+# ----------------------------------------------------------------------------- trust boundary
+
+
+def test_spec_cannot_raise_its_ray_limit(spec_dir: Path, capsys) -> None:
+    """Issue 25 item 6: an 8 x 8 spec asking limits.ray_cells 2^40 (3.7 GB reached before)
+    is refused, naming the key and --limits; the same limit from --limits FILE is accepted."""
+    f = spec_dir / "raise.yaml"
+    f.write_text(TINY + f"limits: {{ray_cells: {2**40}}}\n")
+    assert main(["check", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {f}:24:21: limits.ray_cells: "), err
+    assert "--limits FILE" in err and len(err.splitlines()) == 1, err
+    lim = spec_dir / "limits.yaml"
+    lim.write_text(f"ray_cells: {2**40}\n")
+    assert main(["check", "--limits", str(lim), str(f)]) == 0, capsys.readouterr().err
+    lim.write_text('{"ray_cells": 4096}\n')  # JSON too; now the spec asks more than the file allows
+    assert main(["check", "--limits", str(lim), str(f)]) == 2
+    assert "(4096)" in capsys.readouterr().err
+
+
+def test_spec_cannot_allow_itself_outside(spec_dir: Path, tmp_path: Path, capsys) -> None:
+    """allow_outside: true in a spec is refused without --allow-outside, accepted with it."""
+    import shutil
+
+    shutil.copy(spec_dir / "img.png", tmp_path / "far.png")
+    f = spec_dir / "outside.yaml"
+    f.write_text(TINY.replace("image: img.png", f"image: {tmp_path / 'far.png'}") + "allow_outside: true\n")
+    assert main(["check", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {f}:24:16: allow_outside: ") and "--allow-outside" in err, err
+    assert main(["check", "--allow-outside", str(f)]) == 0, capsys.readouterr().err
+    # a spec's allow_outside: false lowers the flag
+    f.write_text(f.read_text().replace("allow_outside: true", "allow_outside: false"))
+    assert main(["check", "--allow-outside", str(f)]) == 2
+    assert "outside the spec's folder" in capsys.readouterr().err
+
+
+def test_a_lowered_limit_holds(spec_dir: Path, capsys) -> None:
+    """A spec (or --limits FILE) may lower any limit, and the lowered one is enforced."""
+    f = spec_dir / "low.yaml"
+    f.write_text(TINY + "limits: {ray_cells: 10}\n")
+    assert main(["check", str(f)]) == 2
+    assert "more than limits.ray_cells = 10" in capsys.readouterr().err
+    f.write_text(TINY + "limits: {name_chars: 3}\n")
+    assert main(["check", str(f)]) == 2
+    assert "more than limits.name_chars = 3" in capsys.readouterr().err
+    f.write_text(TINY + "limits: {ray_cells: 2000000}\n")
+    assert main(["check", str(f)]) == 0, capsys.readouterr().err
+    lim = spec_dir / "limits.yaml"
+    lim.write_text("ray_cells: 10\n")
+    f.write_text(TINY)
+    assert main(["check", "--limits", str(lim), str(f)]) == 2
+    assert "more than limits.ray_cells = 10" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("text", "fragment"), [("ray_cells: [1]\n", "single value"),
+                                                ("rays: 5\n", "unknown key"), ("", "empty limits file")])
+def test_bad_limits_file_is_exit_2(spec_dir: Path, capsys, text: str, fragment: str) -> None:
+    lim = spec_dir / "limits.yaml"
+    lim.write_text(text)
+    assert main(["check", "--limits", str(lim), str(spec_dir / "tiny.yaml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {lim}:") and fragment in err and len(err.splitlines()) == 1, err

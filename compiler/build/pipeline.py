@@ -26,7 +26,7 @@ from typing import Any
 from ..errors import BuildError, SpecError, interrupted, printable
 from ..model.design import Design
 from ..model.problem import ViewTarget
-from ..spec.language import Spec
+from ..spec.records import Spec
 from . import publish as _publish
 from . import stages
 from .publish import TEMPLATES as TEMPLATES  # re-exported (X as X): __main__ and tests use them

@@ -9,7 +9,8 @@ import numpy as np
 from ..fdm.bands import BandRules
 from ..model.color import hex_to_rgb
 from ..model.problem import OptimizeConfig, Problem, Tiling
-from ..spec.language import Spec, full_plate_cells
+from ..spec.records import Spec
+from ..spec.resources import full_plate_cells
 
 
 class Asked(NamedTuple):

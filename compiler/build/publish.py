@@ -30,7 +30,7 @@ from pathlib import Path
 from ..errors import SpecError
 from ..model import outputs
 from ..model.outputs import make_escape, make_problem
-from ..spec.language import Spec
+from ..spec.records import Spec
 
 TEMPLATES = Path(__file__).resolve().parents[2] / "templates"
 

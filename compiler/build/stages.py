@@ -30,7 +30,8 @@ from ..model.design import Design, Segment, canonical_json, check_design
 from ..model.pngio import save_png
 from ..model.problem import View, ViewTarget
 from ..model.viewing import Viewing
-from ..spec.language import Spec, load_spec
+from ..spec.reading import load_spec
+from ..spec.records import Spec
 from . import publish as _publish
 from .metrics import (
     FIGURE_SAMPLES,

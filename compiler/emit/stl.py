@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..model.outputs import filament_stl, format_files
-from ..spec.language import NAME_RE
+from ..spec.keys import NAME_RE
 
 _HEX_RE = re.compile(r"#?[0-9a-fA-F]{6}")
 

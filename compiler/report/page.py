@@ -29,7 +29,7 @@ from ..model.outputs import (
     view_render,
 )
 from ..model.pngio import save_png, save_rgba_png
-from ..spec.language import HEX_RE
+from ..spec.keys import HEX_RE
 from .viewer import write_viewer
 
 _TEMPLATE = Path(__file__).resolve().parents[2] / "templates" / "report.html.tmpl"
