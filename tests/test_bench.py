@@ -79,7 +79,6 @@ def test_section_replaces_the_last_one_and_keeps_the_renderer_tables(tmp_path: P
 @pytest.mark.parametrize("n", [64, 128])
 def test_bench_specs_load(n: int) -> None:
     from compiler.build.pipeline import prepare
-
     from compiler.spec.trust import granted
 
     with granted(allow_outside=True):  # as bench_build.py runs them (--allow-outside)
