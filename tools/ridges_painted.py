@@ -1,0 +1,168 @@
+"""facets.md's painted construction, computed (issue 22, milestone 1).
+
+For a spec with two opposite views (two-photos: az 270 / 90, el 40): every bar at one height
+h = w tan(el) (the picture shifts by exactly one bar row), each capped by a ridge along the axis
+perpendicular to the views' azimuth with both faces tilted by the elevation (a face turned away
+from a view is edge-on), and every face's colour the bounded least-squares fit
+(scipy.optimize.lsq_linear, colours in [0, 1]) of the pixels it covers, over both views, from
+samples drawn with one seed.  It reports the ideal figure per view with the exact capped
+renderer (render/capped.py) at 8 x 8, 12 x 12 and 16 x 16 jittered samples per pixel from
+another seed (viewing.md section 1), with the colours as the 3MF stores them (8 bits), and
+writes ``<out>/<name>/<name>.3mf`` (the project's 3MF writer, mesh from mesh/capped.py) for
+../shared/tools/viewcheck.
+
+    .venv/bin/python tools/ridges_painted.py specs/two-photos.yaml --out /tmp/ridges [--json F]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import lsq_linear
+from scipy.sparse import coo_matrix
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from compiler.build.metrics import psnr, weighted_mse  # noqa: E402
+from compiler.mesh.capped import capped_mesh  # noqa: E402
+from compiler.mesh.check import check_mesh  # noqa: E402
+from compiler.model.caps import CAP_FACE0, Ridges, ridges_for  # noqa: E402
+from compiler.model.color import rgb8  # noqa: E402
+from compiler.render.capped import face_coverage, render_capped  # noqa: E402
+from compiler.spec import load_spec, load_targets  # noqa: E402
+
+FIT_SEED = 7001
+MEASURE_SEED = 9001
+FIT_S = 8
+
+
+def ridge_axis(views) -> str:
+    """Ridges run perpendicular to the views' azimuth: along x for views towards +-y."""
+    az = np.radians(views[0].azimuth)
+    return "x" if abs(np.sin(az)) >= abs(np.cos(az)) else "y"
+
+
+def variable_of(keys: np.ndarray, n_kinds: int) -> np.ndarray:
+    """Colour variable of each (cell * n_kinds + face id): 3 per bar (its walls and flat top,
+    cap face 0, cap face 1)."""
+    cell, kind = keys // n_kinds, keys % n_kinds
+    return cell * 3 + np.where(kind >= CAP_FACE0, kind - CAP_FACE0 + 1, 0)
+
+
+def fit_colors(surf: Ridges, targets, s: int = FIT_S, seed: int = FIT_SEED) -> Ridges:
+    """Surface with every face's colour the bounded least-squares fit over all views."""
+    rng = np.random.default_rng(seed)
+    n_kinds = surf.face_table().shape[1]
+    rows, cols, b, wts = [], [], [], []
+    off = 0
+    for t in targets:
+        h, w = t.rgb.shape[:2]
+        pix, keys = face_coverage(surf, t.azimuth, t.elevation, h, w, s, rng=rng)
+        wt = np.sqrt(t.weight * t.alpha.reshape(-1))
+        rows.append(off + pix)
+        cols.append(variable_of(keys, n_kinds))
+        wts.append(wt[pix] / (s * s))
+        b.append(t.rgb.reshape(-1, 3) * wt[:, None])
+        off += h * w
+    n_var = surf.grid.nx * surf.grid.ny * 3
+    a = coo_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))),
+                   shape=(off, n_var)).tocsr()
+    rhs = np.vstack(b)
+    x = np.column_stack([lsq_linear(a, rhs[:, k], bounds=(0.0, 1.0), method="trf",
+                                    lsmr_tol="auto").x for k in range(3)])
+    used = np.zeros(n_var, bool)
+    used[np.unique(a.indices)] = True
+    x = np.where(used[:, None], x, 0.5)  # faces no sample saw
+    x = x.reshape(surf.grid.ny, surf.grid.nx, 3, 3)
+    return Ridges(surf.grid, surf.heights, x[:, :, 0], surf.cap, surf.axis, x[:, :, 1:])
+
+
+def quantised(surf: Ridges) -> Ridges:
+    """The colours as a 3MF stores them (8-bit sRGB)."""
+    q = lambda a: rgb8(a) / 255.0  # noqa: E731
+    return Ridges(surf.grid, surf.heights, q(surf.colors), surf.cap, surf.axis, q(surf.cap_colors))
+
+
+def ideal_psnr(surf: Ridges, targets, s: int, seed: int = MEASURE_SEED) -> list[float]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for t in targets:
+        h, w = t.rgb.shape[:2]
+        img = render_capped(surf, t.azimuth, t.elevation, h, w, s, rng=rng)
+        out.append(psnr(weighted_mse(img, t.rgb, t.alpha)))
+    return out
+
+
+def person_psnr(surf: Ridges, targets, viewing, s: int = 8, seed: int = MEASURE_SEED + 1) -> dict:
+    """cone (mean, worst), persp and lit (sky without self-occlusion: an upper bound) per view."""
+    from compiler.model.viewing import cone_directions
+    from compiler.render.capsky import lit_unoccluded
+
+    rng = np.random.default_rng(seed)
+    out: dict = {"cone_mean": [], "cone_worst": [], "persp": [], "lit_unoccluded": []}
+    for t in targets:
+        h, w = t.rgb.shape[:2]
+        mse = [weighted_mse(render_capped(surf, a, e, h, w, s, rng=rng), t.rgb, t.alpha)
+               for a, e in cone_directions(t.azimuth, t.elevation, viewing.cone_deg)]
+        out["cone_mean"].append(psnr(float(np.mean(mse))))
+        out["cone_worst"].append(psnr(max(mse)))
+        d = viewing.distance_mm
+        out["persp"].append(psnr(weighted_mse(render_capped(surf, t.azimuth, t.elevation, h, w, s, d,
+                                                            rng=rng), t.rgb, t.alpha)))
+        lit = render_capped(surf, t.azimuth, t.elevation, h, w, s, d, rng=rng, lit=lit_unoccluded)
+        out["lit_unoccluded"].append(psnr(weighted_mse(lit, t.rgb, t.alpha)))
+    return out
+
+
+def painted(spec_path: str) -> tuple[object, Ridges, tuple]:
+    spec = load_spec(spec_path)
+    targets = load_targets(spec)
+    from compiler.build.problem import to_problem
+
+    problem, _ = to_problem(spec, targets)
+    g = problem.grid
+    el = float(targets[0].elevation)
+    h = np.full(g.shape, g.w * np.tan(np.radians(el)))
+    surf = ridges_for(g, h, np.full((*g.shape, 3), 0.5), el, ridge_axis(targets))
+    return spec, fit_colors(surf, targets), targets
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("spec")
+    ap.add_argument("--out", default="/tmp/ridges")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    spec, surf, targets = painted(a.spec)
+    surf8 = quantised(surf)
+    report = {"views": [t.name for t in targets], "cap_mm": float(surf.cap.max()),
+              "height_mm": float(surf.heights.max()), "axis": surf.axis,
+              "ideal_psnr": {str(s): ideal_psnr(surf8, targets, s) for s in (8, 12, 16)}}
+    report["ideal_psnr_float_colours_16"] = ideal_psnr(surf, targets, 16)
+    report.update(person_psnr(surf8, targets, spec.viewing))
+    mesh, _, _ = capped_mesh(surf8)
+    g = surf.grid
+    vol = g.size_x * g.size_y * g.base + g.w ** 2 * float(np.sum(surf.heights + 0.5 * surf.cap))
+    report["mesh"] = check_mesh(mesh, vol)
+    from types import SimpleNamespace
+
+    from compiler.emit.threemf.core import threemf_bytes
+
+    out = Path(a.out) / spec.name
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{spec.name}.3mf").write_bytes(threemf_bytes(SimpleNamespace(name=spec.name,
+                                                                         palette=None), mesh))
+    text = json.dumps(report, indent=1, sort_keys=True)
+    if a.json:
+        Path(a.json).write_text(text + "\n")
+    sys.stdout.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
