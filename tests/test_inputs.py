@@ -16,6 +16,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from compiler.spec.safe_open import FileRefused, open_regular, read_bytes, read_text
@@ -155,3 +156,111 @@ def test_check_of_a_fifo_spec_exits_2_promptly(tmp_path: Path) -> None:
     assert r.returncode == 2, r.stderr
     assert "FIFO" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+# ---- images: memory bounded by what decoding and resampling really cost (item 3) ---------
+
+def write_png(path: Path, width: int, height: int, color_type: int = 0,
+              max_rows: int | None = None) -> None:
+    """A valid black 8-bit PNG (grey: colour type 0, opaque RGBA: 6) of any size, streamed
+    through zlib so that the test never holds the pixels (a 1 x 40,000,000 one is ~40 KB)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    pixel = {0: b"\0", 6: b"\0\0\0\xff"}[color_type]  # black, opaque
+    z = zlib.compressobj(9)
+    row = b"\0" + pixel * width
+    parts = []
+    block = row * max(1, (1 << 22) // len(row))
+    rows_per_block = len(block) // len(row)
+    left = height if max_rows is None else min(height, max_rows)  # fewer: a truncated file
+    while left > 0:
+        n = min(left, rows_per_block)
+        parts.append(z.compress(block[:n * len(row)]))
+        left -= n
+    parts.append(z.flush())
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, color_type, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+                     + chunk(b"IDAT", b"".join(parts)) + chunk(b"IEND", b""))
+
+
+IMAGE_SPEC = """\
+name: big
+surface: {{size_mm: [8, 8], bars: [8, 8], height_mm: [0.2, 2.0], base_mm: 1.0}}
+printer: {{dpi: 254}}
+views:
+  - {{name: a, azimuth: 0, elevation: 45, image: img.png{res}}}
+outputs: []
+{limits}"""
+
+#: the address-space cap of the image subprocesses (the interpreter, numpy and Pillow take
+#: about 0.3 GB of it before any image)
+CHECK_AS = 1536 << 20
+
+
+def check_image(tmp_path: Path, width: int, height: int, limits: str = "", res: str = "",
+                color_type: int = 0, max_rows: int | None = None) -> subprocess.CompletedProcess:
+    """``check`` of a one-view spec of a zero PNG of width x height; ``limits`` (YAML
+    mapping text) raises limits through ``--limits FILE`` (a spec may only lower them)."""
+    write_png(tmp_path / "img.png", width, height, color_type, max_rows)
+    (tmp_path / "s.yaml").write_text(IMAGE_SPEC.format(limits="", res=res))
+    flags = []
+    if limits:
+        (tmp_path / "limits.yaml").write_text(limits)
+        flags = ["--limits", "limits.yaml"]
+    return run_cli("check", *flags, "s.yaml", cwd=tmp_path, timeout=300, rlimit_as=CHECK_AS)
+
+
+@pytest.mark.parametrize(("width", "height"), [(40_000_000, 1), (1, 40_000_000)],
+                         ids=["thin", "tall"])
+def test_thin_and_tall_images_refused_from_the_header(tmp_path: Path, width: int,
+                                                      height: int) -> None:
+    """A 1 x 40,000,000 PNG (~40 KB) took 5.5 GB in check under the default limits."""
+    r = check_image(tmp_path, width, height)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr[-2000:]
+    assert "views[0].image" in r.stderr and "65536" in r.stderr and "side" in r.stderr, r.stderr
+
+
+def test_long_legal_image_resamples_in_bounded_memory(tmp_path: Path) -> None:
+    """Within the limits, a 65536 x 600 RGBA image onto a 2048-wide view grid is read and
+    resampled under the cap (the dense overlap matrices alone were 1 GB)."""
+    r = check_image(tmp_path, 65536, 600, res=", resolution: [2048, 256]", color_type=6,
+                    limits="ray_cells: 1099511627776\nrender_rays: 1099511627776\n")
+    assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_decoder_out_of_memory_names_the_limit(tmp_path: Path) -> None:
+    """With limits.image_pixels raised, an image the machine cannot decode is exit 2 naming
+    the limit, not "file may be truncated or damaged"."""
+    r = check_image(tmp_path, 20000, 20000, limits="image_pixels: 400000000\n")
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr[-2000:]
+    assert "limits.image_pixels" in r.stderr and "damaged" not in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize(("h", "w", "shape"), [(37, 1500, (5, 300)), (1300, 40, (64, 3)),
+                                               (700, 900, (13, 17))])
+def test_block_resampling_equals_the_dense_one(h: int, w: int, shape: tuple[int, int]) -> None:
+    from compiler.spec import images
+
+    rng = np.random.default_rng(1)
+    rgba = rng.integers(0, 256, (h, w, 4), dtype=np.uint8)
+    rgba[: h // 3, :, 3] = 0  # transparent rows: alpha-weighted means
+    dense = images.box_resample(rgba, shape, 1.3)
+    crop = images.crop_box(h, w, 1.3)
+    blocks = images._box_resample_blocks(rgba, shape, crop)
+    for a, b in zip(dense, blocks, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_huge_header_names_the_pixel_limit(tmp_path: Path) -> None:
+    """A header promising 60000 x 60000 pixels (more than twice Pillow's own bomb limit) is
+    refused by limits.image_pixels, not by Pillow's message that names no limit."""
+    r = check_image(tmp_path, 60000, 60000, max_rows=16)
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "limits.image_pixels = 50000000" in r.stderr and "3600000000 pixels" in r.stderr, r.stderr
