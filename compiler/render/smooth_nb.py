@@ -17,11 +17,12 @@ only events cost a Heaviside, a colour gather and scatters.  Per ray (smooth_ray
 The forward keeps each ray's events (8 bytes a ray: their slots as the bits of a uint64 for
 rays of at most 64 slots, so the adjoint does not walk the slots again; else the first slot of
 step 2) and the range of bars the events of each block of pixels touch; the adjoint recomputes
-the rest from the inputs (the cache holds no (N, K) intermediates).  The Heaviside expressions are smooth.heaviside's, but
-tanh's A is computed as 1 / (1 + exp(-2z)) (libm's tanh is 4x slower, and NumPy's own SIMD
-tanh differs from libm's in the last bit anyway) and every kind saturates exactly beyond
-|x / k| > SATURATE.  Sums run in a different order than NumPy's einsum / bincount: results
-agree to rounding, and bit for bit where the arithmetic is the same (tests/test_kernels.py).
+the rest from the inputs (the cache holds no (N, K) intermediates).  The Heaviside
+expressions are smooth.heaviside's, but tanh's A is computed as 1 / (1 + exp(-2z)) (libm's
+tanh is 4x slower, and NumPy's own SIMD tanh differs from libm's in the last bit anyway) and
+every kind saturates exactly beyond |x / k| > SATURATE.  Sums run in a different order than
+NumPy's einsum / bincount: results agree to rounding, and bit for bit where the arithmetic is
+the same (tests/test_kernels.py).
 
 Scatter-adds are race-free and deterministic whatever the number of threads: rays are cut
 into fixed chunks of CHUNK_PIXELS pixels; each chunk (one prange iteration) zeroes and
@@ -52,8 +53,7 @@ from .smooth_ray_nb import (
     NEVER,
     OPTS,
     SATURATE,
-    band,
-    events,
+    events_band,
     face_ray_adjoint,
     face_ray_rgb,
     keep_events,
@@ -113,9 +113,8 @@ def _smooth_block(blk, h, c, cell, off, gain, has_gain, ss, k, kind, img, start,
         s0 = s1 = s2 = 0.0
         for r in range(p * ss, (p + 1) * ss):
             i0 = skip_seen(h, cell, off, r, k, inv_k, kind, sat)
-            cnt = events(h, cell, off, r, i0, k, inv_k, kind, sat, ev)
+            cnt, b_lo, b_hi = events_band(h, cell, off, r, i0, k, inv_k, kind, sat, ev, b_lo, b_hi)
             start[r] = keep_events(ev, cnt, cell.shape[1])
-            b_lo, b_hi = band(cell, r, ev, cnt, n_cells, b_lo, b_hi)
             r0, r1, r2 = ray_rgb(h, c, cell, off, gain, has_gain, r, ev, cnt, k, inv_k, kind, sat)
             s0 += r0
             s1 += r1
@@ -135,9 +134,8 @@ def _faces_block(blk, h, f, cell, off, off_out, face, gt, gs, has_gt, has_gs, ss
         s0 = s1 = s2 = 0.0
         for r in range(p * ss, (p + 1) * ss):
             i0 = skip_seen(h, cell, off, r, k, inv_k, kind, sat)
-            cnt = events(h, cell, off, r, i0, k, inv_k, kind, sat, ev)
+            cnt, b_lo, b_hi = events_band(h, cell, off, r, i0, k, inv_k, kind, sat, ev, b_lo, b_hi)
             start[r] = keep_events(ev, cnt, cell.shape[1])
-            b_lo, b_hi = band(cell, r, ev, cnt, n_cells, b_lo, b_hi)
             r0, r1, r2 = face_ray_rgb(h, f, cell, off, off_out, face, gt, gs, has_gt, has_gs, r,
                                       ev, cnt, k, inv_k, kind, sat)
             s0 += r0

@@ -113,14 +113,29 @@ def recall_events(h, cell, off, r, kept, k, inv_k, kind, sat, ev):
     return cnt
 
 
-@nb.njit(**OPTS)
-def band(cell, r, ev, cnt, n_cells, lo, hi):
-    """(lo, hi) widened by the bars of ray r's events (the only ones its adjoint writes)."""
-    for e in range(cnt):
-        ci = cell[r, ev[e]]
-        if ci != n_cells:
-            lo, hi = min(lo, ci), max(hi, ci)
-    return lo, hi
+@nb.njit(**INLINE)
+def events_band(h, cell, off, r, i0, k, inv_k, kind, sat, ev, lo, hi):
+    """events() for the forward, also widening (lo, hi) by the bars of the events (the only
+    ones the ray's adjoint writes; not the sentinel n_cells): (count, lo, hi)."""
+    kk, n_cells = cell.shape[1], h.shape[0] - 1
+    m = -math.inf
+    cnt = 0
+    for i in range(i0, kk - 1):
+        ci = cell[r, i]
+        y = h[ci] - off[r, i]
+        ev[cnt] = i
+        new = y >= m
+        cnt += new
+        lo = min(lo, ci if new else lo)  # the sentinel's n_cells never lowers lo
+        hi = max(hi, ci if new and ci != n_cells else hi)
+        m = max(m, y)
+        if z_of(-m, k, inv_k, kind) < -sat:
+            return cnt, lo, hi
+    ev[cnt] = kk - 1
+    ci = cell[r, kk - 1]
+    if ci != n_cells:
+        lo, hi = min(lo, ci), max(hi, ci)
+    return cnt + 1, lo, hi
 
 
 @nb.njit(**OPTS)
