@@ -264,3 +264,20 @@ def test_huge_header_names_the_pixel_limit(tmp_path: Path) -> None:
     r = check_image(tmp_path, 60000, 60000, max_rows=16)
     assert r.returncode == 2, r.stderr[-2000:]
     assert "limits.image_pixels = 50000000" in r.stderr and "3600000000 pixels" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize(("target", "kind"), [("/dev/zero", "a character device"),
+                                              ("fifo", "a FIFO")])
+def test_spec_palette_from_a_device_or_fifo_says_what_it_is(tmp_path: Path, target: str,
+                                                            kind: str) -> None:
+    """``palette: {from: /dev/zero}`` or a FIFO read "filament list not found"."""
+    if target == "fifo":
+        os.mkfifo(tmp_path / "fifo.csv")
+        target = "fifo.csv"
+    write_png(tmp_path / "img.png", 8, 8)
+    (tmp_path / "s.yaml").write_text(IMAGE_SPEC.format(limits="", res="").replace(
+        "printer: {dpi: 254}", f"printer: {{dpi: 254, palette: {{from: {target}}}}}"))
+    r = run_cli("check", "--allow-outside", "s.yaml", cwd=tmp_path, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert kind in r.stderr and "not found" not in r.stderr, r.stderr
+    assert "printer.palette.from" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -24,6 +24,9 @@ def resolve_file(rd: NodeReader, node: yaml.Node, path: str, text: str, base_dir
         raise rd.fail(node, path, f"{what} path {text!r} has {problem}, which make cannot read "
                       "in a depfile", "rename the file")
     if not f.is_file():
+        if f.exists() and not f.is_dir():  # a FIFO, device or socket: say so, never open it
+            raise rd.fail(node, path, f"{what} {text!r} is {file_kind(f.stat().st_mode)}, not a "
+                          "regular file", "name a regular file")
         raise rd.fail(node, path, f"{what} not found: {text!r} (resolved to {f})",
                       "paths are relative to the spec file")
     if not allow_outside and not f.resolve().is_relative_to(base_dir.resolve()):

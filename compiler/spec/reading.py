@@ -12,8 +12,6 @@ Nothing here touches the output folder; image *contents* are read by ``images.py
 from __future__ import annotations
 
 import math
-import os
-import stat
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -49,6 +47,7 @@ from .keys import (
 from .printer import read_length, read_printer
 from .records import Limits, OptimizeSpec, RenderSpec, Spec, Surface, ViewSpec, check_workers
 from .resources import check_rays
+from .safe_open import FileRefused, open_regular
 from .trust import allowed_limits, lowered, outside_allowed
 from .yamlnodes import NodeReader, fmt_num, read_document
 
@@ -62,11 +61,14 @@ def load_spec(path: str | Path) -> Spec:
         raise SpecError(f"the spec's path has {problem}, which make cannot read in a depfile",
                         file=file, hint="rename the file or its folder")
     try:
-        with open(p, "rb") as f:
-            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode) and p.is_dir():
-                raise IsADirectoryError
-            # never more than the ceiling: /dev/zero or a huge file stop here
-            data = f.read(SPEC_BYTES_CEILING + 1)
+        # a FIFO, device or socket is refused before anything is read (never waited on)
+        with open_regular(p) as f:
+            data = f.read(SPEC_BYTES_CEILING + 1)  # never more than the ceiling
+    except FileRefused as e:
+        if not p.is_dir():
+            raise SpecError(e.message, file=file, hint="name the spec's YAML file") from None
+        raise SpecError("is a directory, expected a .yaml spec file", file=file,
+                        hint="name the spec file itself, e.g. specs/*.yaml") from None
     except FileNotFoundError:
         raise SpecError("spec file not found", file=file,
                         hint="check the path; specs are YAML files such as specs/paper-bw.yaml") from None
