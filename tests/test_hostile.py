@@ -296,10 +296,10 @@ def _capped(mb: int, *args: str, cwd: Path | None = None) -> subprocess.Complete
 CAP_MB = 1000
 
 
-def test_dev_zero_stops_at_the_size_cap() -> None:
+def test_dev_zero_is_refused_as_a_device() -> None:
     r = _capped(CAP_MB, "check", "/dev/zero")
     assert r.returncode == 2, r.stderr
-    assert "larger than 16777216 bytes" in r.stderr and "MemoryError" not in r.stderr
+    assert "a character device" in r.stderr and "MemoryError" not in r.stderr  # refused up front
 
 
 @pytest.mark.parametrize("case", ["image-pixels", "ray-cells", "render-rays", "workers-vs-cores",
