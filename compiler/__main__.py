@@ -209,6 +209,8 @@ def _checked(args: argparse.Namespace, overrides: dict[str, Any]) -> list[str]:
     first: dict[str, str] = {}
     for spec in args.specs:
         try:
+            if any(os.path.realpath(spec) == os.path.realpath(f) for f in first.values()):
+                raise SpecError("is given twice", file=spec, hint="name each spec once")
             s, _ = prepare(spec, overrides)
             if s.name in first:
                 raise _twin_error(s, first[s.name])

@@ -764,6 +764,8 @@ def test_25_4_multi_spec_build_checks_every_spec_first(spec_dir: Path, tmp_path:
     err = _one_line(capsys.readouterr().err)
     assert code == 2 and str(d1 / "s.yaml") in err and str(d2 / "s.yaml") in err, err
     assert not out.exists() and fake_backends.calls["optimize"] == []
+    code = main(["build", str(d1 / "s.yaml"), str(d1 / "s.yaml"), "--out", str(out), "-q", "--allow-outside"])
+    assert code == 2 and "is given twice" in _one_line(capsys.readouterr().err)
     (spec_dir / "bad.yaml").write_text(TINY.replace("name: tiny", "name: bad")
                                        .replace("elevation: 45", "elevation: 95", 1))
     code = main(["build", str(spec_dir / "tiny.yaml"), str(spec_dir / "bad.yaml"), "--out", str(out), "-q"])
