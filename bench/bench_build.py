@@ -3,7 +3,9 @@
 ``make bench-build`` (part of ``make bench``, after the renderer benchmark) runs
 ``bench_build.py --out bench/results.json``: it builds every example spec (``specs/*.yaml``)
 and the four-view photo specs of ``bench/specs/`` (64 x 64 and 128 x 128 bars, default
-effort, every default output including STEP and the POV-Ray validation) one after another,
+effort, every default output including STEP and the POV-Ray validation), and issue 24's
+256 x 256 two-view plate with the viewing model (``two-photos-256``, tiled) and its untiled
+128 x 128 reference (``two-photos-256-ref128``), one after another,
 each in a fresh process, and writes
 
 - ``bench/results.json``: the renderer benchmark's records, plus one ``{"impl": "build", ...}``
@@ -41,8 +43,12 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 #: the stages reported in columns (the others are summed into "other")
 COLUMNS = ("optimise", "exact metrics", "mesh", "emit", "validate", "report")
-#: issue 16's targets: spec name -> (wall s, peak MB)
-TARGETS = {"photo4-64": (60.0, 1024.0), "photo4-128": (300.0, 2048.0)}
+#: issue 24's targets: spec name -> (wall s, peak MB)
+TARGETS = {"photo4-64": (60.0, 800.0), "photo4-128": (180.0, 1500.0), "two-photos-256": (900.0, 2000.0)}
+#: issue 24's quality target: spec name -> (reference spec name, dB): every figure of viewing.md
+#: within this of the reference's (the 256 x 256 tiled plate against the untiled 128 x 128 one)
+FIGURE_TARGETS = {"two-photos-256": ("two-photos-256-ref128", 1.0)}
+FIGURES = ("ideal", "cone", "persp", "lit")
 SECTION = "## End-to-end builds (bench/bench_build.py)"
 
 WARMUP_SPEC = """\
@@ -162,11 +168,13 @@ def run_build(spec: Path, out_root: Path) -> dict[str, Any]:
     # while POV-Ray renders, the build process waits beside up to two POV-Ray processes
     validate = stages.get("validate", {})
     with_pov = max(peak, validate.get("peak_rss_mb", 0.0) + 2 * validate.get("povray_peak_rss_mb", 0.0))
-    metrics = {}
+    metrics, mse, viewing = {}, {}, {}
     if (out / "metrics.json").is_file():
         m = json.loads((out / "metrics.json").read_text())
         metrics = {v: {"psnr_ideal": x.get("psnr_ideal"), "psnr_lit": x.get("psnr_lit"),
                        "psnr_pov": x.get("psnr_pov")} for v, x in m.get("views", {}).items()}
+        mse = dict(m.get("mse", {}))
+        viewing = dict(m.get("optimizer", {}).get("viewing", m.get("viewing", {})))
     return {"impl": "build", "spec": str(spec.relative_to(ROOT)) if spec.is_relative_to(ROOT)
             else str(spec), "name": name, "rc": rec.get("rc", proc.returncode),
             "stderr_tail": proc.stderr.strip().splitlines()[-3:],
@@ -174,7 +182,7 @@ def run_build(spec: Path, out_root: Path) -> dict[str, Any]:
             "stages": stages, "peak_rss_mb": peak, "povray_peak_rss_mb": pov,
             "peak_with_povray_mb": with_pov, "timings_json": rec.get("timings_json"),
             "load_start": rec.get("load_start"), "load_end": rec.get("load_end"),
-            "out_bytes": size, "files": files, "metrics": metrics}
+            "out_bytes": size, "files": files, "metrics": metrics, "mse": mse, "optimised_for": viewing}
 
 
 def warm_up(out_root: Path) -> float:
@@ -237,7 +245,7 @@ def markdown(records: list[dict[str, Any]], meta: dict[str, Any]) -> list[str]:
         lines.append(f"| {r['name']} | " + " | ".join(cells)
                      + f" | {r['povray_peak_rss_mb']:.0f} | **{r['peak_rss_mb']:.0f}** | "
                      f"{r['peak_with_povray_mb']:.0f} | {r['out_bytes'] / 2**20:.0f} MB |")
-    lines += ["", "### Targets (issue 16)", ""]
+    lines += ["", "### Targets (issue 24)", ""]
     for name, (wall, mb) in TARGETS.items():
         r = next((b for b in builds if b["name"] == name), None)
         if r is None:
@@ -252,6 +260,33 @@ def markdown(records: list[dict[str, Any]], meta: dict[str, Any]) -> list[str]:
             f"{r['load_start']:.1f} -> {r['load_end']:.1f}), peak {r['peak_rss_mb']:.0f} MB, "
             f"{r['peak_with_povray_mb']:.0f} MB with POV-Ray (target < {mb:.0f} MB: "
             f"{'met' if ok_mb else 'MISSED'})")
+    lines += figure_targets(builds)
+    return lines
+
+
+def _psnr(mse: float | None) -> float:
+    import math
+
+    return float("nan") if mse is None else (math.inf if mse <= 0 else -10.0 * math.log10(mse))
+
+
+def figure_targets(builds: list[dict[str, Any]]) -> list[str]:
+    """The quality targets (FIGURE_TARGETS) as met or MISSED, with each figure's PSNR."""
+    lines = []
+    for name, (ref_name, db) in FIGURE_TARGETS.items():
+        r = next((b for b in builds if b["name"] == name), None)
+        ref = next((b for b in builds if b["name"] == ref_name), None)
+        if r is None or ref is None or not r.get("mse") or not ref.get("mse"):
+            lines.append(f"- {name} figures against {ref_name}: not built in this run")
+            continue
+        got = {f: (_psnr(r["mse"].get(f)), _psnr(ref["mse"].get(f))) for f in FIGURES}
+        ok = all(a >= b - db for a, b in got.values())
+        vw = r.get("optimised_for", {})
+        lines.append(
+            f"- {name} figures within {db:g} dB of {ref_name} (PSNR dB, this / reference): "
+            + ", ".join(f"{f} {a:.2f} / {b:.2f}" for f, (a, b) in got.items())
+            + f": {'met' if ok else 'MISSED'}; optimised for cone {vw.get('cone_deg')} deg, distance "
+            f"{vw.get('distance_mm')} mm, light {vw.get('light')}")
     return lines
 
 
