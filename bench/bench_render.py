@@ -96,84 +96,107 @@ def _times(fn, repeats: int) -> tuple[float, float, float]:
     return statistics.median(wall), min(wall), statistics.median(cpu)
 
 
-def worker(cfg: dict) -> dict:
+def _problem(cfg: dict):
+    """(grid, heights, colors, rays per view, adjoint images) of a configuration (seeded)."""
     import numpy as np
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from compiler.model.geometry import Grid
     from compiler.render.rays import trace_view
-    from compiler.render.smooth import render_smooth, render_smooth_vjp
 
-    n, n_views, el, threads = cfg["grid"], cfg["views"], cfg["elevation"], cfg["threads"]
+    n, n_views, el = cfg["grid"], cfg["views"], cfg["elevation"]
     w = 1.0
     grid = Grid(n * w, n * w, n, n)
     rng = np.random.default_rng(1234 + n)
     heights = rng.uniform(*H_RANGE, grid.shape) * w
     colors = rng.uniform(0.0, 1.0, (*grid.shape, 3))
     rays = [trace_view(grid, az, el, H_RANGE[1] * w, s=S) for az in AZIMUTHS[n_views]]
-    adjoint = rng.normal(size=(n_views, n, n, 3))
-    crossings = sum(r.crossings for r in rays)
-    repeats = cfg["repeats"]
+    return grid, heights, colors, rays, rng.normal(size=(n_views, n, n, 3))
 
-    def px_forward():
+
+def _parallax_fns(cfg: dict, prob):
+    """(forward, forward_adjoint, first-call seconds or None, one view's f+a) of render_smooth:
+    the NumPy reference, or the numba kernel (checked against the reference up to 64 x 64).
+
+    NumPy runs on one core whatever the thread count; a thread pool over views was measured
+    slower (the GIL is held in bincount and between ufunc calls), so with two cores parallax
+    simply has the second one free.  The numba kernel runs its rays on
+    numba.get_num_threads() threads."""
+    import numpy as np
+
+    from compiler.render.smooth import render_smooth, render_smooth_vjp
+
+    _, heights, colors, rays, adjoint = prob
+
+    def forward():
         return [render_smooth(heights, colors, r, K_MM, "tanh")[0] for r in rays]
 
-    def px_one(v):
+    def one(v):
         img, cache = render_smooth(heights, colors, rays[v], K_MM, "tanh")
         return img, render_smooth_vjp(cache, adjoint[v])
 
+    def forward_adjoint():
+        out = [one(v) for v in range(len(rays))]
+        return sum(o[1][0] for o in out), sum(o[1][1] for o in out)
+
     first_call_s = None
-    if cfg["impl"] in ("parallax", "numba"):
-        # NumPy runs on one core whatever the thread count; a thread pool over views was
-        # measured slower (the GIL is held in bincount and between ufunc calls), so with two
-        # cores parallax simply has the second one free.  The numba kernel runs its rays on
-        # numba.get_num_threads() threads.
-        forward = px_forward
+    if cfg["impl"] == "numba":
+        import numba
 
-        def forward_adjoint():
-            out = [px_one(v) for v in range(n_views)]
-            return sum(o[1][0] for o in out), sum(o[1][1] for o in out)
+        numba.set_num_threads(cfg["threads"])
+        t0 = time.perf_counter()
+        got = forward_adjoint()  # the first call compiles or loads the cached kernels
+        first_call_s = time.perf_counter() - t0
+        if cfg["grid"] <= 64:  # same model: compare with the NumPy reference once
+            os.environ["PARALLAX_KERNEL"] = "numpy"
+            want = forward_adjoint()
+            os.environ["PARALLAX_KERNEL"] = "numba"
+            for g, w_ in zip(got, want, strict=True):
+                np.testing.assert_allclose(g, w_, rtol=1e-9, atol=1e-9 * np.abs(w_).max())
+    return forward, forward_adjoint, first_call_s, one
 
-        if cfg["impl"] == "numba":
-            import numba
 
-            numba.set_num_threads(threads)
-            t0 = time.perf_counter()
-            got = forward_adjoint()  # the first call compiles or loads the cached kernels
-            first_call_s = time.perf_counter() - t0
-            if n <= 64:  # same model: compare with the NumPy reference once
-                os.environ["PARALLAX_KERNEL"] = "numpy"
-                want = forward_adjoint()
-                os.environ["PARALLAX_KERNEL"] = "numba"
-                for g, w_ in zip(got, want, strict=True):
-                    np.testing.assert_allclose(g, w_, rtol=1e-9, atol=1e-9 * np.abs(w_).max())
-    else:
-        import jax
+def _jax_fns(cfg: dict, prob, px_one):
+    """(forward, forward_adjoint) of bench/jax_model.py, compiled, checked against parallax's
+    one-view f+a px_one up to 64 x 64."""
+    import jax
+    import numpy as np
 
-        jax.config.update("jax_enable_x64", True)
-        import jax_model
+    jax.config.update("jax_enable_x64", True)
+    import jax_model
 
-        fwd, fwd_adj, (cell, off) = jax_model.make_model(rays, K_MM)
-        h_j = jax.numpy.asarray(heights.ravel())
-        c_j = jax.numpy.asarray(colors.reshape(-1, 3))
-        adj_j = jax.numpy.asarray(adjoint)
-        fwd_c = fwd.lower(h_j, c_j, cell, off).compile()
-        fwd_adj_c = fwd_adj.lower(h_j, c_j, adj_j, cell, off).compile()
-        if n <= 64:  # same model: compare with parallax once
-            img, d_h, d_c = fwd_adj_c(h_j, c_j, adj_j, cell, off)
-            ref = [px_one(v) for v in range(n_views)]
-            np.testing.assert_allclose(np.asarray(img), np.stack([o[0] for o in ref]),
-                                       atol=1e-9)
-            np.testing.assert_allclose(np.asarray(d_h).reshape(grid.shape),
-                                       sum(o[1][0] for o in ref), rtol=1e-7, atol=1e-7)
-            del img, d_h, d_c, ref
+    grid, heights, colors, rays, adjoint = prob
+    fwd, fwd_adj, (cell, off) = jax_model.make_model(rays, K_MM)
+    h_j = jax.numpy.asarray(heights.ravel())
+    c_j = jax.numpy.asarray(colors.reshape(-1, 3))
+    adj_j = jax.numpy.asarray(adjoint)
+    fwd_c = fwd.lower(h_j, c_j, cell, off).compile()
+    fwd_adj_c = fwd_adj.lower(h_j, c_j, adj_j, cell, off).compile()
+    if cfg["grid"] <= 64:  # same model: compare with parallax once
+        img, d_h, d_c = fwd_adj_c(h_j, c_j, adj_j, cell, off)
+        ref = [px_one(v) for v in range(len(rays))]
+        np.testing.assert_allclose(np.asarray(img), np.stack([o[0] for o in ref]), atol=1e-9)
+        np.testing.assert_allclose(np.asarray(d_h).reshape(grid.shape),
+                                   sum(o[1][0] for o in ref), rtol=1e-7, atol=1e-7)
+        del img, d_h, d_c, ref
 
-        def forward():
-            return fwd_c(h_j, c_j, cell, off).block_until_ready()
+    def forward():
+        return fwd_c(h_j, c_j, cell, off).block_until_ready()
 
-        def forward_adjoint():
-            return jax.block_until_ready(fwd_adj_c(h_j, c_j, adj_j, cell, off))
+    def forward_adjoint():
+        return jax.block_until_ready(fwd_adj_c(h_j, c_j, adj_j, cell, off))
 
+    return forward, forward_adjoint
+
+
+def worker(cfg: dict) -> dict:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    prob = _problem(cfg)
+    n, n_views, el, threads = cfg["grid"], cfg["views"], cfg["elevation"], cfg["threads"]
+    crossings = sum(r.crossings for r in prob[3])
+    repeats = cfg["repeats"]
+    forward, forward_adjoint, first_call_s, px_one = _parallax_fns(cfg, prob)
+    if cfg["impl"] == "jax":
+        forward, forward_adjoint = _jax_fns(cfg, prob, px_one)
     forward()  # warm-up (caches, page faults); JAX is already compiled
     forward_adjoint()
     t_fwd, t_fwd_min, t_fwd_cpu = _times(forward, repeats)
