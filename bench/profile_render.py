@@ -9,7 +9,10 @@ threads) and wall time, per call of all views, medians over --repeats.
     .venv/bin/python bench/profile_render.py --grid 128 --views 4 --el 30 --threads 1 2
 
 Wall times need a quiet machine (the 1-minute load average is printed); CPU times of one
-thread do not.
+thread do not.  "busiest thread" is the largest CPU time of one thread of the process over
+the call (Linux per-thread CPU clocks): with the work split evenly it is about half the total,
+and about the wall time an idle machine would show (a spinning idle thread adds to it, so
+it is an upper bound where the other thread was preempted).
 """
 
 from __future__ import annotations
@@ -32,6 +35,17 @@ from compiler.render import smooth_nb
 from compiler.render.rays import trace_view
 
 PARTS = ("forward", "plan", "adjoint", "reduce")
+
+
+def thread_cpu() -> dict[int, float]:
+    """CPU seconds of every thread of this process (CLOCK_THREAD_CPUTIME of each task id)."""
+    out = {}
+    for tid in map(int, os.listdir("/proc/self/task")):
+        try:
+            out[tid] = time.clock_gettime(((~tid) << 3) | 6)  # the kernel's per-thread clock id
+        except OSError:  # the thread ended
+            pass
+    return out
 
 
 class Clock:
@@ -81,19 +95,22 @@ def profile(n: int, views: int, el: float, threads: int, repeats: int) -> dict:
         saved = {k: getattr(smooth_nb, k) for k in vars(smooth_nb)}
         instrument(clock)
         try:
+            before = thread_cpu()
             c0, t0 = time.process_time(), time.perf_counter()
             call()
             cpu, wall = time.process_time() - c0, time.perf_counter() - t0
+            after = thread_cpu()
         finally:
             for k, v in saved.items():
                 setattr(smooth_nb, k, v)
         clock.cpu["between"], clock.wall["between"] = (cpu - sum(clock.cpu.values()),
                                                        wall - sum(clock.wall.values()))
         clock.cpu["total"], clock.wall["total"] = cpu, wall
+        clock.cpu["busiest"] = max(t - before.get(k, 0.0) for k, t in after.items())
         runs.append(clock)
     keys = (*PARTS, "between", "total")
     return {"crossings": sum(r.crossings for r in rays),
-            "cpu": {k: statistics.median(c.cpu[k] for c in runs) for k in keys},
+            "cpu": {k: statistics.median(c.cpu[k] for c in runs) for k in (*keys, "busiest")},
             "wall": {k: statistics.median(c.wall[k] for c in runs) for k in keys}}
 
 
@@ -108,13 +125,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.grid} x {args.grid} x {args.views} views, el {args.el:g}; numba "
           f"{numba.__version__}, load {os.getloadavg()[0]:.2f}; ms per call (all views)")
     print("| thr | " + " | ".join(f"{k} CPU / wall" for k in (*PARTS, "between", "total"))
-          + " | ns/x wall |")
-    print("|---:|" + "---:|" * (len(PARTS) + 3))
+          + " | busiest thread CPU | ns/x wall | ns/x busiest |")
+    print("|---:|" + "---:|" * (len(PARTS) + 5))
     for thr in args.threads:
         r = profile(args.grid, args.views, args.el, thr, args.repeats)
         cells = [f"{r['cpu'][k] * 1e3:.2f} / {r['wall'][k] * 1e3:.2f}" for k in (*PARTS, "between", "total")]
         ns = r["wall"]["total"] / r["crossings"] * 1e9
-        print(f"| {thr} | " + " | ".join(cells) + f" | {ns:.1f} |")
+        busy = r["cpu"]["busiest"]
+        print(f"| {thr} | " + " | ".join(cells) + f" | {busy * 1e3:.2f} | {ns:.1f} | "
+              f"{busy / r['crossings'] * 1e9:.1f} |")
     print(f"threading layer {numba.threading_layer()}, load {os.getloadavg()[0]:.2f}")
     return 0
 
