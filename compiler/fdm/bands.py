@@ -58,6 +58,8 @@ class BandRules:
     translucency : bool, tops are seen through the top band (``seen_top_colors``).
     td_mm : tuple of float (one per palette entry) or None, transmission distances.
     purge_mm3 : float, filament purged per colour change (print.md's estimate).
+    changes : "tool" (a filament changer: every bar its own bands) or "layer" (one filament
+        per layer over the whole plate: ``per_layer``, a single-extruder print).
     """
 
     layer_mm: float = 0.2
@@ -68,6 +70,12 @@ class BandRules:
     translucency: bool = False
     td_mm: tuple[float, ...] | None = None
     purge_mm3: float = 70.0
+    changes: str = "tool"
+
+    @property
+    def per_layer(self) -> bool:
+        """One filament per layer over the plate (``printer.changes: layer``)."""
+        return self.changes == "layer"
 
     @property
     def min_band_mm(self) -> float:
@@ -97,6 +105,7 @@ class BandRules:
             translucency=bool(printer.get("translucency", False)),
             td_mm=tuple(float(t) for t in td) if td else None,
             purge_mm3=float(printer.get("purge_mm3", 70.0)),
+            changes=str(printer.get("changes", "tool")),
         )
 
 
@@ -491,8 +500,18 @@ def check_bands(bands: Bands, heights: np.ndarray, top_index: np.ndarray | None,
         q = bands.top / rules.layer_mm
         assert np.all(np.abs(q - np.rint(q)) <= 1e-6), "a band edge off the layer grid"
         lone = np.repeat(counts == 1, counts)
+        if rules.per_layer:  # a top band is a piece of a plate run (plate.py)
+            lone = lone | bands.is_top
         thin = thick < rules.min_band_mm - 1e-6
         assert not np.any(thin & ~lone), f"a band thinner than {rules.min_band_layers} layers"
+        if rules.per_layer:
+            j0 = np.rint(bands.bottom / rules.layer_mm).astype(np.int64)
+            j1 = np.rint(bands.top / rules.layer_mm).astype(np.int64)
+            mark = np.zeros((int(j1.max(initial=0)) + 1, n_palette), np.int64)
+            np.add.at(mark, (j0, bands.index), 1)
+            np.add.at(mark, (j1, bands.index), -1)
+            per_layer = (np.cumsum(mark, axis=0) > 0).sum(axis=1)
+            assert per_layer.max(initial=0) <= 1, "changes: layer, but a layer holds two filaments"
 
 
 def select_subset(loss: Callable[[list[int]], float], n: int, k: int,

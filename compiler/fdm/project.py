@@ -36,6 +36,7 @@ from .bands import (
     select_subset,
     side_votes,
 )
+from .plate import plan_bands, plan_of_bands
 
 #: bars whose side votes are gathered at once by ``project_bands`` (votes are bars x layers x P)
 VOTE_BARS = 4096
@@ -105,6 +106,8 @@ def banded(d: Design, rules: BandRules) -> Design:
     show there (the squared colour distance summed over the sides a view sees: the
     filament most of them show when they agree), banded into runs of at least
     ``min_band_layers`` layers with the top band in the top colour (``project_bands``).
+    With ``changes: layer`` the bands then follow the plate plan nearest them
+    (``plate.plan_of_bands``: the identity on bands the optimiser planned per layer).
     With ``palette_max``, at most that many filaments are used, the base's filament always
     among them: the subset of the filaments the projection used whose projection costs
     least (``bands.select_subset``); faces then take the nearest remaining filament.
@@ -118,6 +121,9 @@ def banded(d: Design, rules: BandRules) -> Design:
     pal = np.array([hex_to_rgb(p) for p in d.palette])
     base_k = int(nearest_index(pal, d.base_color))
     bands = d.bands if d.bands is not None else project_bands(d, rules, pal, base_k)
+    if rules.per_layer:  # one filament per layer over the plate: the nearest plan (plate.py)
+        bands = plan_bands(plan_of_bands(bands, d.heights, rules.layer_mm, rules.min_band_layers,
+                                         len(pal)), d.heights, rules.layer_mm)
     top = bands.top_index()
     colors = pal[top]
     if rules.translucency and rules.td_mm is not None:

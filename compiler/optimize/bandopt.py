@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..fdm.bands import BandRules, Bands, bands_of_runs, layer_counts, optimal_bands, select_subset
+from ..fdm.plate import bar_runs, optimal_plan, plan_bands, plate_cost
 from ..model.color import srgb_decode, srgb_encode
 from ..model.geometry import FACE_TOP, Grid
 from .fit import Seen, look, row_weights, solve_keys
@@ -325,8 +326,84 @@ def choose_filaments(heights: np.ndarray, grid: Grid, terms: list[Term], filamen
     def loss(members: list[int]) -> float:
         allowed = np.zeros(len(fil), bool)
         allowed[members] = True
+        if rules.per_layer:
+            return optimal_plan(plate_cost(cost[:, 1:, :], layers, cost[:, 0, :]), rules.min_band_layers,
+                                allowed=allowed)[1]
         _, c = optimal_bands(cost[:, 1:, :], layers, rules.min_band_layers, top_cost=cost[:, 0, :],
                              allowed=allowed)
         return float(c.sum())
 
     return select_subset(loss, len(fil), k, keep)[0]
+
+
+def _plate_setup(heights, grid, terms, palette, rules, periodic, seen):
+    h = np.asarray(heights, np.float64)
+    layers = layer_counts(h, rules.layer_mm).reshape(-1)
+    slots = int(layers.max()) + 1
+    seen = look(h, grid, terms, periodic) if seen is None else seen
+    keys = [band_keys(s, layers, rules.layer_mm) for s in seen]
+    return h, layers, slots, seen, keys
+
+
+def plate_pixel_loss(heights: np.ndarray, grid: Grid, terms: list[Term], palette: np.ndarray,
+                     rules: BandRules, plan: list[tuple[int, int]], periodic: bool = False,
+                     seen: list[Seen] | None = None) -> float:
+    """The pixel loss of ``terms`` (sum over pixels of w |pixel mean - target|^2, lit terms at
+    their irradiance) of the heights banded by a plate plan (fdm.plate: [(end layer, filament)])."""
+    pal = np.asarray(palette, np.float64)
+    h, layers, slots, seen, keys = _plate_setup(heights, grid, terms, pal, rules, periodic, seen)
+    pairs = _pairs(seen, keys, terms, np.zeros((h.size * slots, 3)), pal)
+    _assign(pairs, bar_runs(plan, layers), slots)
+    return pairs.loss()
+
+
+def fit_plate_pixel(heights: np.ndarray, grid: Grid, terms: list[Term], palette: np.ndarray,
+                    rules: BandRules, periodic: bool = False, allowed: np.ndarray | None = None,
+                    sweeps: int = 16, seen: list[Seen] | None = None) -> tuple[Bands, dict]:
+    """The bands of fixed heights with one filament per layer over the plate (``changes: layer``)
+    under the pixel loss of ``terms``.
+
+    Start: the exact optimum of the per-ray loss (fdm.plate.optimal_plan of the summed key costs).
+    Then majorise-minimise the pixel loss: given the current residuals, the change of the loss
+    when every key changes is at most sum over pairs w (2 r.d + n |d|^2) (n the pairs of the
+    pixel: |sum of n changes|^2 <= n sum |change|^2), separable per key, hence per (layer,
+    filament) over the plate; the plan DP minimises that bound exactly, the current plan costs 0,
+    so the loss never rises.  A step is kept only when the exact loss drops.
+
+    Returns (Bands, info: ``loss`` [final pixel loss], ``losses`` per step, ``plan``).
+    """
+    pal = np.asarray(palette, np.float64)
+    p = len(pal)
+    h, layers, slots, seen, keys = _plate_setup(heights, grid, terms, pal, rules, periodic, seen)
+    n = h.size
+    block = np.zeros(p) if allowed is None else np.where(np.asarray(allowed, bool), 0.0, np.inf)
+    ray = _ray_costs(seen, keys, terms, pal, n * slots).reshape(n, slots, p)
+    plan, _ = optimal_plan(plate_cost(ray[:, 1:, :], layers, ray[:, 0, :]) + block, rules.min_band_layers,
+                           run_cost=RUN_COST)
+    if sum(k.size for k in keys) * p * 12 > PAIR_BYTES:
+        return plan_bands(plan, h, rules.layer_mm), {"per_ray": True, "loss": [float("nan")], "plan": plan}
+    pairs = _pairs(seen, keys, terms, np.zeros((n * slots, 3)), pal)
+    _assign(pairs, bar_runs(plan, layers), slots)
+    losses = [pairs.loss()]
+    n_in_px = np.bincount(pairs.px, minlength=pairs.w.size)[pairs.px]
+    w = pairs.w[pairs.px]
+    for _ in range(sweeps):
+        r = pairs.r[pairs.px]
+        cost = np.zeros((n * slots, p))
+        for q in range(p):
+            dq = pairs.v[:, q].astype(np.float64) - pairs.u
+            c = w * (2.0 * (r * dq).sum(axis=1) + n_in_px * (dq * dq).sum(axis=1))
+            cost[:, q] = np.bincount(pairs.key, weights=c, minlength=n * slots)
+        cost = cost.reshape(n, slots, p)
+        new, _ = optimal_plan(plate_cost(cost[:, 1:, :], layers, cost[:, 0, :]) + block,
+                              rules.min_band_layers, run_cost=RUN_COST)
+        if new == plan:
+            break
+        u, res = pairs.u, pairs.r
+        _assign(pairs, bar_runs(new, layers), slots)
+        if pairs.loss() >= losses[-1]:
+            pairs.u, pairs.r = u, res
+            break
+        plan = new
+        losses.append(pairs.loss())
+    return plan_bands(plan, h, rules.layer_mm), {"loss": [losses[-1]], "losses": losses, "plan": plan}

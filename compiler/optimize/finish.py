@@ -11,7 +11,7 @@ import numpy as np
 from ..fdm.bands import BandRules
 from ..fdm.project import band_segments, nearest_index
 from ..model.design import Segment
-from .bandopt import choose_filaments, fit_bands_pixel
+from .bandopt import choose_filaments, fit_bands_pixel, fit_plate_pixel
 from .colors import blur_mse, dither_palette
 from .context import Context, Tally
 from .fit import fit_colors, look
@@ -59,7 +59,10 @@ def final_bands(ctx: Context, tally: Tally, h: np.ndarray, c: np.ndarray, dense:
                                   ctx.periodic, seen)
         allowed = np.zeros(len(pal), bool)
         allowed[chosen] = True
-    bands, info = fit_bands_pixel(h, ctx.problem.grid, dense, pal, rules, c, ctx.periodic, allowed, seen=seen)
+    if rules.per_layer:  # one filament per layer over the plate (printer.changes: layer)
+        bands, info = fit_plate_pixel(h, ctx.problem.grid, dense, pal, rules, ctx.periodic, allowed, seen=seen)
+    else:
+        bands, info = fit_bands_pixel(h, ctx.problem.grid, dense, pal, rules, c, ctx.periodic, allowed, seen=seen)
     top = bands.top_index()
     colors = pal[top.reshape(-1)].reshape(*h.shape, 3)
     ctx.report(tally, "bands", 0, float("nan"), info["loss"][-1])

@@ -43,11 +43,14 @@ TOP_KEYS = ("name", "surface", "printer", "views", "repeat", "optimize", "output
             "base_color", "render", "quality", "validate", "viewing", "limits", "allow_outside")
 SURFACE_KEYS = ("size_mm", "bars", "height_mm", "base_mm")
 PRINTER_KEYS = ("dpi", "palette", "layer_mm", "process", "first_layer_mm", "nozzle_mm",
-                "min_band_layers", "translucency", "purge_mm3")
+                "min_band_layers", "translucency", "purge_mm3", "changes")
 #: printer.process: filament bands (multi-filament FDM) or per-face colours (PolyJet)
 PROCESSES = ("fdm", "polyjet")
 #: printer: keys that only a banded (fdm) print has
-FDM_KEYS = ("first_layer_mm", "nozzle_mm", "min_band_layers", "translucency", "purge_mm3")
+FDM_KEYS = ("first_layer_mm", "nozzle_mm", "min_band_layers", "translucency", "purge_mm3", "changes")
+#: printer.changes: a filament changer's tool changes, or one filament per layer over the plate
+#: (a single-extruder print, the filament swapped at heights)
+CHANGES = ("tool", "layer")
 #: keys of ``palette: {from: FILE, max: K}`` (a filament list and how many of it to use)
 PALETTE_SOURCE_KEYS = ("from", "max")
 #: FDM defaults (docs/spec-reference.md)

@@ -13,6 +13,7 @@ import yaml
 
 from .files import resolve_file
 from .keys import (
+    CHANGES,
     FDM_KEYS,
     FDM_LAYER_MM,
     MAX_BAND_LAYERS,
@@ -174,6 +175,8 @@ def _read_fdm(rd: NodeReader, m: dict[str, yaml.Node], printer: Printer) -> Prin
                           f"must be in [0, 100000] mm^3, got {fmt_num(v)}",
                           "PrusaSlicer purges about 70 mm^3 per change, Bambu printers 100 to 600")
         vals["purge_mm3"] = v
+    if "changes" in m:
+        vals["changes"] = rd.choice(m["changes"], "printer.changes", CHANGES)
     return replace(printer, **vals)
 
 

@@ -76,7 +76,9 @@ class Printer:
 
     ``palette_file`` is the filament list the palette came from (resolved path) and
     ``filaments`` its records (compiler.fdm.filaments.Filament, one per palette colour);
-    ``palette_max`` the most filaments a design may use (``palette: {from: FILE, max: K}``).
+    ``palette_max`` the most filaments a design may use (``palette: {from: FILE, max: K}``);
+    ``changes`` "tool" (a filament changer: any filament at any bar's band) or "layer" (one
+    filament per layer over the whole plate, swapped by hand at heights: any one-nozzle printer).
     """
 
     dpi: float = 300.0
@@ -88,6 +90,7 @@ class Printer:
     min_band_layers: int = 2
     translucency: bool = False
     purge_mm3: float = 70.0
+    changes: str = "tool"
     palette_max: int | None = None
     palette_file: Path | None = None
     palette_text: str | None = None
@@ -115,7 +118,8 @@ class Printer:
         out: dict[str, Any] = {"dpi": self.dpi, "palette": list(self.palette) if self.palette
                                else None, "layer_mm": self.layer_mm, "process": self.process}
         if self.fdm:
-            out.update({k: getattr(self, k) for k in FDM_KEYS})
+            # changes only when set, so that tool-change designs keep their design.json bytes
+            out.update({k: getattr(self, k) for k in FDM_KEYS if k != "changes" or self.changes != "tool"})
             if self.palette_max is not None:
                 out["palette_max"] = self.palette_max
             if self.td_mm is not None:
