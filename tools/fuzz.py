@@ -61,6 +61,7 @@ class Case:
         return p
 
     def fifo(self, name: str) -> None:
+        (self.folder / name).parent.mkdir(parents=True, exist_ok=True)
         os.mkfifo(self.folder / name)
         self.fifos.append(name)
 
@@ -181,6 +182,63 @@ def spec_case(rng: random.Random, case: Case, seeds: dict) -> None:
     case.argv = ["check", "s.yaml"]
 
 
+YAML_BOMB = ('a: &a ["x","x","x","x","x","x","x","x","x"]\nb: &b [*a,*a,*a,*a,*a,*a,*a,*a,*a]\n'
+             'c: &c [*b,*b,*b,*b,*b,*b,*b,*b,*b]\nd: &d [*c,*c,*c,*c,*c,*c,*c,*c,*c]\n'
+             'e: &e [*d,*d,*d,*d,*d,*d,*d,*d,*d]\nf: [*e,*e,*e,*e,*e,*e,*e,*e,*e]\n')
+
+
+def hostile_value(rng: random.Random, depth: int = 0) -> object:
+    op = rng.randrange(6 if depth < 3 else 3)
+    if op == 0:
+        return rng.choice(HOSTILE_NUMBERS)
+    if op == 1:
+        return rng.choice(HOSTILE_TEXT)
+    if op == 2:
+        return rng.choice([None, True, False, [], {}])
+    if op == 3:
+        return [hostile_value(rng, depth + 1) for _ in range(rng.randint(1, 4))]
+    if op == 4:
+        return {rng.choice(["a", "from", "max", "name", "image", "x"]): hostile_value(rng, depth + 1)}
+    return [rng.choice(HOSTILE_NUMBERS) for _ in range(2)]
+
+
+def structured_spec_case(rng: random.Random, case: Case, seeds: dict) -> None:
+    """A valid spec with one value anywhere in it replaced (or a key added), or a YAML bomb."""
+    import yaml
+
+    case.write("img.png", seeds["images"][next(iter(seeds["images"]))])
+    if rng.random() < 0.05:
+        case.write("s.yaml", seeds["tiny"] + YAML_BOMB)
+        case.argv = ["check", "s.yaml"]
+        return
+    doc = yaml.safe_load(rng.choice([seeds["tiny"], seeds["tiny_palette"].replace("FILE", "f.csv")]))
+    case.write("f.csv", seeds["csv"])
+    parent, key = None, None
+    node = doc
+    for _ in range(rng.randint(1, 4)):
+        keys = list(node) if isinstance(node, dict) else list(range(len(node))) if isinstance(node, list) else []
+        if not keys:
+            break
+        parent, key = node, rng.choice(keys)
+        node = node[key]
+        if not isinstance(node, dict | list) or rng.random() < 0.3:
+            break
+    if parent is not None:
+        if rng.random() < 0.15 and isinstance(parent, dict):
+            parent[rng.choice(["limits", "allow_outside", "zzz", "optimize", "name"])] = hostile_value(rng)
+        else:
+            parent[key] = hostile_value(rng)
+    if rng.random() < 0.2:
+        target = rng.choice(["fifo.png", "/dev/zero", "/dev/urandom", "loop.png", "/proc/self/mem"])
+        if target == "fifo.png":
+            case.fifo(target)
+        elif target == "loop.png":
+            (case.folder / "loop.png").symlink_to("loop.png")
+        doc["views"] = [{"name": "a", "azimuth": 0, "elevation": 45, "image": target}]
+    case.write("s.yaml", yaml.safe_dump(doc, allow_unicode=True))
+    case.argv = ["check", "s.yaml"] + (["--allow-outside"] if rng.random() < 0.3 else [])
+
+
 def image_case(rng: random.Random, case: Case, seeds: dict) -> None:
     case.write("s.yaml", seeds["tiny"])
     op = rng.randrange(8)
@@ -259,7 +317,7 @@ def flags_case(rng: random.Random, case: Case, seeds: dict) -> None:
     case.argv = argv
 
 
-MAKERS = {"spec": spec_case, "image": image_case, "filaments": filament_case,
+MAKERS = {"spec": spec_case, "structured": structured_spec_case, "image": image_case, "filaments": filament_case,
           "design": design_case, "flags": flags_case}
 
 
