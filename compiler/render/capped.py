@@ -55,6 +55,16 @@ def clip_columns(surface: Any, rays: RaySet, cell: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
     """(t_far (N, K), face id (N, K)) of each ray against each listed column; t_far is -inf
     where the ray misses the column (or the slot is the sentinel)."""
+    t_near, t_far, face_id = clip_intervals(surface, rays, cell)
+    hit = t_far - t_near > GRAZE
+    return np.where(hit, t_far, -np.inf), face_id
+
+
+def clip_intervals(surface: Any, rays: RaySet, cell: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t_near, t_far, face id of t_far) (N, K) of each ray p + t d (t >= 0 from the anchor
+    plane) against each listed column (Cyrus-Beck); the ray is inside the column for t in
+    [t_near, t_far] when t_near < t_far.  Sentinel slots have t_near = inf, t_far = -inf."""
     g = surface.grid
     n = g.nx * g.ny
     dx, dy, dz = ray_dirs(rays)
@@ -85,8 +95,7 @@ def clip_columns(surface: Any, rays: RaySet, cell: np.ndarray
     which = np.argmin(far_all, axis=0)
     t_far = np.take_along_axis(far_all, which[None], 0)[0]
     face_id = np.take_along_axis(np.stack(face).astype(np.int8), which[None], 0)[0]
-    hit = valid & (t_far - t_near > GRAZE)
-    return np.where(hit, t_far, -np.inf), face_id
+    return np.where(valid, t_near, np.inf), np.where(valid, t_far, -np.inf), face_id
 
 
 def trace_capped(surface: Any, rays: RaySet) -> Hits:
