@@ -383,15 +383,30 @@ def write_markdown(records: list[dict], path: Path, wall_s: float) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+KERNEL_SECTION = "## Compiled kernel (numba, compiler/render/smooth_nb.py)"
+
+
 def write_kernel_markdown(records: list[dict], path: Path, wall_s: float) -> None:
-    """The compiled kernel's section alone (a run with --impls numba; NumPy / JAX columns '-')."""
+    """The compiled kernel's section alone (a run with --impls numba; NumPy / JAX columns '-'):
+    replaces that section of an existing path up to the next '## ' heading, keeping the rest,
+    else writes the section as the whole file."""
     runs = [r for r in records if "grid" in r]
     by = {(r["impl"], r["grid"], r["views"], r["elevation"], r["threads"]): r for r in runs}
     loads = [r["load_avg_1min"] for r in runs]
-    head = [f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-            f"Python {platform.python_version()}; numba {_numba_layer()}; whole run {wall_s:.0f} s; "
-            f"1-min load average during the run {min(loads):.1f} .. {max(loads):.1f}."]
-    path.write_text("\n".join(head + numba_section(records, by)) + "\n")
+    lines = numba_section(records, by)  # starts with "", the heading, ""
+    lines[3:3] = [f"Run alone (`bench_render.py --impls numba`): {platform.processor() or platform.machine()}, "
+                  f"{os.cpu_count()} cores, Python {platform.python_version()}; numba {_numba_layer()}; "
+                  f"whole run {wall_s:.0f} s; 1-min load average during the run {min(loads):.1f} .. "
+                  f"{max(loads):.1f} (on 2 cores, above ~2 other jobs competed: wall times inflated, "
+                  "2-thread ones most).", ""]
+    text = path.read_text() if path.exists() else ""
+    if KERNEL_SECTION in text:
+        head, rest = text.split(KERNEL_SECTION, 1)
+        nxt = rest.find("\n## ")
+        tail = rest[nxt:] if nxt >= 0 else "\n"
+        path.write_text(head.rstrip("\n") + "\n" + "\n".join(lines) + "\n" + tail)
+    else:
+        path.write_text("\n".join(lines).lstrip("\n") + "\n")
 
 
 def _numba_layer() -> str:
@@ -406,7 +421,7 @@ def _numba_layer() -> str:
 def numba_section(records: list[dict], by: dict) -> list[str]:
     """The compiled kernel's rows, first-call times and targets (markdown lines)."""
     probes = [r for r in records if r["impl"] == "numba-first-call"]
-    lines = ["", "## Compiled kernel (numba, compiler/render/smooth_nb.py)", ""]
+    lines = ["", KERNEL_SECTION, ""]
     if len(probes) == 2:
         cold, warm = probes
 
@@ -510,6 +525,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--views", type=int, nargs="*", default=list(VIEWS))
     ap.add_argument("--elevations", type=float, nargs="*", default=list(ELEVATIONS))
     ap.add_argument("--threads", type=int, nargs="*", default=list(THREADS))
+    ap.add_argument("--kernel-section", type=Path,
+                    help="with --impls numba: replace the kernel's section of this markdown file "
+                         "(bench/results.md) instead of writing --out's .md")
     ap.add_argument("--no-probe", action="store_true",
                     help="skip the first-call probes; the numba runs use the user's kernel cache")
     args = ap.parse_args(argv)
@@ -552,7 +570,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(records, indent=1) + "\n")
     if set(args.impls) == {"numba"}:
-        write_kernel_markdown(records, args.out.with_suffix(".md"), wall)
+        write_kernel_markdown(records, args.kernel_section or args.out.with_suffix(".md"), wall)
     else:
         write_markdown(records, args.out.with_suffix(".md"), wall)
     print(f"wrote {args.out} and {args.out.with_suffix('.md')} in {wall:.0f} s")
