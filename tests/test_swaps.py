@@ -120,3 +120,33 @@ def test_prusaslicer_changes_colour_at_each_height(tmp_path):
     # M600 in the new run's first layer (print_z its top), before anything is printed there
     assert at == [pytest.approx(zz, abs=1e-4) for zz, _ in WANT], at
     assert not re.findall(r"^T[1-9]\s*$", out.read_text(), re.M)
+
+
+def test_print_md_lists_the_changes():
+    """print.md of a layer-swap design: one row per change (height, layer, colour, filament
+    name escaped), changes = runs - 1, no wipe tower; a tool-change design has no such list."""
+    from compiler.fdm.bands import BandRules
+    from compiler.fdm.printing import print_md, summary, swap_rows
+
+    d = _swap_design()
+    fils = [{"color": PALETTE[2], "brand": "Acme", "name": "Red | <b>PLA</b>", "type": "PLA"}]
+    d = replace(d, spec={"printer": {**d.spec["printer"], "filaments": fils}})
+    rules = BandRules.of_spec(d.spec)
+    rows = swap_rows(d, rules)
+    assert [(r["z"], r["color"]) for r in rows] == [
+        (pytest.approx(z), PALETTE[k].upper()) for z, k in WANT]
+    # layers: the first 0.2 mm, base 1.0 mm = 5 layers, then 0.2 mm each
+    assert [r["layer"] for r in rows] == [6, 8, 11, 13]
+    s = summary(d, rules)
+    assert s["colour_changes"] == len(plate_runs(d)) - 1 == 4
+    assert s["purge_mm3"] == 0 and all(row["purge_cm3"] == 0 for row in s["slots"])
+    assert {row["tool"] for row in s["slots"]} == {"T0"}
+    text = print_md(d, rules, {"PrusaSlicer": "swaps.3mf"})
+    table = text.split("## Filament changes (single extruder)")[1].split("## ")[0]
+    got = re.findall(r"^\| (\d+) \| ([\d.]+) \| (\d+) \| `(#[0-9A-F]{6})` \| (.*) \|$", table, re.M)
+    assert [(float(z), int(n), c) for _, z, n, c, _ in got] == [
+        (pytest.approx(r["z"]), r["layer"], r["color"]) for r in rows]
+    assert r"Acme Red \| &lt;b&gt;PLA&lt;/b&gt; \(PLA\)" in table
+    assert "<b>" not in text and "wipe tower)" not in text
+    tool = replace(d, spec={"printer": {**d.spec["printer"], "changes": "tool"}})
+    assert "Filament changes" not in print_md(tool, rules, {})

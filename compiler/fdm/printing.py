@@ -17,7 +17,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,8 @@ import numpy as np
 from ..model.color import hex_to_rgb
 from ..model.outputs import PRINT_MD
 from .bands import BandRules, slot_order
+from .markdown import escape
+from .plate import single_extruder, swap_plan
 from .usage import SlotUse, Wipe, filament_use, model_volumes, read_project
 
 
@@ -122,6 +124,8 @@ def usage(design: Any, rules: BandRules, project: dict[str, str] | None = None
     # what the G-code will do, not the spec's printer.purge_mm3, which no project carries
     wipe = Wipe.of(project or {}, len(order), [dens.get(design.palette[k]) for k in order])
     model = model_volumes(design, slot, base_index(design))
+    if single_extruder(design):  # swapped by hand at the printer (M600): no wipe tower, no purge
+        lay = replace(lay, switches=())
     uses, tower = filament_use(model, lay, rules.layer_mm, rules.nozzle_mm, wipe)
     return uses, tower, wipe
 
@@ -133,8 +137,9 @@ def summary(design: Any, rules: BandRules, project: dict[str, str] | None = None
     lay = layer_tools(design, rules)
     uses, tower, wipe = usage(design, rules, project)
     waste_g = sum(u.purge_mm3 / 1000.0 * u.density for u in uses)
+    swaps = single_extruder(design)  # one extruder: every slot's filament goes through T0
     return {
-        "slots": [{"slot": i + 1, "tool": f"T{i}", "palette_index": k, "color": design.palette[k],
+        "slots": [{"slot": i + 1, "tool": "T0" if swaps else f"T{i}", "palette_index": k, "color": design.palette[k],
                    "model_cm3": round(u.model_mm3 / 1000, 3), "purge_cm3": round(u.purge_mm3 / 1000, 3),
                    "cm3": round(u.total_mm3 / 1000, 2), "m": round(u.metres, 2),
                    "g": round(u.grams, 2), "density": u.density, "purge_heavy": u.purge_heavy}
@@ -232,11 +237,16 @@ def _slot_lines(design: Any, s: dict[str, Any], files: dict[str, str]) -> list[s
     return lines + (["", *warn] if warn else [])
 
 
-def _project_lines(files: dict[str, str], project: dict[str, str]) -> list[str]:
+def _project_lines(files: dict[str, str], project: dict[str, str], swaps: bool = False) -> list[str]:
     lines = ["## Slicer projects", ""]
     for fam in ("PrusaSlicer", "Bambu Studio / OrcaSlicer", "full colour (PolyJet, viewers)"):
         if fam in files:
             lines.append(f"- {fam}: `{files[fam]}`")
+    if swaps:
+        return [*lines, "", "Every part is on extruder 1. PrusaSlicer: open the project and choose "
+                "your single-extruder printer profile; the colour changes above are on the layer "
+                "slider (M600 each). Bambu Studio / OrcaSlicer: the project carries a pause at each "
+                "height; load the next filament there.", ""]
     lines += ["- Cura: the STLs above, one per filament; load them together (they are aligned) "
               "and give each its slot's extruder", ""]
     if "PrusaSlicer" in files:
@@ -248,6 +258,41 @@ def _project_lines(files: dict[str, str], project: dict[str, str]) -> list[str]:
                   "colour as above (the parts are already assigned to their extruders). "
                   "Your profile's wiping volumes then set the purge.", ""]
     return lines
+
+
+def _waste_line(design: Any, s: dict[str, Any], source: str) -> str:
+    if single_extruder(design):
+        return ("- estimated waste: no wipe tower; what you purge at the nozzle at each of the "
+                f"{s['colour_changes']} changes")
+    return (f"- estimated waste (the wipe tower): {s['purge_mm3'] / 1000:.2f} cm^3, "
+            f"{s['purge_g']:.2f} g: {s['purge_per_change_mm3']:g} mm^3 per change ({source}) "
+            f"and {s['ramming_mm3']:g} mm^3 of ramming, and the tower's outline on every layer "
+            "up to the last change")
+
+
+def swap_rows(design: Any, rules: BandRules) -> list[dict[str, Any]]:
+    """The filament changes of a layer-swap design (``printer.changes: layer``), bottom to top:
+    ``z`` (mm above the bed, the top of the first layer in the new filament), ``layer`` (its
+    1-based number), ``color`` (#RRGGBB), ``name`` (the filament list's name, else "")."""
+    names = filament_names(design)
+    first, lm = rules.first_layer_mm, rules.layer_mm
+    return [{"z": s.print_z, "layer": 1 + round((s.print_z - first) / lm), "color": s.color,
+             "name": names.get(design.palette[s.index], "")} for s in swap_plan(design, lm)]
+
+
+def _swap_lines(design: Any, rules: BandRules) -> list[str]:
+    rows = swap_rows(design, rules)
+    first = design.palette[base_index(design)]
+    lines = ["## Filament changes (single extruder)", "",
+             f"One filament per layer over the whole plate: {len(rows)} changes ({len(rows) + 1} runs "
+             "of one filament), no wipe tower. Start with "
+             f"`{first.upper()}` {escape(filament_names(design).get(first, ''))}".rstrip() + "; at each "
+             "height below the printer stops (M600, or a pause on Bambu / Orca): load the filament "
+             "listed, purge at the nozzle until the colour runs clean, resume.", "",
+             "| change | height (mm) | layer | colour | filament |", "|---|---|---|---|---|"]
+    lines += [f"| {i + 1} | {r['z']:g} | {r['layer']} | `{r['color']}` | {escape(r['name']) or '-'} |"
+              for i, r in enumerate(rows)]
+    return [*lines, ""]
 
 
 def print_md(design: Any, rules: BandRules, files: dict[str, str],
@@ -281,10 +326,9 @@ def print_md(design: Any, rules: BandRules, files: dict[str, str],
              f"layers, at most {s['max_changes_per_layer']} on one layer",
              f"- filament: {s['total_cm3']:.2f} cm^3 in all ({s['total_m']:.2f} m of 1.75 mm "
              f"filament, {s['total_g']:.2f} g)",
-             f"- estimated waste (the wipe tower): {s['purge_mm3'] / 1000:.2f} cm^3, "
-             f"{s['purge_g']:.2f} g: {s['purge_per_change_mm3']:g} mm^3 per change ({source}) "
-             f"and {s['ramming_mm3']:g} mm^3 of ramming, and the tower's outline on every layer "
-             "up to the last change", "", *_project_lines(files, project),
+             _waste_line(design, s, source), "",
+             *(_swap_lines(design, rules) if single_extruder(design) else ()),
+             *_project_lines(files, project, single_extruder(design)),
              "## Layers", "",
              f"- layer height {rules.layer_mm:g} mm, first layer {rules.first_layer_mm:g} mm, "
              f"nozzle {rules.nozzle_mm:g} mm; {s['layers']} layers to {float(lay.top[-1]):.4g} mm",
