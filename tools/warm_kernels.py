@@ -41,10 +41,10 @@ def warm() -> list[str]:
     face_colors = rng.uniform(0.0, 1.0, (*grid.shape, 5, 3))
     rays = trace_view(grid, 30.0, 40.0, 3.0, 4, 4, 2, False)
     ran = []
-    saved = smooth_nb.PARALLEL_SLOTS
+    saved = smooth_nb.PARALLEL_SLOTS, smooth_nb.REDUCE_PARALLEL
     try:
         for twin, slots in (("serial", sys.maxsize), ("parallel", 0)):
-            smooth_nb.PARALLEL_SLOTS = slots
+            smooth_nb.PARALLEL_SLOTS = smooth_nb.REDUCE_PARALLEL = slots  # the parallel reduction too
             for kind in smooth.DETERMINISTIC:
                 img, cache = smooth.render_smooth(heights, colors, rays, 0.3, kind)
                 smooth.render_smooth_vjp(cache, np.ones_like(img))
@@ -52,7 +52,7 @@ def warm() -> list[str]:
                 faces.render_faces_vjp(cache, np.ones_like(img))
                 ran.append(f"smooth+faces {kind} ({twin})")
     finally:
-        smooth_nb.PARALLEL_SLOTS = saved
+        smooth_nb.PARALLEL_SLOTS, smooth_nb.REDUCE_PARALLEL = saved
     render_rays(Surface(grid, heights, colors), 30.0, 40.0, 4, 4, 2, distance_mm=300.0, lit=True)
     ran.append("trace_hits_nb + irradiance_nb")
     return ran
