@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compiler.spec.safe_open import FileRefused, open_regular, read_bytes, read_text
+from compiler.model.safe_open import FileRefused, open_regular, read_bytes, read_text
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -113,7 +113,7 @@ def read_filaments(path: str | Path, owned_only: bool = True) -> tuple[Filament,
 
 def _read(p: Path, file: str) -> bytes:
     """The file's bytes (at most MAX_BYTES), never blocking on a FIFO or device."""
-    from ..spec.safe_open import FileRefused, read_bytes
+    from ..model.safe_open import FileRefused, read_bytes
 
     try:
         return read_bytes(p, MAX_BYTES)

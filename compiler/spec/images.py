@@ -26,8 +26,8 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 from ..errors import SpecError
 from ..model.color import hex_to_rgb
 from ..model.problem import ViewTarget
+from ..model.safe_open import FileRefused, open_regular
 from .records import Spec, ViewSpec
-from .safe_open import FileRefused, open_regular
 
 FORMATS = ("PNG", "JPEG")
 #: source pixels converted to float at a time (whole rows; bounds memory for large photos)
