@@ -129,11 +129,15 @@ def floor_colors(targets: tuple, grid: Any) -> np.ndarray:
 
 
 def figures_of(surface: Any, target: Any, viewing: Any, seed: int, view: int,
-               samples: dict[str, int] | None = None) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+               samples: dict[str, int] | None = None, render: Any = None
+               ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
     """viewing.md's four figures of one view: (MSE / PSNR of each, with the cone's worst
-    direction, and the renders: ideal, persp, lit, and the cone's worst)."""
+    direction, and the renders: ideal, persp, lit, and the cone's worst).  ``render`` is the
+    exact renderer of the surface's shape (render.figures.figure_images when None: bars;
+    render.capfigures.capped_figure_images for capped bars)."""
     from ..render.figures import figure_images
 
+    figure_images = render or figure_images
     samples = {**FIGURE_SAMPLES, **(samples or {})}
     out: dict[str, float] = {}
     images: dict[str, np.ndarray] = {}

@@ -26,7 +26,7 @@ from ..errors import BuildError
 from ..model import budget, outputs
 from ..model.budget import AUTO_TILE, AUTO_TILE_BARS
 from ..model.color import hex_to_rgb
-from ..model.design import Design, Segment, canonical_json, check_design
+from ..model.design import Caps, Design, Segment, canonical_json, check_design
 from ..model.pngio import save_png
 from ..model.problem import View, ViewTarget
 from ..model.viewing import Viewing
@@ -80,6 +80,7 @@ class Optimised:
 
     outcome: Outcome
     notes: tuple[str, ...] = ()
+    caps: Caps | None = None
 
     @property
     def timings(self) -> dict[str, float]:
@@ -104,6 +105,7 @@ class ExactMetrics:
     mse: Mapping[str, float]
     layers: Mapping[str, Any] | None
     viewing: Viewing
+    shape: Mapping[str, Any] | None = None  # capped designs: the shape and its lit model
 
 
 @dataclass(frozen=True)
@@ -200,6 +202,8 @@ def optimise(request: Request, spec: Spec, targets: tuple[ViewTarget, ...]) -> O
         notes = (f"{g.nx} x {g.ny} bars > {AUTO_TILE_BARS}: optimised in tiles of "
                  f"{AUTO_TILE[0]} x {AUTO_TILE[1]} (optimize.tile sets the size)",)
     progress = request.progress
+    if spec.surface.shape == "ridges":
+        return ridged(problem, cfg.seed)
     if tile:
         from ..optimize.tiled import driver
 
@@ -215,6 +219,21 @@ def optimise(request: Request, spec: Spec, targets: tuple[ViewTarget, ...]) -> O
     h = np.asarray(outcome.heights)
     assert h.shape in shapes, f"optimiser returned heights {h.shape}, expected one of {shapes}"
     return Optimised(outcome, notes)
+
+
+def ridged(problem: Any, seed: int) -> Optimised:
+    """-> the ridged design of ``surface.shape: ridges`` (compiler.optimize.ridges: the painted
+    construction with the exact colour fit), as an Outcome plus its caps."""
+    from ..optimize.outcome import Outcome
+    from ..optimize.ridges import ridge_design
+
+    rd = ridge_design(problem, seed)
+    outcome = Outcome(heights=rd.heights, colors=rd.colors, stats=rd.stats)
+    return Optimised(outcome, (f"surface.shape ridges: bars at {rd.stats['bar_height_mm']:.4g} mm, "
+                               f"ridges along {rd.axis} tilted {rd.stats['tilt_deg']:g} degrees, face "
+                               "colours by bounded least squares over the views (heights and tilt "
+                               "not optimised)",),
+                     Caps("ridges", rd.axis, rd.cap, rd.cap_colors))
 
 
 def make_design(spec: Spec, optimised: Optimised) -> Design:
@@ -238,7 +257,7 @@ def make_design(spec: Spec, optimised: Optimised) -> Design:
         views=tuple(View(v.name, v.azimuth, v.elevation, v.weight) for v in spec.views),
         segments=segments, palette=spec.printer.palette, palette_index=pidx,
         base_color=hex_to_rgb(spec.base_color), spec=spec.to_dict(),
-        seed=spec.optimize.seed, metrics={},
+        seed=spec.optimize.seed, metrics={}, caps=optimised.caps,
     )
     from ..fdm.project import printable
 
@@ -264,7 +283,15 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
 
     (tmp / outputs.RENDERS).mkdir(exist_ok=True)
     viewing = spec.viewing
-    surface = Surface(design.grid, design.heights, design.colors, design.segments)
+    surface: Any = Surface(design.grid, design.heights, design.colors, design.segments)
+    render, shape = None, None
+    if design.caps is not None:  # the exact renderer of capped bars (render/capped.py)
+        from ..model.surface import surface_of
+        from ..render.capfigures import LIT_MODEL, capped_figure_images
+
+        surface, render = surface_of(design), capped_figure_images
+        shape = {"kept": design.caps.shape, "renderer": "render/capped.py", "lit_model": LIT_MODEL,
+                 "viewer": "not written: the report's 3D viewer draws flat bars only"}
     g = design.grid
     floor = Surface(g, np.full(g.shape, spec.surface.height_mm[0]), floor_colors(targets, g))
     images: dict[str, dict[str, np.ndarray]] = {}
@@ -272,7 +299,7 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
     total = {f: 0.0 for f in FIGURE_SAMPLES}
     wsum = 0.0
     for k, t in enumerate(targets):
-        figs, ims = figures_of(surface, t, viewing, spec.optimize.seed, k)
+        figs, ims = figures_of(surface, t, viewing, spec.optimize.seed, k, render=render)
         low, _ = figures_of(floor, t, viewing, spec.optimize.seed, k)
         for f in FIGURE_SAMPLES:
             assert math.isfinite(figs[f"mse_{f}"]) and 0 <= figs[f"mse_{f}"] <= 1, (t.name, f, figs)
@@ -294,7 +321,7 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
             log.warning("%s: bar heights are not multiples of printer.layer_mm = %g mm "
                         "(the optimiser did not quantise them)", spec.name, layer)
     return ExactMetrics(images, views, {f: v / wsum for f, v in total.items()}, layers,
-                        viewing)
+                        viewing, shape)
 
 
 def quality_gate(spec: Spec, exact: ExactMetrics) -> Gate:
@@ -335,7 +362,9 @@ def mesh_stage(spec: Spec, design: Design) -> MeshStage:
     streamed = streams(design.grid)  # the spec has no streaming key: the default policy
     if streamed or not needs_whole_mesh(spec.outputs, str(spec.validate.get("pov_geometry", "mesh"))):
         return MeshStage(None, None, streamed)
-    m = mesh_pkg.build_mesh(design)
+    from ..mesh.shaped import design_mesh  # bars, or capped bars (mesh.capped)
+
+    m = design_mesh(design)
     checked = mesh_pkg.check_mesh(m)
     stats: dict[str, Any] = {"triangles": len(m.faces), "vertices": len(m.vertices)}
     if isinstance(checked, dict):
@@ -447,6 +476,8 @@ def assemble_metrics(optimised: Optimised, exact: ExactMetrics, gate: Gate, mesh
         metrics["notes"] = list(notes)
     if exact.layers is not None:
         metrics["layers"] = dict(exact.layers)
+    if exact.shape is not None:
+        metrics["shape"] = dict(exact.shape)
     if stopped:
         metrics["note"] = out.message
     mesh_stats = mesh.stats if mesh.stats is not None else emitted.mesh_stats

@@ -219,9 +219,9 @@ def scene_context(design: Design, mesh: Any = None, geometry: str = "mesh",
         ctx["mesh_texture"] = np.array([tex(col) for col in table], np.int64)
     elif geometry == "mesh":
         if mesh is None:
-            from ..mesh.build import build_mesh
+            from ..mesh.shaped import design_mesh  # bars or capped bars
 
-            mesh = build_mesh(design)
+            mesh = design_mesh(design)
         fc = np.round(np.asarray(mesh.face_colors, np.float64), 9)
         faces = np.asarray(mesh.faces, np.int64)
         uniq, inv = np.unique(fc, axis=0, return_inverse=True)

@@ -137,9 +137,9 @@ class EmitContext:
 
             def _mesh() -> Mesh:
                 if not cache:
-                    from ..mesh.build import build_mesh
+                    from ..mesh.shaped import design_mesh  # bars or capped bars
 
-                    cache.append(build_mesh(design))
+                    cache.append(design_mesh(design))
                 return cache[0]
 
             object.__setattr__(self, "mesh", _mesh)

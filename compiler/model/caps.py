@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .faces import FACE_NORMALS, Face
 from .geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
-from .surface import FACE_NORMALS, Face
 
 #: face id of a cap's first face (ids 0..4 are geometry.FACE_*)
 CAP_FACE0 = 5
@@ -193,6 +193,25 @@ class Ridges:
             out.append(Face(kind, np.array(FACE_NORMALS[kind]), np.array(pts, np.float64),
                             self.colors[r, c]))
         return tuple(out)
+
+
+#: azimuths (degrees) this close are one group
+AZ_TOL = 1e-6
+
+
+def ridge_axis(azimuths: list[float]) -> str | None:
+    """The ridges' axis for views at ``azimuths`` (degrees): "x" for views towards -y / +y (az 270
+    and 90), "y" for views towards -x / +x (az 0 and 180); None unless the views fall into exactly
+    two opposite groups on one of these axes (a ridge's two faces, one turned to each group)."""
+    def same(a: float, b: float) -> bool:
+        d = (a - b) % 360.0
+        return min(d, 360.0 - d) <= AZ_TOL
+
+    for axis, pair in (("x", (90.0, 270.0)), ("y", (0.0, 180.0))):
+        groups = {next((k for k, p in enumerate(pair) if same(a, p)), -1) for a in azimuths}
+        if groups == {0, 1}:
+            return axis
+    return None
 
 
 def ridges_for(grid: Grid, heights: np.ndarray, colors: np.ndarray, tilt_deg: float,

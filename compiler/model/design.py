@@ -42,6 +42,37 @@ class Segment:
     palette_index: int = -1
 
 
+@dataclass(frozen=True, eq=False)
+class Caps:
+    """The caps over a design's bars (issue 22; model/caps.py draws them).
+
+    Attributes
+    ----------
+    shape : "ridges" (two faces per bar meeting at a ridge over its centre line).
+    axis : "x" or "y", the direction the ridges run.
+    heights : ndarray of shape (ny, nx), float64, mm of each ridge above its bar's top
+        (``Design.heights``); 0 is a flat bar.
+    colors : ndarray of shape (ny, nx, 2, 3), float64, sRGB of the two cap faces (face 0 looks
+        towards the axis' low side: -y for axis x, -x for axis y).
+    """
+
+    shape: str
+    axis: str
+    heights: np.ndarray
+    colors: np.ndarray
+
+    def to_dict(self) -> dict[str, Any]:
+        """design.json's ``caps``."""
+        return {"shape": self.shape, "axis": self.axis, "heights_mm": _r(self.heights),
+                "colors": _r(self.colors)}
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> Caps:
+        """Inverse of to_dict."""
+        return Caps(str(d["shape"]), str(d["axis"]), np.asarray(d["heights_mm"], np.float64),
+                    np.asarray(d["colors"], np.float64))
+
+
 @dataclass(frozen=True)
 class Design:
     """A coloured heightfield of bars on a base plate (geometry.md frame).
@@ -66,6 +97,8 @@ class Design:
         ``palette_index`` are then derived from them (``banded``): a band's filament on its
         four sides, the top band's filament on the top (seen through it with
         translucency).
+    caps : Caps or None: the bars' caps (``surface.shape: ridges``); None for flat bars (and
+        then design.json has no ``caps`` key, so bars designs keep their bytes).
     """
 
     name: str
@@ -81,6 +114,7 @@ class Design:
     seed: int = 0
     metrics: dict[str, Any] = field(default_factory=dict)
     bands: Bands | None = None
+    caps: Caps | None = None
 
     @property
     def w(self) -> float:
@@ -144,6 +178,8 @@ class Design:
         }
         if self.bands is not None:
             d["bands"] = self.bands.to_list()
+        if self.caps is not None:
+            d["caps"] = self.caps.to_dict()
         return d
 
     def to_json(self) -> str:
@@ -179,6 +215,7 @@ class Design:
             seed=int(d.get("seed", 0)),
             metrics=d.get("metrics", {}),
             bands=Bands.from_lists((int(ny), int(nx)), bands) if bands is not None else None,
+            caps=Caps.from_dict(d["caps"]) if d.get("caps") is not None else None,
         )
 
     @staticmethod
@@ -207,6 +244,13 @@ def check_design(d: Design, h_min: float | None = None, h_max: float | None = No
         assert d.heights.min() >= h_min - 1e-9, f"min height {d.heights.min()} < {h_min}"
     if h_max is not None:
         assert d.heights.max() <= h_max + 1e-9, f"max height {d.heights.max()} > {h_max}"
+    if d.caps is not None:
+        cap = d.caps
+        assert cap.shape == "ridges" and cap.axis in ("x", "y"), f"caps {cap.shape} {cap.axis}"
+        assert cap.heights.shape == g.shape and np.all(np.isfinite(cap.heights)), "cap heights"
+        assert np.all(cap.heights >= 0), "cap heights must be >= 0"
+        assert cap.colors.shape == (*g.shape, 2, 3), f"cap colours {cap.colors.shape}"
+        assert np.all((cap.colors >= 0) & (cap.colors <= 1)), "cap colours must be in [0, 1]"
     if d.bands is not None:
         assert d.palette is not None, "bands need a palette"
         check_bands(d.bands, d.heights, d.palette_index, len(d.palette), d.band_rules)
@@ -258,8 +302,12 @@ def quantize(d: Design, h_min: float, h_max: float, layer_mm: float | None = Non
         z0, z1 = (min(float(v), top) for v in grid(np.array([s.z0, s.z1])))
         if z1 > z0:
             segments.append(replace(s, z0=max(z0, 0.0), z1=z1, color=_rgb8(s.color)))
+    caps = d.caps
+    if caps is not None:  # cap heights on the height grid, cap colours in 8 bits like the bars'
+        caps = replace(caps, heights=np.maximum(grid(caps.heights), 0.0),
+                       colors=np.round(np.asarray(caps.colors) * 255.0) / 255.0)
     return replace(d, heights=heights, colors=np.round(np.asarray(d.colors) * 255.0) / 255.0,
-                   segments=tuple(segments))
+                   segments=tuple(segments), caps=caps)
 
 
 def _rgb8(c: tuple[float, float, float]) -> tuple[float, float, float]:

@@ -21,40 +21,21 @@ each reader does with its ``faces``.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from .faces import FACE_NORMALS as FACE_NORMALS  # re-exported: the seam's records
+from .faces import Face as Face
 from .geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
 
 if TYPE_CHECKING:
     from ..fdm.bands import Bands
     from .design import Design, Segment
 
-#: outward unit normal of each geometry.FACE_* of a box
-FACE_NORMALS = {FACE_TOP: (0.0, 0.0, 1.0), FACE_PX: (1.0, 0.0, 0.0), FACE_NX: (-1.0, 0.0, 0.0),
-                FACE_PY: (0.0, 1.0, 0.0), FACE_NY: (0.0, -1.0, 0.0)}
 #: (r, c, face) -> that side face's segments, in design order
 SideSegments = Mapping[tuple[int, int, int], tuple["Segment", ...]]
-
-
-@dataclass(frozen=True)
-class Face:
-    """One planar face of a bar.
-
-    kind : int, geometry.FACE_* for the faces of a box (a cap's faces, issue 22, get their own).
-    normal : (3,) float64, outward unit normal.
-    corners : (k, 3) float64, mm in the geometry.md frame (base bottom z = 0), counter-clockwise
-        seen from outside.
-    color : (3,) float64 sRGB (a side's uncovered colour; its segments lie over it).
-    """
-
-    kind: int
-    normal: np.ndarray
-    corners: np.ndarray
-    color: np.ndarray
 
 
 class Surface(Protocol):
@@ -144,5 +125,13 @@ class Bars:
 
 
 def surface_of(design: Design) -> Surface:
-    """The surface of ``design``: the one place its shape is chosen (only bars today)."""
-    return Bars(design)
+    """The surface of ``design``: the one place its shape is chosen (``Design.caps``: capped
+    bars, model/caps.py; else flat bars)."""
+    caps = design.caps
+    if caps is None:
+        return Bars(design)
+    from .caps import Ridges
+
+    assert caps.shape == "ridges", f"unknown cap shape {caps.shape!r}"
+    return Ridges(design.grid, design.heights, design.colors, caps.heights, caps.axis,
+                  caps.colors, base_color=design.base_color)

@@ -421,7 +421,8 @@ def viewer_data(design: Design, targets: tuple) -> dict[str, Any]:
 
 def write_viewer(design: Design, targets: tuple, out_dir: Path) -> dict[str, Any] | None:
     """Write ``out_dir/viewer/`` and return what the report template needs, or None when
-    three.js is not installed or there is no view (the report then has no viewer).
+    three.js is not installed, there is no view, or the design is capped (issue 22: the viewer
+    draws flat bars only), the report then having no viewer.
 
     Returns
     -------
@@ -431,6 +432,8 @@ def write_viewer(design: Design, targets: tuple, out_dir: Path) -> dict[str, Any
     """
     three = find_three()
     if three is None or not _VIEWER_JS.is_file() or not targets:
+        return None
+    if design.caps is not None:  # the viewer draws flat bars only: no viewer rather than a wrong one
         return None
     out = Path(out_dir)
     (out / FOLDER).mkdir(parents=True, exist_ok=True)

@@ -41,7 +41,13 @@ SPEC_BYTES_CEILING = 16 << 20
 NAME_CHARS_CEILING = 200
 TOP_KEYS = ("name", "surface", "printer", "views", "repeat", "optimize", "outputs",
             "base_color", "render", "quality", "validate", "viewing", "limits", "allow_outside")
-SURFACE_KEYS = ("size_mm", "bars", "height_mm", "base_mm")
+SURFACE_KEYS = ("size_mm", "bars", "height_mm", "base_mm", "shape")
+#: surface.shape: flat bars (the paper's), or bars capped by ridges (issue 22)
+SHAPES = ("bars", "ridges")
+#: outputs not yet written for a capped shape (check refuses them)
+CAPPED_REFUSED_OUTPUTS = ("scad", "step")
+#: the most bars of a capped shape: mesh.stream.MESH_STREAM_BARS (capped meshes are not streamed)
+CAPPED_MAX_BARS = 256 * 256
 PRINTER_KEYS = ("dpi", "palette", "layer_mm", "process", "first_layer_mm", "nozzle_mm",
                 "min_band_layers", "translucency", "purge_mm3", "changes")
 #: printer.process: filament bands (multi-filament FDM) or per-face colours (PolyJet)
@@ -92,7 +98,8 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "quality": QUALITY_KEYS, "validate": VALIDATE_KEYS, "viewing": VIEWING_KEYS,
     "limits": LIMIT_KEYS,
 }
-REQUIRED = {"": ("surface", "views"), "surface": SURFACE_KEYS, "views[]": ("azimuth", "elevation"),
+REQUIRED = {"": ("surface", "views"), "surface": ("size_mm", "bars", "height_mm", "base_mm"),
+            "views[]": ("azimuth", "elevation"),
             "repeat": ("unit",)}
 
 #: optimize.time_limit_s when the spec gives none: 600 s per 65536 bars (256 x 256), and at

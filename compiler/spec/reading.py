@@ -40,6 +40,7 @@ from .keys import (
     REQUIRED,
     SCHEDULER_RE,
     SECTIONS,
+    SHAPES,
     SPEC_BYTES_CEILING,
     TILE_TUNING,
     default_time_limit_s,
@@ -48,6 +49,7 @@ from .printer import read_length, read_printer
 from .records import Limits, OptimizeSpec, RenderSpec, Spec, Surface, ViewSpec, check_workers
 from .resources import check_rays
 from .safe_open import FileRefused, open_regular
+from .shapes import check_shape
 from .trust import allowed_limits, lowered, outside_allowed
 from .yamlnodes import NodeReader, fmt_num, read_document
 
@@ -150,6 +152,7 @@ def _read_spec(rd: NodeReader, root: yaml.Node, base_dir: Path, stem: str | None
     _check_outputs(rd, spec, top["views"])
     check_rays(spec)
     check_workers(spec)
+    check_shape(spec)
     return spec
 
 
@@ -324,6 +327,7 @@ def _read_surface(rd: NodeReader, node: yaml.Node) -> Surface:
     if h_max > MAX_LENGTH_MM:
         read_length(rd, m["height_mm"].value[1], "surface.height_mm[1]")
     base = read_length(rd, m["base_mm"], "surface.base_mm")
+    shape = rd.choice(m["shape"], "surface.shape", SHAPES) if "shape" in m else "bars"
     wx, wy = size[0] / bars[0], size[1] / bars[1]
     if abs(wx - wy) > 1e-9 * max(wx, wy):
         a, b = fmt_pair(wx, wy)
@@ -332,7 +336,7 @@ def _read_surface(rd: NodeReader, node: yaml.Node) -> Surface:
                       f"bars must be square: size_x/nx = {a} mm but size_y/ny = {b} mm",
                       f"try bars: [{bars[0]}, {ny}]" if ny >= 1 and abs(size[1] / wx - ny) < 1e-9
                       else "make size_mm[0] / bars[0] equal size_mm[1] / bars[1]")
-    return Surface(size_mm=size, bars=bars, height_mm=(h_min, h_max), base_mm=base)
+    return Surface(size_mm=size, bars=bars, height_mm=(h_min, h_max), base_mm=base, shape=shape)
 
 
 def fmt_pair(a: float, b: float) -> tuple[str, str]:

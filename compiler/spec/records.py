@@ -61,6 +61,7 @@ class Surface:
     bars: tuple[int, int]
     height_mm: tuple[float, float]
     base_mm: float
+    shape: str = "bars"
 
     @property
     def grid(self) -> Grid:
@@ -249,7 +250,9 @@ class Spec:
         out: dict[str, Any] = {
             "name": self.name,
             "surface": {"size_mm": list(s.size_mm), "bars": list(s.bars),
-                        "height_mm": list(s.height_mm), "base_mm": s.base_mm},
+                        "height_mm": list(s.height_mm), "base_mm": s.base_mm,
+                        # only when set, so that bars designs keep their design.json bytes
+                        **({"shape": s.shape} if s.shape != "bars" else {})},
             "printer": p.to_dict(),
             "views": views,
             "repeat": {"unit": list(self.repeat)} if self.repeat else None,

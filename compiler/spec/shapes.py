@@ -1,0 +1,46 @@
+"""``surface.shape`` (issue 22): what a capped shape can be built from, checked up front.
+
+``check_shape(spec)`` refuses, with one line naming the key and why, every spec that asks for
+``surface.shape: ridges`` and something a ridged build cannot yet give: views that are not in
+two opposite azimuth groups on the x or y axis (a ridge has two faces, each turned toward one
+group), a palette or FDM bands, a repeated unit, POV-Ray's boxes scene, and the outputs whose
+writers draw flat bars only (``keys.CAPPED_REFUSED_OUTPUTS``).  So ``check`` accepts exactly
+what ``build`` can build.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..model.caps import ridge_axis
+from .keys import CAPPED_MAX_BARS, CAPPED_REFUSED_OUTPUTS
+
+
+def check_shape(spec: Any) -> None:
+    """Raise the spec's SpecError when ``surface.shape`` asks for what a build cannot give."""
+    if spec.surface.shape == "bars":
+        return
+    key = "surface.shape"
+    shape = spec.surface.shape
+    az = [float(v.azimuth) for v in spec.views]
+    if ridge_axis(az) is None:
+        shown = ", ".join(f"{a:g}" for a in az)
+        raise spec.error(key, f"{shape} needs views in two opposite azimuth groups on the x or y axis "
+                         f"(azimuths 90 and 270, or 0 and 180; each ridge face turns to one group), "
+                         f"got azimuths {shown}", "use shape: bars for these views")
+    for fmt in spec.outputs:
+        if fmt in CAPPED_REFUSED_OUTPUTS:
+            raise spec.error(key, f"outputs: {fmt} is not yet written for surface.shape: {shape}",
+                             f"remove {fmt} from outputs (3mf, stl, obj and pov draw the caps)")
+    if spec.printer.palette is not None:
+        raise spec.error(key, f"printer.palette (filaments, FDM bands) is not yet built for "
+                         f"surface.shape: {shape}", "remove the palette (full colour)")
+    if spec.repeat:
+        raise spec.error(key, f"repeat is not yet built for surface.shape: {shape}", "remove repeat")
+    g = spec.grid
+    if g.nx * g.ny > CAPPED_MAX_BARS:
+        raise spec.error(key, f"{g.nx} x {g.ny} bars: surface.shape: {shape} is not yet built above "
+                         f"{CAPPED_MAX_BARS} bars (capped meshes are not streamed)", "use fewer bars")
+    if spec.validate.get("pov_geometry", "mesh") != "mesh":
+        raise spec.error(key, f"validate.pov_geometry: boxes draws flat bars, not surface.shape: {shape}",
+                         "remove validate.pov_geometry (mesh is the default)")
