@@ -148,3 +148,29 @@ def test_tilted_ridge_shows_each_face_on_one_pixel_row():
     np.testing.assert_allclose(img[:3, :, 0], cc[1:, :, 0, 0], atol=1e-12)
     assert np.all(img[:3, :, 1] == 0)  # the faces turned away are never hit
     np.testing.assert_allclose(img[3], 0.5)  # the front row sees the front wall
+
+
+@pytest.mark.parametrize("az,el", [(270.0, 45.0), (90.0, 45.0), (270.0, 52.0)])
+def test_face_turned_away_shows_its_exact_sliver(az, el):
+    """geometry: equal bars capped by ridges along x tilted by t, seen from el > t, show the
+    face turned away from the view on a fraction (1 - tan t / tan el) / 2 of every bar row
+    (its run along y, w / 2, minus the rise c / tan el, with c = (w / 2) tan t), at the same
+    place in every pixel row.  This is the sliver that decides the cone figure of facets.md's
+    painted ridges (el + 5 degrees): a regular sample lattice sees it in whole sub-rows of
+    every pixel at once (the estimate jumps with the lattice, 26.2 / 27.2 / 30.5 dB at 8 / 9 /
+    16 per side on two-photos), jittered strata see each pixel's fraction within 4 / s."""
+    g = Grid(8.0, 8.0, 4, 4, 1.0)
+    tilt = 40.0
+    cc = np.zeros((*g.shape, 2, 3))
+    away = 1 if az == 270.0 else 0  # face 1 looks towards +y, away from a viewer at az 270
+    cc[..., away, 0] = 1.0
+    s = ridges_for(g, np.full(g.shape, 1.3), np.full((*g.shape, 3), 0.5), tilt, "x", cc)
+    frac = 0.5 * (1.0 - np.tan(np.radians(tilt)) / np.tan(np.radians(el)))
+    inner = slice(0, 3) if az == 270.0 else slice(1, 4)  # the edge row sees the plate's wall
+    for k in (8, 12, 16):
+        img = render_capped(s, az, el, 4, 4, k, rng=np.random.default_rng(k))[inner, :, 0]
+        assert np.all(np.abs(img - frac) <= 4.0 / k)
+        assert abs(img.mean() - frac) < 1.5 / k ** 1.5
+    lattice = render_capped(s, az, el, 4, 4, 8)[inner, :, 0]
+    assert np.ptp(lattice) < 1e-12  # a lattice makes the same error in every pixel
+    assert abs(lattice.mean() - frac) > 1e-3  # negative control: and here it errs
