@@ -90,7 +90,8 @@ def halo_bars(grid: Grid, h_max: float, views: Iterable[ViewGrid]) -> int:
 
     A pixel is kept by a tile when one of its rays crosses the core; its other rays start up
     to a pixel ``p`` from that one and travel up to ``reach`` towards the viewer, so they stay
-    inside ``reach + p`` of the core (the tiled optimiser designs for the ideal viewer: no cone).
+    inside ``reach + p`` of the core.  A tiled optimisation with the viewing model passes each
+    view at the lowest elevation of its rays (the cone's, the near eye's: optimize.tiled.plan).
     """
     best = 1
     for v in views:
