@@ -12,13 +12,13 @@ import os
 import subprocess
 import sys
 import types
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
+from compiler.emit.registry import EmitContext, EmitOptions, Skipped
 from compiler.optimize.outcome import Outcome
 
 REPO = Path(__file__).resolve().parent.parent
@@ -101,21 +101,6 @@ FAKE_MESH = types.SimpleNamespace(faces=np.zeros((12, 3), np.int64), vertices=np
 
 
 
-class Skipped(Exception):
-    def __init__(self, fmt: str, reason: str) -> None:
-        super().__init__(f"{fmt}: {reason}")
-        self.format, self.reason = fmt, reason
-
-
-@dataclass
-class EmitContext:
-    design: object
-    out_dir: Path
-    mesh: object
-    options: dict
-    stats: dict = field(default_factory=dict)
-
-
 @pytest.fixture
 def fake_backends(monkeypatch: pytest.MonkeyPatch) -> types.SimpleNamespace:
     """TEST DOUBLES for compiler.optimize / mesh / emit / validate (fast wiring tests).
@@ -171,11 +156,11 @@ def fake_backends(monkeypatch: pytest.MonkeyPatch) -> types.SimpleNamespace:
 
     mods = {
         "compiler.optimize": types.SimpleNamespace(optimize=optimize),
-        "compiler.mesh": types.SimpleNamespace(build_mesh=build_mesh, check_mesh=check_mesh,
+        "compiler.mesh": types.SimpleNamespace(build_mesh=build_mesh, design_mesh=build_mesh, check_mesh=check_mesh,
                                                split_by_palette=split_by_palette),
         "compiler.emit": types.SimpleNamespace(
             EMITTERS={f: emitter(f) for f in ("scad", "step", "3mf", "obj", "pov")},
-            EmitContext=EmitContext, Skipped=Skipped),
+            EmitContext=EmitContext, EmitOptions=EmitOptions, Skipped=Skipped),
         "compiler.validate.views": types.SimpleNamespace(validate=validate),
     }
     import compiler

@@ -76,13 +76,14 @@ def test_fdm_files_and_slot_named_stls_are_in_the_table() -> None:
     pal = ["#000000", "#ffffff", "#e02020"]
     plain = dict(outputs.build_outputs("cat", ["a"], palette=pal))
     banded = dict(outputs.build_outputs("cat", ["a"], palette=pal, fdm=True, slots=[1, 2, 0]))
-    fdm_only = {"cat-bambu.3mf", "cat-color.3mf", "print.md"}
+    fdm_only = {"cat-bambu.3mf", "cat-cura.3mf", "cat-color.3mf", "print.md"}
     assert not fdm_only & set(plain) and fdm_only <= set(banded)
     assert {"cat-0-000000.stl", "cat-1-ffffff.stl", "cat-2-e02020.stl"} <= set(plain)
     stls = {p for p in banded if p.endswith(".stl") and p != "cat.stl"}
     assert stls == {"cat-0-ffffff.stl", "cat-1-e02020.stl", "cat-2-000000.stl"}, "named by slot"
     assert outputs.family_files("cat") == {"PrusaSlicer": "cat.3mf",
                                            "Bambu Studio / OrcaSlicer": "cat-bambu.3mf",
+                                           "Cura": "cat-cura.3mf",
                                            "full colour (PolyJet, viewers)": "cat-color.3mf"}
     # only the 3mf emitter writes the projects; the stl one writes print.md without them
     only_stl = {p for p, _ in outputs.build_outputs("cat", [], ["stl"], pal, fdm=True)}

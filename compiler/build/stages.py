@@ -362,9 +362,7 @@ def mesh_stage(spec: Spec, design: Design) -> MeshStage:
     streamed = streams(design.grid)  # the spec has no streaming key: the default policy
     if streamed or not needs_whole_mesh(spec.outputs, str(spec.validate.get("pov_geometry", "mesh"))):
         return MeshStage(None, None, streamed)
-    from ..mesh.shaped import design_mesh  # bars, or capped bars (mesh.capped)
-
-    m = design_mesh(design)
+    m = mesh_pkg.design_mesh(design)  # bars, or capped bars (mesh.capped)
     checked = mesh_pkg.check_mesh(m)
     stats: dict[str, Any] = {"triangles": len(m.faces), "vertices": len(m.vertices)}
     if isinstance(checked, dict):
