@@ -173,7 +173,7 @@ def _read_fdm(rd: NodeReader, m: dict[str, yaml.Node], printer: Printer) -> Prin
         if not 0 <= v <= 1e5:
             raise rd.fail(m["purge_mm3"], "printer.purge_mm3",
                           f"must be in [0, 100000] mm^3, got {fmt_num(v)}",
-                          "PrusaSlicer purges about 70 mm^3 per change, Bambu printers 100 to 600")
+                          "the price of one colour change in the band fit, e.g. 70 mm^3 (PrusaSlicer wipes 140)")
         vals["purge_mm3"] = v
     if "changes" in m:
         vals["changes"] = rd.choice(m["changes"], "printer.changes", CHANGES)
