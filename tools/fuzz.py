@@ -347,7 +347,8 @@ def run_case(case: Case, timeout: float, cap: int) -> dict:
 
     timer = threading.Timer(timeout, kill)
     timer.start()
-    err = proc.stderr.read() if proc.stderr else b""
+    with proc.stderr:  # type: ignore[union-attr]
+        err = proc.stderr.read()  # type: ignore[union-attr]
     _, status, usage = os.wait4(proc.pid, 0)
     timer.cancel()
     proc.returncode = os.waitstatus_to_exitcode(status)
