@@ -324,8 +324,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_card(args: argparse.Namespace) -> int:
+    from .build.card import write_card
     from .fdm.bands import BandRules
-    from .fdm.card import write_card
 
     problem = _card_problem(args)
     if problem:

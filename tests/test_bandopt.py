@@ -18,12 +18,12 @@ import itertools
 import numpy as np
 import pytest
 
-from compiler.fdm.bandfit import band_stats, fit_bands
 from compiler.fdm.bands import BandRules, check_bands
 from compiler.fdm.project import band_segments
 from compiler.model.geometry import Grid
 from compiler.model.problem import Problem, ViewTarget
 from compiler.model.viewing import IDEAL, Viewing
+from compiler.optimize.bandfit import band_stats, fit_bands
 from compiler.optimize.bandopt import choose_filaments, fit_bands_pixel
 from compiler.optimize.fit import exact_loss
 from compiler.optimize.terms import make_terms

@@ -112,7 +112,7 @@ def test_markdown_escape_is_inert_and_shows_the_text(name: str) -> None:
 
 
 def test_card_md_escapes_filament_names(tmp_path: Path) -> None:
-    from compiler.fdm.card import card_design, card_md
+    from compiler.build.card import card_design, card_md
     from compiler.fdm.filaments import Filament
 
     fils = tuple(Filament(color=f"#{k:02x}{k:02x}{k:02x}", brand="B|r", name=name)

@@ -44,22 +44,6 @@ ANYWHERE = frozenset({"errors", "compiler"})
 #: fixed entry fails test_known_violations_are_still_violations, so delete it then).  Keys:
 #: "size <file>" or "layer <importing module or package> -> <imported module>".
 KNOWN_VIOLATIONS: dict[str, str] = {
-    "layer compiler.model -> compiler.fdm.bands": "Design / Problem / Surface carry fdm's BandRules and "
-                                                  "Bands records: the records belong in model/",
-    "layer compiler.emit -> compiler.spec.keys": "NAME_RE / HEX_RE (the name and colour rules emitters "
-                                                     "re-check) live in the spec language, not the model",
-    "layer compiler.emit.pov -> compiler.render.sky": "the scene's sky lights are render.sky's quadrature "
-                                                      "(sky_directions): it belongs in model/viewing",
-    "layer compiler.report.page -> compiler.spec.keys": "HEX_RE (as emit's)",
-    "layer compiler.optimize -> compiler.build.metrics": "psnr, floor colours, FLOOR_MARGIN_DB live in "
-                                                         "build/metrics.py: pure figures belong in model/",
-    "layer compiler.validate.views -> compiler.build.metrics": "psnr, weighted_mse, agreement (as optimize's)",
-    "layer compiler.fdm.bandfit -> compiler.optimize.colors": "bandfit (exact band / palette steps, used by "
-                                                              "tests only) is an optimiser step",
-    "layer compiler.fdm.bandfit -> compiler.render.exact": "as bandfit -> optimize",
-    "layer compiler.fdm.card -> compiler.emit.registry": "`compiler card` writes a 3MF: a command, "
-                                                         "of the build / cli layer",
-    "layer compiler.fdm.card -> compiler.emit.threemf": "as card -> emit.registry",
 }
 #: helpers that must be defined exactly once in compiler/ (issue 12)
 SHARED = ("psnr", "weighted_mse", "save_png", "save_rgba_png", "hex_to_rgb", "rgb8", "agreement",

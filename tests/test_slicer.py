@@ -217,7 +217,7 @@ def test_banded_project_slices_as_it_opens(tmp_path, writer):
 
 
 def test_calibration_card_slices(tmp_path):
-    from compiler.fdm.card import write_card
+    from compiler.build.card import write_card
 
     f = tmp_path / "mine.csv"
     f.write_text("Brand,Color,TD\nA,#ffffff,5\nB,#000000,1.5\nC,#e02020,3\n")

@@ -1,8 +1,7 @@
-"""Quality figures: the one copy of every metric Parallax reports (../shared/viewing.md).
-
-MSE is geometry.md's image loss: the alpha-weighted mean over pixels and the three channels
-of the squared sRGB difference, in [0, 1] units.  PSNR = 10 log10(1 / MSE) dB, with MSE
-floored at ``MSE_FLOOR`` (a perfect match would be infinite, and JSON has no inf).
+"""The figures of metrics.json (../shared/viewing.md): each view's four figures and its floor's
+from exact renders on samples the optimiser never used (``figures_of``, ``figure_rng``), the
+gate's figure; the image loss, PSNR and agreement themselves are compiler/model/quality.py's
+(re-exported here), the floor's paint compiler/optimize/floor.py's.
 
 Also the JSON-cleaning helpers that turn figures and optimiser statistics into the
 deterministic numbers ``metrics.json`` holds.
@@ -15,50 +14,10 @@ from typing import Any
 
 import numpy as np
 
-#: MSE floor of ``psnr``: 100 dB is the largest PSNR ever reported
-MSE_FLOOR = 1e-10
-#: a view beats its floor (viewing.md: the best flat plate) in a figure when its PSNR is at
-#: least this much above the floor's
-FLOOR_MARGIN_DB = 1.0
+from ..model.quality import FLOOR_MARGIN_DB, MSE_FLOOR, agreement, psnr, weighted_mse
+from ..optimize.floor import floor_colors
 
-
-def weighted_mse(image: np.ndarray, rgb: np.ndarray, alpha: np.ndarray) -> float:
-    """Alpha-weighted MSE over pixels and channels.
-
-    Parameters
-    ----------
-    image, rgb : ndarray of shape (H, W, 3), sRGB in [0, 1] (a render and its target).
-    alpha : ndarray of shape (H, W), per-pixel weight in [0, 1]; 0 everywhere gives 0.
-    """
-    err = ((np.asarray(image) - rgb) ** 2).mean(axis=-1)
-    return float((err * alpha).sum() / max(float(np.sum(alpha)), 1e-300))
-
-
-def psnr(mse: float) -> float:
-    """10 log10(1 / mse) dB, mse floored at MSE_FLOOR (at most 100 dB)."""
-    return 10.0 * math.log10(1.0 / max(float(mse), MSE_FLOOR))
-
-
-def agreement(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
-    """How closely two renders of one view agree.
-
-    Returns
-    -------
-    dict: ``agree_db`` (PSNR of one against the other, dB; its key does not say psnr, which
-        metrics.json keeps for figures against the target), ``agree_mad`` (mean |a - b| over
-        pixels and channels), ``agree_frac_2_255`` and ``agree_frac_4_255`` (shares of pixels
-        whose largest channel difference is within 2/255 and 4/255), ``agree_max``.
-    """
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    diff = np.abs(a - b)
-    worst = diff.max(axis=2)
-    return {
-        "agree_db": psnr(float(np.mean(diff * diff))),
-        "agree_mad": float(diff.mean()),
-        "agree_frac_2_255": float(np.mean(worst <= 2.0 / 255.0 + 1e-12)),
-        "agree_frac_4_255": float(np.mean(worst <= 4.0 / 255.0 + 1e-12)),
-        "agree_max": float(worst.max()),
-    }
+__all__ = ["FLOOR_MARGIN_DB", "MSE_FLOOR", "agreement", "floor_colors", "psnr", "weighted_mse"]
 
 
 # ----------------------------------------------------------------------------- JSON numbers
@@ -107,25 +66,6 @@ FIGURE_SALT = 0x5EED_F16
 def figure_rng(seed: int, view: int, figure: str) -> np.random.Generator:
     """The Generator that jitters one figure of one view (never one the optimiser used)."""
     return np.random.default_rng([FIGURE_SALT, int(seed), view, list(FIGURE_SAMPLES).index(figure)])
-
-
-def floor_colors(targets: tuple, grid: Any) -> np.ndarray:
-    """The floor's paint (viewing.md): each bar the alpha-weighted mean of every view's target
-    over its cell, shape (ny, nx, 3) (targets are box-resampled onto the bar grid)."""
-    from ..spec.images import overlap_matrix
-
-    ny, nx = grid.shape
-    num = np.zeros((ny, nx, 3))
-    den = np.zeros((ny, nx))
-    for t in targets:
-        h, w = t.alpha.shape
-        rows = overlap_matrix(ny, 0.0, float(h), h) * (ny / h)
-        cols = overlap_matrix(nx, 0.0, float(w), w) * (nx / w)
-        wa = t.weight * t.alpha
-        den += rows @ wa @ cols.T
-        num += np.einsum("ih,hwc,jw->ijc", rows, wa[..., None] * t.rgb, cols)
-    grey = np.full(3, 0.5)
-    return np.where(den[..., None] > 0, num / np.maximum(den, 1e-300)[..., None], grey)
 
 
 def figures_of(surface: Any, target: Any, viewing: Any, seed: int, view: int,

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.color import rgb8
-from ..spec.keys import NAME_RE
+from ..model.names import NAME_RE
 from .registry import EmitContext
 
 _MTL_RE = re.compile(r"[A-Za-z0-9_]+")

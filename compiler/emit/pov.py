@@ -89,7 +89,7 @@ def camera_vectors(design: Design, azimuth: float, elevation: float) -> dict[str
 def person_setup(design: Design) -> dict[str, Any]:
     """The viewing model's numbers (viewing.md, the design's ``viewing:``): eye distance, the
     anchor-plane centre, the plate-spanning right/up vectors, and the sky's parallel lights."""
-    from ..render.sky import sky_directions
+    from ..model.viewing import sky_directions
 
     g = design.grid
     dist = design.viewing.distance_mm

@@ -22,7 +22,7 @@ from ..model.design import Design
 if TYPE_CHECKING:
     from ..mesh.build import Mesh
     from ..mesh.stream import MeshSpool
-from ..spec.keys import NAME_RE as NAME_RE  # re-exported: emitters check names
+from ..model.names import NAME_RE as NAME_RE  # re-exported: emitters check names
 
 
 class Skipped(Exception):

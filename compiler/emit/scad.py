@@ -31,7 +31,7 @@ import numpy as np
 
 from ..model.design import Design, Segment
 from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
-from ..spec.keys import HEX_RE, NAME_RE
+from ..model.names import HEX_RE, NAME_RE
 from .registry import EmitContext
 
 #: part codes understood by the template (palette filaments are 0..P-1)

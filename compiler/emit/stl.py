@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from ..model.names import NAME_RE
 from ..model.outputs import filament_stl, format_files
-from ..spec.keys import NAME_RE
 
 _HEX_RE = re.compile(r"#?[0-9a-fA-F]{6}")
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ..fdm.bands import BandRules, Bands, check_bands
+from .bands import BandRules, Bands, check_bands
 from .geometry import FACE_NAMES, Grid
 from .problem import View
 from .viewing import Viewing

@@ -12,7 +12,7 @@ from .geometry import Grid
 from .viewing import IDEAL, Viewing
 
 if TYPE_CHECKING:
-    from ..fdm.bands import BandRules
+    from .bands import BandRules
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from .faces import Face as Face
 from .geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
 
 if TYPE_CHECKING:
-    from ..fdm.bands import Bands
+    from .bands import Bands
     from .design import Design, Segment
 
 #: (r, c, face) -> that side face's segments, in design order

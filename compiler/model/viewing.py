@@ -85,6 +85,21 @@ def is_infinite(value: Any) -> bool:
     return isinstance(value, float) and math.isinf(value) and value > 0
 
 
+#: directions of the overcast sky's quadrature (render/sky.py's irradiance, POV-Ray's lights)
+SKY_N = 48
+
+
+def sky_directions(n: int = SKY_N) -> tuple[np.ndarray, np.ndarray]:
+    """(directions (n, 3) unit vectors over the upper hemisphere, weights (n,)): equal solid
+    angle, weights such that an unoccluded top face receives exactly 1."""
+    k = np.arange(n) + 0.5
+    z = 1.0 - k / n
+    phi = k * np.pi * (3.0 - np.sqrt(5.0))
+    r = np.sqrt(1.0 - z * z)
+    dirs = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+    return dirs, np.full(n, 1.0 / float(np.sum(z)))
+
+
 #: the paper's viewer: orthographic, exactly on the direction, unlit
 IDEAL = Viewing(cone_deg=0.0, distance_mm=math.inf, light="none")
 

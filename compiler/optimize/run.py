@@ -20,12 +20,12 @@ from collections.abc import Callable
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ..build.metrics import floor_colors
 from ..model.problem import OptimizeConfig, Problem
 from .border import border_pass
 from .context import Context, Tally
 from .finish import tile_unit
 from .fit import exact_loss
+from .floor import floor_colors
 from .options import resolve_options
 from .outcome import Outcome, status_of
 from .portfolio import Candidate, merge, rescue, run_search, with_given

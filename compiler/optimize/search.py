@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..build.metrics import FLOOR_MARGIN_DB, psnr
 from ..model.effort import EFFORTS, LEVELS, Search, ladder
+from ..model.quality import FLOOR_MARGIN_DB, psnr
 
 __all__ = ["LADDER", "ORDER", "RESCUES", "Search", "floor_failures", "ladder", "view_figures"]
 

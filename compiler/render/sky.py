@@ -19,28 +19,16 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
-from ..model.viewing import RaySet
+from ..model.viewing import SKY_N, RaySet, sky_directions
 from .kernel import compiled
 from .rays import reach_of, trace_rays
 
-SKY_N = 48
 #: side points are moved this many bar widths off their face, into the neighbouring cell
 NUDGE = 1e-7
 #: shadow rays traced per block by the NumPy reference
 _BLOCK = 1 << 15
 _NORMALS = {FACE_TOP: (0.0, 0.0, 1.0), FACE_PX: (1.0, 0.0, 0.0), FACE_NX: (-1.0, 0.0, 0.0),
             FACE_PY: (0.0, 1.0, 0.0), FACE_NY: (0.0, -1.0, 0.0)}
-
-
-def sky_directions(n: int = SKY_N) -> tuple[np.ndarray, np.ndarray]:
-    """(directions (n, 3) unit vectors over the upper hemisphere, weights (n,)): equal solid
-    angle, weights such that an unoccluded top face receives exactly 1."""
-    k = np.arange(n) + 0.5
-    z = 1.0 - k / n
-    phi = k * np.pi * (3.0 - np.sqrt(5.0))
-    r = np.sqrt(1.0 - z * z)
-    dirs = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-    return dirs, np.full(n, 1.0 / float(np.sum(z)))
 
 
 def normals(face: np.ndarray) -> np.ndarray:

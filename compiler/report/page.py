@@ -17,6 +17,7 @@ import numpy as np
 from ..fdm.bands import BandRules
 from ..fdm.printing import filament_names, layer_runs, layer_tools, summary
 from ..model.design import Design
+from ..model.names import HEX_RE
 from ..model.outputs import (
     COLORMAP_PNG,
     HEIGHTMAP_PNG,
@@ -29,7 +30,6 @@ from ..model.outputs import (
     view_render,
 )
 from ..model.pngio import save_png, save_rgba_png
-from ..spec.keys import HEX_RE
 from .viewer import write_viewer
 
 _TEMPLATE = Path(__file__).resolve().parents[2] / "templates" / "report.html.tmpl"

@@ -26,6 +26,7 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 from ..errors import SpecError
 from ..model.color import hex_to_rgb
 from ..model.problem import ViewTarget
+from ..model.resample import overlap_matrix
 from ..model.safe_open import FileRefused, open_regular
 from .records import Spec, ViewSpec
 
@@ -157,14 +158,6 @@ def crop_box(h: int, w: int, aspect: float) -> tuple[float, float, float, float]
         return 0.0, float(h), (w - cw) / 2.0, (w + cw) / 2.0
     ch = w / aspect
     return (h - ch) / 2.0, (h + ch) / 2.0, 0.0, float(w)
-
-
-def overlap_matrix(n_out: int, lo: float, hi: float, n_src: int) -> np.ndarray:
-    """(n_out, n_src): length of source pixel k inside output cell i; cells tile [lo, hi]."""
-    edges = lo + (hi - lo) * np.arange(n_out + 1) / n_out
-    a0, a1 = edges[:-1, None], edges[1:, None]
-    k = np.arange(n_src)[None, :]
-    return np.clip(np.minimum(a1, k + 1.0) - np.maximum(a0, k), 0.0, None)
 
 
 def box_resample(rgba: np.ndarray, shape: tuple[int, int],

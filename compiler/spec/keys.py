@@ -12,9 +12,9 @@ import re
 from ..model.budget import AUTO_TILE as AUTO_TILE  # re-exported: the spec package's public names
 from ..model.budget import AUTO_TILE_BARS as AUTO_TILE_BARS
 from ..model.effort import EFFORTS as EFFORTS  # the effort table's levels (re-exported)
+from ..model.names import NAME_RE as NAME_RE  # the name rule (model/names.py)
 from .yamlnodes import HEX_RE as HEX_RE  # re-exported: part of the language's interface
 
-NAME_RE = re.compile(r"[a-z0-9_-]+")
 OUTPUTS = ("scad", "step", "3mf", "stl", "obj", "pov")
 #: optimize: keys passed through to OptimizeConfig.options, with their allowed values
 OPTION_CHOICES: dict[str, tuple[str, ...]] = {

@@ -17,9 +17,10 @@ from typing import Any, TypeVar
 import yaml
 
 from ..errors import SpecError
+from ..model.names import HEX_RE as HEX_RE  # the colour rule (model/names.py)
 
 _FLOAT12 = re.compile(r"[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?")
-HEX_RE = re.compile(r"#([0-9a-fA-F]{6}|[0-9a-fA-F]{3})")
+
 #: YAML nodes of one document, at most: a spec has a few hundred; the cap bounds the memory
 #: of composing any text the size cap lets through (about 1 KB per node)
 MAX_NODES = 100_000

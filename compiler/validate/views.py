@@ -25,12 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from ..build.metrics import agreement, psnr, weighted_mse
 from ..errors import BuildError
 from ..model.design import Design
 from ..model.geometry import pixel_anchors
 from ..model.outputs import RENDERS, SWEEP_GIF, view_render
 from ..model.pngio import save_png
+from ..model.quality import agreement, psnr, weighted_mse
 from .povrun import PovRunner
 
 #: defaults of the ``options`` dict (spec ``validate:`` section or pipeline options)

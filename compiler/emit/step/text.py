@@ -29,7 +29,7 @@ import numpy as np
 
 from ...model.design import Design, Segment
 from ...model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, bar_rect
-from ...spec.keys import NAME_RE
+from ...model.names import NAME_RE
 from .common import TIMESTAMP, segment_color
 
 _SIDE_NORMALS = ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (-1.0, 0.0, 0.0))

@@ -31,7 +31,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from ...model.color import rgb8
-from ...spec.keys import HEX_RE, NAME_RE
+from ...model.names import HEX_RE, NAME_RE
 from .bambu import BAMBU_CONFIG
 from .parts import CONTENT_TYPES, GROUP_ID, MODEL, OBJECT_ID, RELS, ZIP64_BARS, triangle_xml, vertex_xml, zinfo
 from .prusa import PRUSA_CONFIG, prusa_model_config

@@ -21,7 +21,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from ...model.color import hex_to_rgb, rgb8
-from ...spec.keys import HEX_RE, NAME_RE
+from ...model.names import HEX_RE, NAME_RE
 
 CONTENT_TYPES = (
     b'<?xml version="1.0" encoding="UTF-8"?>\n'

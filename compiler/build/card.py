@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import SpecError
+from ..fdm.bands import BandRules, Bands, blend_over
+from ..fdm.markdown import escape
 from ..model.color import hex_to_rgb
-from .bands import BandRules, Bands, blend_over
-from .markdown import escape
 
 #: most filaments on one card (32 rows of 32 x steps swatches: at most 32 x 512 bars, well
 #: within what the banded mesher and the slicer projects take; the shipped 24-filament list
@@ -42,9 +42,9 @@ def card_design(filaments: tuple, name: str, swatch_mm: float = 8.0, steps: int 
     """
     from dataclasses import replace
 
+    from ..fdm.project import banded
     from ..model.design import Design
     from ..model.geometry import Grid
-    from .project import banded
 
     rules = replace(rules or BandRules(), min_band_layers=1, palette_max=None,
                     translucency=False)
@@ -115,7 +115,7 @@ def write_card(filaments_file: str, out_root: str | Path, name: str | None = Non
 
     from ..emit.registry import EmitContext
     from ..emit.threemf import emit_banded
-    from .filaments import read_filaments
+    from ..fdm.filaments import read_filaments
 
     fils = read_filaments(filaments_file)
     if len(fils) > MAX_CARD_FILAMENTS:

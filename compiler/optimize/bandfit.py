@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..fdm.bands import BandRules, Bands, bands_of_runs, layer_counts, optimal_bands, select_subset
 from ..model.geometry import FACE_TOP
-from .bands import BandRules, Bands, bands_of_runs, layer_counts, optimal_bands, select_subset
 
 
 @dataclass(frozen=True)
@@ -73,8 +73,8 @@ def band_stats(heights: np.ndarray, rays_list: list, targets: list, weights: np.
     weights : ndarray (views,), the views' loss weights (summing to 1).
     layer_mm : float.
     """
-    from ..optimize.colors import ray_targets
     from ..render.exact import trace_hits
+    from .colors import ray_targets
 
     h = np.asarray(heights, np.float64)
     n = h.size
