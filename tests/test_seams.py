@@ -62,7 +62,8 @@ def test_emit_options_are_typed_and_refuse_unknown_keys() -> None:
 
     o = EmitOptions.from_dict({"3mf_stl": False, "pov_geometry": "boxes", "photo": True, "sweep": False})
     assert o == EmitOptions(pov_geometry="boxes", threemf_stl=False)
-    assert o.get("3mf_stl", True) is False and o.get("mesh_stream_bars", 7) == 7
+    assert o.threemf_stl is False and o.mesh_stream_bars is None
+    assert not hasattr(o, "get")  # attributes only: no dict-style reads left
     with pytest.raises(ValueError, match="unknown emitter option 'pov_geometri'"):
         EmitOptions.from_dict({"pov_geometri": "boxes"})
     ctx = EmitContext(_design({}), ".", options={"mesh_band_rows": 3})

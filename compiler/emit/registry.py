@@ -96,12 +96,6 @@ class EmitOptions:
                 raise ValueError(f"unknown emitter option {key!r}; known: {sorted(known)}")
         return EmitOptions(**kw)
 
-    def get(self, key: str, default: Any = None) -> Any:
-        """Transitional dict-style read (``3mf_stl`` keys too) for emitters not yet moved to
-        the attributes; a None attribute gives ``default``."""
-        value = getattr(self, _KEY_ALIASES.get(key, key))
-        return default if value is None else value
-
 
 @dataclass(frozen=True)
 class EmitContext:
@@ -156,7 +150,8 @@ def check_size(ctx: EmitContext, fmt: str, option: str = "mesh_max_bars",
     """Raise Skipped when the design has more bars than the option ``option`` of
     ``ctx.options`` (an EmitOptions attribute; ``default`` when it is None)."""
     ny, nx = ctx.design.grid.shape
-    limit = int(ctx.options.get(option, default))
+    value = getattr(ctx.options, option)
+    limit = int(default if value is None else value)
     if nx * ny > limit:
         raise Skipped(fmt, f"{nx} x {ny} = {nx * ny} bars exceeds the limit of {limit} bars of "
                            f"this format (file size and time); use fewer bars or leave {fmt} "

@@ -365,7 +365,7 @@ def emit(ctx: EmitContext) -> list[Path]:
     """
     design: Design = ctx.design
     skin = float(ctx.options.scad_skin)
-    solid_bars = int(ctx.options.get("scad_solid_bars", SOLID_BARS))
+    solid_bars = int(SOLID_BARS if ctx.options.scad_solid_bars is None else ctx.options.scad_solid_bars)
     path = Path(ctx.out_dir) / f"{_check_name(design.name)}.scad"
     text = render_scad(design, skin, getattr(ctx, "mesh", None), solid_bars)
     path.write_bytes(text.encode("ascii"))

@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..model.names import NAME_RE
 from ..model.outputs import filament_stl, format_files
+
+if TYPE_CHECKING:
+    from .registry import EmitContext
 
 _HEX_RE = re.compile(r"#?[0-9a-fA-F]{6}")
 
@@ -105,7 +108,7 @@ def filament_stl_name(name: str, index: int, hex_colour: str) -> str:
     return filament_stl(name, index, hex_colour)
 
 
-def stl_paths(ctx: Any) -> tuple[Path, dict[int, Path]]:
+def stl_paths(ctx: EmitContext) -> tuple[Path, dict[int, Path]]:
     """(whole-mesh STL path, {palette index: filament STL path}) of a context.
 
     A banded design's filament STLs are named by slot (``<name>-<t>-<rrggbb>.stl`` with t
@@ -131,7 +134,7 @@ class StlSink:
     ``close()`` finishes them and returns their paths, whole mesh first, then filaments by
     palette index (a filament with no triangles is deleted and left out)."""
 
-    def __init__(self, ctx: Any):
+    def __init__(self, ctx: EmitContext):
         self.name = ctx.design.name
         self.whole, self.parts = stl_paths(ctx)
         self.writers: dict[int | None, StlWriter] = {}
@@ -155,7 +158,7 @@ class StlSink:
         return paths
 
 
-def filament_sources(ctx: Any) -> list[tuple[int, Any]]:
+def filament_sources(ctx: EmitContext) -> list[tuple[int, Any]]:
     """(palette index, () -> MeshChunks) of each filament solid as files without vertex
     identity (STL, and the Cura 3MF, whose vertices Cura hands CuraEngine as positions) must
     carry it: a banded design's band solids with every vertex copy moved
@@ -191,7 +194,15 @@ def filament_sources(ctx: Any) -> list[tuple[int, Any]]:
     return [(k, lambda k=k, st=st: stream(k, st)) for k, st in band_stacks(d)]
 
 
-def write_stls(ctx: Any) -> list[Path]:
+def stls_with_3mf(ctx: EmitContext) -> bool:
+    """Whether the 3MF emitter also writes the STLs: ``options.threemf_stl``, or when None,
+    when ``stl`` is not among the design's outputs (the stl emitter writes them then)."""
+    if ctx.options.threemf_stl is not None:
+        return bool(ctx.options.threemf_stl)
+    return "stl" not in (ctx.design.spec.get("outputs") or ())
+
+
+def write_stls(ctx: EmitContext) -> list[Path]:
     """Write ``<name>.stl`` and, with a palette, one STL per filament.
 
     Meshes are streamed band by band above ``options["mesh_stream_bars"]``
@@ -216,7 +227,7 @@ def write_stls(ctx: Any) -> list[Path]:
     return sink.close()
 
 
-def emit(ctx: Any) -> list[Path]:
+def emit(ctx: EmitContext) -> list[Path]:
     """Emitter entry point (``EMITTERS["stl"]``): see ``write_stls``."""
     from .registry import check_size
 

@@ -32,7 +32,7 @@ def emit(ctx: EmitContext) -> list[Path]:
         When the design needs more solids than ``step_max_solids``.
     """
     design: Design = ctx.design
-    limit = int(ctx.options.get("step_max_solids", DEFAULT_MAX_SOLIDS))
+    limit = int(DEFAULT_MAX_SOLIDS if ctx.options.step_max_solids is None else ctx.options.step_max_solids)
     writer = ctx.options.step_writer
     if writer not in ("xcaf", "text"):
         raise ValueError(f"step_writer must be 'xcaf' or 'text', got {writer!r}")

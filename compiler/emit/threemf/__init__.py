@@ -9,7 +9,7 @@ prusa_profile), bambu (Bambu Studio / OrcaSlicer), cura (Cura), and the full-col
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from .bambu import BAMBU_CONFIG, BAMBU_PROJECT
 from .banded import emit_banded
@@ -17,16 +17,19 @@ from .core import rezip, threemf_bytes, write_3mf_stream
 from .cura import CURA_NS
 from .prusa import PRUSA_CONFIG, PRUSA_PRINT_CONFIG
 
+if TYPE_CHECKING:
+    from ..registry import EmitContext
+
 __all__ = ["BAMBU_CONFIG", "BAMBU_PROJECT", "CURA_NS", "PRUSA_CONFIG", "PRUSA_PRINT_CONFIG",
            "emit", "emit_banded", "rezip", "threemf_bytes", "write_3mf_stream"]
 
 
-def emit(ctx: Any) -> list[Path]:
+def emit(ctx: EmitContext) -> list[Path]:
     """Emitter entry point (``EMITTERS["3mf"]``).
 
     Parameters
     ----------
-    ctx : EmitContext (design, out_dir, mesh, options).  ``options["3mf_stl"]`` (bool)
+    ctx : EmitContext (design, out_dir, mesh, options).  ``options.threemf_stl`` (bool)
         also writes the STL files of stl.write_stls; default True unless "stl" is among
         ``design.spec["outputs"]`` (then the stl emitter writes them).
 
@@ -38,7 +41,7 @@ def emit(ctx: Any) -> list[Path]:
     from ...mesh.stream import streaming, whole_chunks
     from ...model.outputs import format_files
     from ..registry import check_size
-    from ..stl import StlSink, write_stls
+    from ..stl import StlSink, stls_with_3mf, write_stls
 
     check_size(ctx, "3mf")
     d = ctx.design
@@ -46,9 +49,8 @@ def emit(ctx: Any) -> list[Path]:
         return emit_banded(ctx)
     path = Path(ctx.out_dir) / format_files(d.name, "3mf")[0]
     # with "stl" among the spec's outputs, EMITTERS["stl"] writes them (once)
-    listed = "stl" in (d.spec.get("outputs") or ())
-    stls = bool(ctx.options.get("3mf_stl", not listed))
-    if str(ctx.options.get("3mf_writer", "auto")) == "stream" or streaming(ctx):
+    stls = stls_with_3mf(ctx)
+    if ctx.options.threemf_writer == "stream" or streaming(ctx):
         # one pass over the mesh writes the 3MF and the STLs of the same chunks
         sink = StlSink(ctx) if stls else None
         write_3mf_stream(ctx, path, sink)

@@ -23,10 +23,13 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from xml.sax.saxutils import quoteattr
 
 from .parts import CONTENT_TYPES, MODEL, RELS, MeshPart, check_names, model_head, write_objects, zinfo, zip64
+
+if TYPE_CHECKING:
+    from ..registry import EmitContext
 
 BAMBU_CONFIG = "Metadata/model_settings.config"
 BAMBU_PROJECT = "Metadata/project_settings.config"
@@ -61,7 +64,7 @@ def bambu_model_config(object_id: int, name: str, parts: list[tuple[int, str, in
     return "\n".join(lines).encode("utf-8")
 
 
-def write_bambu_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]],
+def write_bambu_3mf(ctx: EmitContext, path: Path, parts: list[tuple[int, int, Any]],
                     swaps: list[Any] | None = None) -> list[int]:
     """Write the project; ``parts`` are (slot t, palette index k, () -> chunks) in slot
     order; with ``swaps`` (a layer-swap design, swaps.py) every part is on filament 1 and

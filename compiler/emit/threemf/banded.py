@@ -21,7 +21,7 @@ import tempfile
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -48,8 +48,11 @@ from .parts import (
 from .prusa import PRUSA_CONFIG, PRUSA_PRINT_CONFIG, prusa_model_config, prusa_print_config
 from .swaps import PRUSA_SWAPS, Swap, prusa_swaps_xml, single_extruder, swap_plan
 
+if TYPE_CHECKING:
+    from ..registry import EmitContext
 
-def slot_parts(ctx: Any, separated: bool = False) -> list[tuple[int, int, Callable[[], Any]]]:
+
+def slot_parts(ctx: EmitContext, separated: bool = False) -> list[tuple[int, int, Callable[[], Any]]]:
     """(slot index, palette index, () -> chunks) of the band solids, in slot order;
     ``separated``: with the vertex copies apart, for files read by position (STL, Cura:
     ``stl.filament_sources``)."""
@@ -76,7 +79,7 @@ def _tee(parts: list[tuple[int, int, Callable[[], Any]]],
     return [(t, k, lambda k=k, src=src: fed(k, src)) for t, k, src in parts]
 
 
-def write_prusa_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]],
+def write_prusa_3mf(ctx: EmitContext, path: Path, parts: list[tuple[int, int, Any]],
                     sink: Callable[[int | None, Any], None] | None = None,
                     swaps: list[Swap] | None = None) -> list[int]:
     """Write the PrusaSlicer project: one object whose volumes are the band solids in slot
@@ -129,7 +132,7 @@ def write_prusa_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]],
     return written
 
 
-def emit_banded(ctx: Any) -> list[Path]:
+def emit_banded(ctx: EmitContext) -> list[Path]:
     """The banded design's files: the PrusaSlicer, Bambu / Orca, Cura and full-colour 3MFs,
     the STLs (unless the stl output writes them), and print.md."""
     from dataclasses import replace
@@ -137,7 +140,7 @@ def emit_banded(ctx: Any) -> list[Path]:
     from ...fdm.printing import slot_of, write_print_md
     from ...mesh.check import check_mesh
     from ...mesh.stream import streaming, whole_chunks
-    from ..stl import StlSink, stl_paths
+    from ..stl import StlSink, stl_paths, stls_with_3mf
 
     d = ctx.design
     out = Path(ctx.out_dir)
@@ -147,8 +150,7 @@ def emit_banded(ctx: Any) -> list[Path]:
         for _, part in split_by_palette(ctx.mesh()):
             check_mesh(part, pieces=None)
     files = family_files(d.name)  # the one table of output paths
-    listed = "stl" in (d.spec.get("outputs") or ())
-    sink = StlSink(ctx) if bool(ctx.options.get("3mf_stl", not listed)) else None
+    sink = StlSink(ctx) if stls_with_3mf(ctx) else None
     parts = slot_parts(ctx)
     paths = [out / files["PrusaSlicer"], out / files["Bambu Studio / OrcaSlicer"],
              out / files["Cura"]]

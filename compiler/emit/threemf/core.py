@@ -25,7 +25,7 @@ import uuid
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -35,6 +35,11 @@ from ...model.names import HEX_RE, NAME_RE
 from .bambu import BAMBU_CONFIG
 from .parts import CONTENT_TYPES, GROUP_ID, MODEL, OBJECT_ID, RELS, ZIP64_BARS, triangle_xml, vertex_xml, zinfo
 from .prusa import PRUSA_CONFIG, prusa_model_config
+
+if TYPE_CHECKING:
+    from ...mesh.build import Mesh
+    from ...model.design import Design
+    from ..registry import EmitContext
 
 
 def _set_mesh(wrapper: Any, obj: Any, vertices: np.ndarray, faces: np.ndarray) -> None:
@@ -143,7 +148,7 @@ def bambu_range_config(object_id: int, name: str, volumes: list[tuple[int, int, 
     return "\n".join(lines).encode("utf-8")
 
 
-def threemf_bytes(design: Any, mesh: Any) -> bytes:
+def threemf_bytes(design: Design, mesh: Mesh) -> bytes:
     """The 3MF file of a design as bytes (deterministic).
 
     Parameters
@@ -181,7 +186,7 @@ def threemf_bytes(design: Any, mesh: Any) -> bytes:
 # ---------------------------------------------------------------------------------------
 # streamed writer (designs above options["mesh_stream_bars"], see compiler.emit.meshio)
 
-def write_3mf_stream(ctx: Any, path: Path,
+def write_3mf_stream(ctx: EmitContext, path: Path,
                      sink: Callable[[int | None, Any], None] | None = None) -> None:
     """Write the design's 3MF band by band, never holding its whole mesh.
 

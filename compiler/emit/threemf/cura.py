@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .parts import CONTENT_TYPES, MODEL, RELS, MeshPart, check_names, model_head, write_objects, zinfo, zip64
+
+if TYPE_CHECKING:
+    from ..registry import EmitContext
 
 CURA_NS = "http://software.ultimaker.com/xml/cura/3mf/2015/10"
 
@@ -25,7 +28,7 @@ def extruder_metadata(t: int) -> str:
             "</metadata>\n   </metadatagroup>\n")
 
 
-def write_cura_3mf(ctx: Any, path: Path, parts: list[tuple[int, int, Any]]) -> list[int]:
+def write_cura_3mf(ctx: EmitContext, path: Path, parts: list[tuple[int, int, Any]]) -> list[int]:
     """Write the project; ``parts`` are (slot t, palette index k, () -> chunks) in slot
     order.  Returns the slots written (a solid without triangles is left out)."""
     d = ctx.design
