@@ -4,6 +4,8 @@ metrics.json, the summary and the report say it."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -85,3 +87,77 @@ def test_one_view_is_trivially_distinct() -> None:
     d = distinct_of({"A": {"ideal": flat_render, "lit": a.rgb}}, (a,))
     assert d["A"]["ideal"]["distinct"] and d["A"]["ideal"]["looks_like"] == "A"
     assert not_distinct(d) == []
+
+
+# ----------------------------------------------------------------------------- builds
+
+SPEC = """\
+name: {name}
+surface: {{size_mm: [16, 16], bars: [8, 8], height_mm: [0.3, 4.0], base_mm: 1.0{shape}}}
+views:
+{views}
+optimize: {{seed: 3, effort: draft}}
+outputs: [obj]
+"""
+VIEWS = ("  - {name: front, azimuth: 270, elevation: 40, image: a.png}",
+         "  - {name: back, azimuth: 90, elevation: 40, image: b.png}")
+
+
+def _build(tmp_path, n_views: int, shape: str = "", name: str = "tiny") -> tuple[dict, object]:
+    from compiler.build import pipeline
+    from compiler.model.pngio import save_png
+
+    rng = np.random.default_rng(22)
+    for png in ("a.png", "b.png"):
+        save_png(tmp_path / png, rng.random((8, 8, 3)))
+    spec = tmp_path / f"{name}.yaml"
+    spec.write_text(SPEC.format(name=name, shape=f", shape: {shape}" if shape else "",
+                                views="\n".join(VIEWS[:n_views])))
+    res = pipeline.compile_spec(spec, tmp_path / "out", quiet=True)
+    return res.metrics, tmp_path / "out" / name
+
+
+def _png(path) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(path).convert("RGB"), dtype=np.float64) / 255.0
+
+
+def _check_from_renders(metrics: dict, folder, names: list[str]) -> None:
+    """metrics.json's distinct is the rule applied to the written exact renders (8-bit PNGs of
+    the same arrays): the same winner, scores within the PNG's rounding."""
+    from compiler.model.outputs import view_render
+
+    targets = tuple(_target(n, _png(folder / view_render(n, "target"))) for n in names)
+    written = json.loads((folder / "metrics.json").read_text())
+    assert written["not_distinct"] == metrics["not_distinct"]
+    for n in names:
+        for fig in ("ideal", "lit"):
+            d = written["views"][n]["distinct"][fig]
+            again = looks_like(_png(folder / view_render(n, fig)), targets, n)
+            assert set(d["scores"]) == set(names) and d["by"] == "correlation"
+            assert d["looks_like"] == again["looks_like"] and d["distinct"] == again["distinct"]
+            for k in names:
+                assert d["scores"][k] == pytest.approx(again["scores"][k], abs=0.02)
+            assert ([n, fig, d["looks_like"]] in written["not_distinct"]) == (not d["distinct"])
+
+
+def test_two_view_build_carries_distinct(tmp_path):
+    metrics, folder = _build(tmp_path, 2)
+    _check_from_renders(metrics, folder, ["front", "back"])
+
+
+def test_one_view_build_is_trivially_distinct(tmp_path):
+    metrics, folder = _build(tmp_path, 1)
+    _check_from_renders(metrics, folder, ["front"])
+    assert metrics["not_distinct"] == []
+    assert metrics["views"]["front"]["distinct"]["ideal"]["looks_like"] == "front"
+    assert metrics["views"]["front"]["distinct"]["lit"]["distinct"] is True
+
+
+def test_ridged_build_is_measured_on_its_capped_renders(tmp_path):
+    metrics, folder = _build(tmp_path, 2, shape="ridges", name="ridged")
+    assert metrics["shape"]["kept"] == "ridges"
+    _check_from_renders(metrics, folder, ["front", "back"])
+    # painted faces turned toward each view: each view shows its own picture
+    assert metrics["not_distinct"] == []

@@ -16,7 +16,7 @@ import os
 import shutil
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -37,11 +37,13 @@ from .metrics import (
     FIGURE_SAMPLES,
     FLOOR_MARGIN_DB,
     deterministic,
+    distinct_of,
     figures_of,
     floor_colors,
     gated_psnr,
     is_timing,
     json_number,
+    not_distinct,
 )
 from .problem import to_problem
 
@@ -98,6 +100,8 @@ class ExactMetrics:
         "psnr_floor_<figure>", ...} (metrics.figures_of).
     mse : figure -> weighted mean of the views' MSE.
     layers : {"layer_mm", "quantized"} when the printer has a layer height, else None.
+    distinct : view name -> {"ideal", "lit"} -> metrics.looks_like() of that render against
+        every view's target (viewing.md section 5).
     """
 
     images: Mapping[str, Mapping[str, np.ndarray]]
@@ -106,6 +110,7 @@ class ExactMetrics:
     layers: Mapping[str, Any] | None
     viewing: Viewing
     shape: Mapping[str, Any] | None = None  # capped designs: the shape and its lit model
+    distinct: Mapping[str, Mapping[str, Mapping[str, Any]]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -321,7 +326,7 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
             log.warning("%s: bar heights are not multiples of printer.layer_mm = %g mm "
                         "(the optimiser did not quantise them)", spec.name, layer)
     return ExactMetrics(images, views, {f: v / wsum for f, v in total.items()}, layers,
-                        viewing, shape)
+                        viewing, shape, distinct_of(images, targets))
 
 
 def quality_gate(spec: Spec, exact: ExactMetrics) -> Gate:
@@ -348,6 +353,10 @@ def quality_gate(spec: Spec, exact: ExactMetrics) -> Gate:
         else:
             log.warning("%s: does not beat its floor (the best flat plate) by %g dB: %s",
                         spec.name, FLOOR_MARGIN_DB, text)
+    alike = not_distinct(exact.distinct)
+    if alike:
+        log.warning("%s: not distinct (viewing.md section 5): %s", spec.name,
+                    "; ".join(f"view '{v}' {f} looks like '{o}'" for v, f, o in alike))
     if missed:
         raise QualityError(f"{spec.file}: quality gate failed: " + "; ".join(missed))
     return Gate(need_of, fig, below)
@@ -454,7 +463,7 @@ def assemble_metrics(optimised: Optimised, exact: ExactMetrics, gate: Gate, mesh
                      emitted: Emitted, validation: Validation) -> dict[str, Any]:
     """metrics.json: the figures of every stage in one canonical dict."""
     views = {name: {**m, "min_psnr": gate.min_psnr[name], "gate_figure": gate.figure,
-                    **validation.views.get(name, {})}
+                    **validation.views.get(name, {}), "distinct": dict(exact.distinct.get(name, {}))}
              for name, m in exact.views.items()}
     out = optimised.outcome
     stopped = not out.success
@@ -468,6 +477,7 @@ def assemble_metrics(optimised: Optimised, exact: ExactMetrics, gate: Gate, mesh
         "skipped": {**emitted.skipped, **(validation.skipped or {})},
         "below_floor": [dict(b) for b in gate.below_floor],
         "floor_margin_db": FLOOR_MARGIN_DB,
+        "not_distinct": not_distinct(exact.distinct),
     }
     notes = optimised.notes + validation.notes
     if notes:
