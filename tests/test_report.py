@@ -123,6 +123,29 @@ def test_names_are_escaped(tmp_path):
     assert "a<b>.txt" not in html and "a&lt;b&gt;.txt" in html
 
 
+def test_report_says_what_each_view_looks_like(tmp_path):
+    """viewing.md section 5: per view "looks like: <view>", marked when not its own, and the
+    not_distinct list said above the views; a metrics.json without it says nothing."""
+    d, targets, metrics, history = make_build(tmp_path)
+    html0 = write_report(d, targets, metrics, history, tmp_path).read_text()
+    assert "looks like:" not in html0 and "Not distinct" not in html0  # negative control
+    names = [v.name for v in d.views]
+    for n in names:
+        own = n if n != "odd" else "front"  # "odd" shows front's picture in lit
+        scores = {k: (0.9 if k == n else 0.1) for k in names}
+        lit = {k: (0.8 if k == own else 0.2) for k in names}
+        metrics["views"][n]["distinct"] = {
+            "ideal": {"looks_like": n, "distinct": True, "by": "correlation", "scores": scores},
+            "lit": {"looks_like": own, "distinct": own == n, "by": "correlation", "scores": lit}}
+    metrics["not_distinct"] = [["odd", "lit", "front"]]
+    html = write_report(d, targets, metrics, history, tmp_path).read_text()
+    assert html.count("looks like: ideal <strong>") == 3
+    assert "lit <strong>front</strong> <span class=\"not-own\" title=\"not its own target\">&#10007; not odd</span>" \
+        " (correlation 0.200, front 0.800)" in html
+    assert html.count("&#10007;") == 1 and html.count("&#10003;") == 5
+    assert "<strong>Not distinct:</strong> odd lit looks like front" in html
+
+
 #: a filament list's records as design.json keeps them (spec.printer.filaments), with the
 #: user's text at its most hostile
 FILAMENTS = [

@@ -178,7 +178,30 @@ def _view_row(t: Any, m: dict, renders: Path) -> dict[str, Any]:
                   f"pixels across bar edges differ while flat faces agree)"
                   if "agree_db_lit" in m else None),
         "img_w": int(wid * max(1, round(256 / max(wid, hgt)))),
+        "looks_like": _looks_like(t.name, m.get("distinct") or {}),
     }
+
+
+def _looks_like(name: str, distinct: dict) -> list[dict[str, Any]]:
+    """viewing.md section 5 for one view: per figure (ideal, lit) the view its render looks most
+    like, whether that is its own, and the winning score (correlation, or MSE)."""
+    out = []
+    for fig in ("ideal", "lit"):
+        d = distinct.get(fig)
+        if not d:
+            continue
+        own = d["scores"].get(name)
+        score = f"{d['by']} {own:.3f}" if own is not None else d["by"]
+        best = d["scores"].get(d["looks_like"])
+        if not d["distinct"] and best is not None:
+            score += f", {d['looks_like']} {best:.3f}"
+        out.append({"figure": fig, "view": d["looks_like"], "own": bool(d["distinct"]), "score": score})
+    return out
+
+
+def _distinct_text(entries: list) -> str:
+    """The renders that look more like another view's target than their own."""
+    return "; ".join(f"{v} {f} looks like {o}" for v, f, o in entries)
 
 
 def _floor_text(entries: list) -> str:
@@ -304,6 +327,7 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
         name=design.name, info=_info(design, metrics), views=rows, plot=curve_plot(history),
         viewing=_viewing_text(metrics),
         below_floor=_floor_text(metrics.get("below_floor") or []),
+        not_distinct=_distinct_text(metrics.get("not_distinct") or []),
         maps={"w": g.nx * scale, "h": g.ny * scale, "h_min": f"{h.min():.2f}",
               "h_max": f"{h.max():.2f}"},
         sweep=(out_dir / SWEEP_GIF).exists(), files=files, viewer=viewer,
