@@ -68,3 +68,34 @@ def test_collect_reads_metrics_and_keeps_the_rest(tmp_path: Path, data: dict) ->
     others = {k: v for k, v in got["examples"].items() if k != name}
     assert others == {k: v for k, v in data["examples"].items() if k != name}
     assert "| paper-bw | sun | 21.2 | 19.0 (17.0) | 21.0 | 18.0 | 11.3 / 11.3 | 12 s |" in dt.measured_table(got)
+
+
+def test_distinct_is_collected_and_noted(tmp_path: Path, data: dict) -> None:
+    """viewing.md section 5: a metrics.json with "distinct" (and a viewcheck.json with its
+    "looks like") gives each view's looks_like and a note under both tables; entries without it
+    (the committed data, older builds) give no note, so their tables are unchanged."""
+    assert "distinct" not in dt.measured_table(data).lower()  # negative control: no field, no note
+    name = "two-photos"
+    folder = tmp_path / name
+    folder.mkdir()
+    figs = {"psnr_ideal": 21.0, "psnr_cone": 19.0, "psnr_cone_worst": 17.0, "psnr_persp": 21.0,
+            "psnr_lit": 18.0, "psnr_floor_ideal": 11.3, "psnr_floor_lit": 11.3}
+
+    def like(ideal: str, lit: str) -> dict:
+        return {f: {"looks_like": o, "distinct": False, "by": "correlation", "scores": {}}
+                for f, o in (("ideal", ideal), ("lit", lit))}
+    views = {"a": {**figs, "distinct": like("a", "b")}, "b": {**figs, "distinct": like("b", "b")}}
+    (folder / "metrics.json").write_text(json.dumps({"views": views}))
+    rows = [{"view": v, **{f"{f}_psnr": 20.0 for f in dt.FIGURES}, "distinct_ideal": v, "distinct_lit": v}
+            for v in ("a", "b")]
+    (folder / "viewcheck.json").write_text(json.dumps(rows))
+    got = dt.collect(tmp_path, data, dt.example_names())
+    assert got["examples"][name]["views"]["a"]["looks_like"] == {"ideal": "a", "lit": "b"}
+    assert got["examples"][name]["viewcheck"]["a"]["looks_like"] == {"ideal": "a", "lit": "a"}
+    assert dt.measured_table(got).endswith(
+        "Not distinct (viewing.md section 5; 1 of 4 ideal and lit renders look more like another view's target "
+        "than their own): two-photos a lit looks like b.")
+    assert dt.viewcheck_table(got).endswith(
+        "ours and viewcheck's: the same in 3 of 4 renders; differ (ours / viewcheck): two-photos a lit: b / a.")
+    got["examples"][name]["views"]["a"]["looks_like"]["lit"] = "a"
+    assert dt.measured_table(got).endswith("all 4 ideal and lit renders measured look most like their own view.")

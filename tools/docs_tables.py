@@ -31,6 +31,8 @@ DATA = ROOT / "docs/data/examples.json"
 #: table name -> the file that holds it
 TARGETS = {"measured": ROOT / "README.md", "viewcheck": ROOT / "docs/viewing.md"}
 FIGURES = ("ideal", "cone", "cone_worst", "persp", "lit")
+#: the figures whose renders must look like their own target (viewing.md section 5, "distinct")
+LIKE_FIGURES = ("ideal", "lit")
 
 
 def example_names(specs: Path = ROOT / "specs") -> list[str]:
@@ -53,12 +55,16 @@ def summary_of(folder: Path) -> dict[str, Any]:
     for view, v in sorted(metrics["views"].items()):
         views[view] = {**{f: _r(v.get(f"psnr_{f}")) for f in FIGURES},
                        "floor_ideal": _r(v.get("psnr_floor_ideal")), "floor_lit": _r(v.get("psnr_floor_lit"))}
+        if v.get("distinct"):  # viewing.md section 5: the view each figure's render looks like
+            views[view]["looks_like"] = {f: d["looks_like"] for f, d in sorted(v["distinct"].items())}
     timings = folder / "timings.json"
     build_s = json.loads(timings.read_text()).get("total_s") if timings.is_file() else None
     entry: dict[str, Any] = {"build_s": _r(build_s), "views": views}
     vc = folder / "viewcheck.json"
     if vc.is_file():
-        entry["viewcheck"] = {r["view"]: {f: _r(r.get(f"{f}_psnr")) for f in FIGURES}
+        entry["viewcheck"] = {r["view"]: {**{f: _r(r.get(f"{f}_psnr")) for f in FIGURES},
+                                          **({"looks_like": {f: r[f"distinct_{f}"] for f in LIKE_FIGURES}}
+                                             if all(f"distinct_{f}" in r for f in LIKE_FIGURES) else {})}
                               for r in json.loads(vc.read_text())}
     return entry
 
@@ -91,7 +97,26 @@ def measured_table(data: dict[str, Any]) -> str:
             lines.append(f"| {name if i == 0 else ''} | {view} | {_f(v['ideal'])} | {_f(v['cone'])} "
                          f"({_f(v['cone_worst'])}) | {_f(v['persp'])} | {_f(v['lit'])} | "
                          f"{_f(v['floor_ideal'])} / {_f(v['floor_lit'])} | {build} |")
-    return "\n".join(lines)
+    return "\n".join(lines) + distinct_note(data)
+
+
+def distinct_note(data: dict[str, Any]) -> str:
+    """A note under the README's table (viewing.md section 5): which renders look more like another
+    view's target than their own; nothing when no entry was measured for it (older data)."""
+    measured, alike = 0, []
+    for name, ex in data["examples"].items():
+        for view, v in ex["views"].items():
+            for f, other in (v.get("looks_like") or {}).items():
+                measured += 1
+                if other != view:
+                    alike.append(f"{name} {view} {f} looks like {other}")
+    if not measured:
+        return ""
+    if not alike:
+        return (f"\n\nDistinct (viewing.md section 5): all {measured} ideal and lit renders measured look most like "
+                "their own view.")
+    return (f"\n\nNot distinct (viewing.md section 5; {len(alike)} of {measured} ideal and lit renders look more like "
+            f"another view's target than their own): " + "; ".join(alike) + ".")
 
 
 def viewcheck_table(data: dict[str, Any]) -> str:
@@ -103,7 +128,24 @@ def viewcheck_table(data: dict[str, Any]) -> str:
             theirs = vc.get(view, {})
             cells = [f"{_f(v[f], '{:.2f}')} / {_f(theirs.get(f), '{:.2f}')}" for f in FIGURES]
             lines.append(f"| {name} | {view} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    return "\n".join(lines) + viewcheck_distinct_note(data)
+
+
+def viewcheck_distinct_note(data: dict[str, Any]) -> str:
+    """Under docs/viewing.md's table: our "looks like" against viewcheck's, where both measured it."""
+    same, differ = 0, []
+    for name, ex in data["examples"].items():
+        for view, v in ex["views"].items():
+            theirs = (ex.get("viewcheck", {}).get(view) or {}).get("looks_like") or {}
+            for f, ours in (v.get("looks_like") or {}).items():
+                if f in theirs:
+                    same += ours == theirs[f]
+                    differ += [] if ours == theirs[f] else [f"{name} {view} {f}: {ours} / {theirs[f]}"]
+    if not same and not differ:
+        return ""
+    text = (f"\n\nLooks like (viewing.md section 5), ours and viewcheck's: the same in {same} of "
+            f"{same + len(differ)} renders")
+    return text + (("; differ (ours / viewcheck): " + "; ".join(differ)) if differ else "") + "."
 
 
 TABLES = {"measured": measured_table, "viewcheck": viewcheck_table}
