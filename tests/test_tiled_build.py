@@ -95,8 +95,9 @@ def test_tiled_build_agrees_with_untiled_in_every_figure(tmp_path):
     """A 32 x 32 spec built in 16 x 16 tiles is within AGREE_DB of its untiled build in each
     figure of viewing.md (ideal, cone, persp, lit), and its metrics.json says that the tiles
     were optimised for the viewing model.  Measured (PSNR dB, ideal / cone / persp / lit):
-    untiled 19.12 / 16.76 / 19.30 / 16.56, tiled 21.29 / 17.48 / 21.14 / 15.71; tiles designed
-    for the ideal viewer (before issue 24) gave lit 15.20, 1.36 dB below: this test fails."""
+    untiled 19.12 / 16.76 / 19.30 / 16.56, tiled 20.49 / 17.62 / 20.63 / 16.78 (15.71 in lit
+    with side segments fitted for the ideal viewer); tiles designed for the ideal viewer
+    (before issue 24) gave lit 15.20, 1.36 dB below: this test fails."""
     from compiler.build import pipeline
     from compiler.build.metrics import psnr
 

@@ -26,7 +26,7 @@ from ...render.rays import ViewRays
 from ..context import gains
 from ..objective import Objective
 from ..options import Options, resolve_options
-from .plan import anchor_mask, core_mask, kept_pixels, masked, trace_tile, view_weights
+from .plan import anchor_mask, kept_pixels, masked, trace_tile, view_weights
 
 #: the tiling knobs' defaults (``OptimizeConfig.tiling``: ``Tiling.sweeps``, ``refine_phases``,
 #: ``anneal_sweeps``, by their spec keys)
@@ -328,7 +328,8 @@ def solve_segments(task: dict) -> dict:
     sub, core, cfg = task["problem"], task["core"], task["cfg"]
     opts, _ = tile_options(cfg)
     dense = trace_tile(sub, opts.segment_supersample)
-    prob = masked(sub, core_mask(sub, task.get("fit_core", core), dense), task["alpha_totals"])
+    fit_core = task.get("fit_core", core)
+    prob = masked(sub, kept_pixels(sub, fit_core, dense, opts.segment_supersample), task["alpha_totals"])
     r0, r1, c0, c1 = core
     h, c = task["h"], task["c"]
     wts = view_weights(prob)
@@ -339,8 +340,17 @@ def solve_segments(task: dict) -> dict:
         # (a key with no equation): give those pixels a negligible weight instead
         views = [replace(v, alpha=np.where(v.alpha > 0, v.alpha, _EPS_ALPHA)) for v in prob.views]
         seg_mm = segment_length(prob)
-        c_new, segs, pidx = fit_segments(h, c, dense, views, wts, seg_mm, prob.palette,
-                                         segment_phase(prob, seg_mm))
+        if prob.viewing.ideal:
+            c_new, segs, pidx = fit_segments(h, c, dense, views, wts, seg_mm, prob.palette,
+                                             segment_phase(prob, seg_mm))
+        else:  # the untiled run's final colour step (finish.final_colours) on the box's terms
+            from ..fit import fit_colors
+            from ..terms import make_terms
+
+            terms = make_terms(replace(prob, views=tuple(views)), prob.grid, prob.viewing, wts,
+                               opts.segment_supersample, np.random.default_rng([int(task["seed"]), 3]), False)
+            c_new, segs, pidx = fit_colors(h, c, prob.grid, terms, seg_mm, prob.palette, False,
+                                           seg_phase=segment_phase(prob, seg_mm))
         R0, C0 = task["origin"]
         res["c"] = c_new[r0:r1, c0:c1].copy()
         res["pidx"] = None if pidx is None else pidx[r0:r1, c0:c1].copy()
