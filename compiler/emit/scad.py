@@ -199,6 +199,8 @@ def scad_context(design: Design, skin: float = 0.05, mesh: Any = None,
             part = int(pidx[r, c]) if pidx is not None else -1
             kinds[r, c] = table.add(colors[r, c], part if 0 <= part < n_pal else -1)
 
+    if design.caps is not None:
+        return _capped_context(design, name, table, heights, mesh)
     if design.bands is not None and design.palette:
         pieces = _band_pieces(design, table)
         kinds[:, :] = -1
@@ -227,6 +229,44 @@ def _with_solids(out: dict[str, Any], design: Design, mesh: Any, solid_bars: int
         mesh = mesh()  # the build's cached mesh (EmitContext.mesh)
     out["solids"] = scad_solids(design, mesh) if small else []
     out["solid_bars"] = int(solid_bars)
+    return out
+
+
+def _capped_context(design: Design, name: str, table: _ColorTable, heights: np.ndarray,
+                    mesh: Any) -> dict[str, Any]:
+    """A capped design (``Design.caps``, issue 22): the render draws the capped mesh
+    (mesh.shaped.design_mesh: walls, cap faces and base) as one polyhedron, the preview draws
+    the same triangles grouped by face colour; part -1 (all) and -2 (the base plate)."""
+    from ..mesh.shaped import design_mesh
+
+    if callable(mesh):
+        mesh = mesh()
+    if mesh is None or mesh.design is not design:
+        mesh = design_mesh(design)
+    table.rows, table.parts, table.index = [], [], {}
+    ids = np.array([table.add(rgb, -1) for rgb in np.asarray(mesh.face_colors, np.float64)], np.int64)
+    kinds = np.full(design.grid.shape, -1, np.int64)
+    part_choices = f"{PART_ALL}:all, {PART_BASE}:base"
+    out = _context(design, name, part_choices, table, heights, kinds, [])
+    points, faces = _solid_rows(mesh.vertices, mesh.faces, design.grid.w)
+    out["solids"] = [{"part": PART_ALL, "points": points, "faces": faces}]
+    out["solid_bars"] = int(design.grid.nx * design.grid.ny)
+    groups = []
+    for k in range(len(table.rows)):
+        fcs = [f"[{a}, {b}, {c}]" for c, b, a in np.asarray(mesh.faces, np.int64)[ids == k].tolist()]
+        groups.append(f"[{k}, [" + ", ".join(fcs) + "]]")
+    out["main"] = (
+        f"// Capped design (surface.shape: {design.caps.shape}): CAP_PREVIEW lists the triangles of\n"
+        "// SOLIDS[0] by colour-table entry, [k, faces]; preview draws them, render the polyhedron.\n"
+        "CAP_PREVIEW = [\n" + "".join(f"  {g}{',' if i + 1 < len(groups) else ''}\n"
+                                      for i, g in enumerate(groups)) + "];\n\n"
+        "module cap_preview() {\n"
+        "  pts = [for (p = SOLIDS[0][1]) [p[0] * bar_width, p[1] * bar_width, Z(p[2])]];\n"
+        "  for (g = CAP_PREVIEW) color(COLORS[g[0]]) polyhedron(points = pts, faces = g[1]);\n"
+        "}\n\n"
+        "if (part == -2) base();\n"
+        "else if ($preview) cap_preview();\n"
+        "else solid(SOLIDS[0]);")
     return out
 
 
@@ -322,6 +362,8 @@ def _context(design: Design, name: str, part_choices: str, table: _ColorTable,
         "heights": [_vec(row) for row in heights],
         "kinds": [_ivec(row) for row in kinds],
         "pieces": pieces,
+        "main": "if ($preview || len(SOLIDS) == 0 || part == -2) cubes();\n"
+                "else for (s = SOLIDS) if (s[0] == part) solid(s);",
     }
 
 

@@ -1,0 +1,77 @@
+"""Every output draws the same surface (issue 22): a capped design (``surface.shape: ridges``)
+written as OpenSCAD, STEP and the report's 3D viewer gives the capped mesh's closed solid, its
+volume and its face colours.  Designs are seeded random ridges with few distinct heights, so
+ties and checkerboard corners occur; nothing to regenerate."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+from test_emit_scad import needs_openscad, read_stl, run_openscad, stl_volume
+
+from compiler.emit import EmitContext
+from compiler.emit.scad import emit as emit_scad
+from compiler.emit.scad import render_scad
+from compiler.mesh.shaped import design_mesh
+from compiler.model.design import Caps, Design
+from compiler.model.geometry import Grid
+
+
+def capped_design(n: int = 6, seed: int = 0, axis: str = "x") -> Design:
+    """n x n bars of 1 mm on a 1 mm base, heights from {0.5, 1, 1.7} (checkerboard corners
+    and ties), ridge heights from {0, 0.4, 2} (flat bars among them), random face colours."""
+    rng = np.random.default_rng(seed)
+    grid = Grid(float(n), float(n), n, n, 1.0)
+    h = rng.choice([0.5, 1.0, 1.7], (n, n))
+    h[0, 0] = h[1, 1] = 1.7
+    h[0, 1] = h[1, 0] = 0.5  # one checkerboard corner for sure
+    caps = Caps("ridges", axis, rng.choice([0.0, 0.4, 2.0], (n, n)), rng.random((n, n, 2, 3)))
+    return Design("capped", grid, h, rng.random((n, n, 3)), base_color=(1.0, 1.0, 1.0), caps=caps)
+
+
+def analytic_volume(d: Design) -> float:
+    g = d.grid
+    return g.size_x * g.size_y * g.base + g.w ** 2 * float(np.sum(d.heights + 0.5 * d.caps.heights))
+
+
+def test_capped_mesh_volume_is_the_analytic_one() -> None:
+    d = capped_design()
+    m = design_mesh(d)
+    tris = np.asarray(m.vertices)[np.asarray(m.faces)]
+    assert stl_volume(tris) == pytest.approx(analytic_volume(d), rel=1e-9)
+
+
+def test_scad_of_a_capped_design_holds_its_mesh_and_colours() -> None:
+    d = capped_design()
+    text = render_scad(d)
+    assert "CAP_PREVIEW" in text and "part = -1; // [-1:all, -2:base]" in text
+    m = design_mesh(d)
+    assert text.count("[-1, [") == 1, "one solid: the whole capped mesh"
+    for rgb in np.unique(np.round(m.face_colors, 4), axis=0)[:5]:
+        assert "[" + ", ".join(f"{x:.4f}".rstrip("0").rstrip(".") for x in rgb) + "]" in text
+    flat = dataclasses.replace(d, caps=None)
+    assert "CAP_PREVIEW" not in render_scad(flat), "bars designs keep their template"
+    assert render_scad(d) == text
+
+
+@pytest.mark.openscad
+@needs_openscad
+def test_scad_export_of_a_capped_design_is_its_manifold_mesh(tmp_path: Path) -> None:
+    d = capped_design()
+    (scad,) = emit_scad(EmitContext(design=d, out_dir=tmp_path, mesh=None, options={}))
+    proc = run_openscad(tmp_path, "-o", "x.stl", str(scad))
+    log = proc.stdout + proc.stderr
+    assert "2-manifold" not in log and "WARNING" not in log, log[-2000:]
+    tris = read_stl(tmp_path / "x.stl")
+    assert stl_volume(tris) == pytest.approx(analytic_volume(d), rel=1e-5)
+    top = d.grid.base + float(np.max(d.heights + d.caps.heights))
+    assert tris[..., 2].max() == pytest.approx(top, abs=1e-4), "the ridges are in the export"
+    run_openscad(tmp_path, "-D", "part=-2", "-o", "base.stl", str(scad))
+    assert stl_volume(read_stl(tmp_path / "base.stl")) == pytest.approx(d.grid.size_x * d.grid.size_y, rel=1e-5)
+    run_openscad(tmp_path, "-o", "preview.png", "--imgsize=320,240", "--autocenter", "--viewall", str(scad))
+    img = np.asarray(Image.open(tmp_path / "preview.png").convert("RGB"))
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 40, "preview draws the coloured cap faces"
