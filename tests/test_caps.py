@@ -19,9 +19,9 @@ from compiler.mesh.capped import capped_mesh
 from compiler.mesh.check import check_mesh
 from compiler.model.caps import CAP_FACE0, Ridges, ridges_for
 from compiler.model.geometry import FACE_TOP, Grid
-from compiler.model.viewing import sample_rays
 from compiler.render.capped import ray_dirs, render_capped, shade_capped, trace_capped
-from compiler.render.figures import Surface, render_rays
+from compiler.render.figures import BarField, render_rays
+from compiler.render.sampling import sample_rays
 from compiler.render.triangles import first_triangles
 
 GRID = Grid(10.0, 10.0, 4, 4, 1.0)
@@ -50,7 +50,7 @@ def test_flat_caps_are_todays_bars(az, el, dist):
     col = rng.random((*GRID.shape, 3))
     flat = Ridges(GRID, h, col, np.zeros(GRID.shape), "x")
     ours = render_capped(flat, az, el, 8, 8, 3, dist, rng=np.random.default_rng(5))
-    today = render_rays(Surface(GRID, h, col), az, el, 8, 8, 3, dist, rng=np.random.default_rng(5))
+    today = render_rays(BarField(GRID, h, col), az, el, 8, 8, 3, dist, rng=np.random.default_rng(5))
     assert np.array_equal(ours, today)
     # negative control: a real cap changes the picture
     capped = Ridges(GRID, h, col, np.full(GRID.shape, 1.0), "x", np.zeros((*GRID.shape, 2, 3)))

@@ -12,7 +12,6 @@ from test_caps import GRID, random_ridges
 from compiler.mesh.capped import capped_mesh
 from compiler.model.caps import CAP_FACE0, Ridges, ridges_for
 from compiler.model.geometry import FACE_TOP, Grid
-from compiler.model.viewing import sample_rays
 from compiler.render import sky
 from compiler.render.capped import render_capped, trace_capped
 from compiler.render.capsky import (
@@ -22,6 +21,7 @@ from compiler.render.capsky import (
     lit_unoccluded,
     unoccluded_irradiance,
 )
+from compiler.render.sampling import sample_rays
 from compiler.render.sky import SKY_N, sky_directions
 from compiler.render.triangles import first_triangles
 

@@ -407,7 +407,7 @@ import hashlib, json, sys
 import numpy as np
 from compiler.model.geometry import Grid
 from compiler.render import kernel, smooth, smooth_nb, trace_nb
-from compiler.render.figures import Surface, render_rays
+from compiler.render.figures import BarField, render_rays
 from compiler.render.rays import trace_view
 rng = np.random.default_rng(3)
 g = Grid(10.0, 8.0, 5, 4, 1.0)
@@ -417,7 +417,7 @@ rays = trace_view(g, 37.0, 40.0, 3.0, 4, 5, 2, False)
 smooth_nb.PARALLEL_SLOTS = sys.maxsize
 img, cache = smooth.render_smooth(h, c, rays, 0.3, "tanh")
 out = [img, *smooth.render_smooth_vjp(cache, np.ones_like(img)),
-       render_rays(Surface(g, h, c), 37.0, 40.0, 4, 5, 2, distance_mm=200.0, lit=True)]
+       render_rays(BarField(g, h, c), 37.0, 40.0, 4, 5, 2, distance_mm=200.0, lit=True)]
 used = [trace_nb.trace_hits_nb, trace_nb.irradiance_nb, smooth_nb.smooth_forward_serial,
         smooth_nb.smooth_adjoint_serial, smooth_nb.reduce_bands_serial]
 print(json.dumps({"sha": hashlib.sha256(b"".join(a.tobytes() for a in out)).hexdigest(),

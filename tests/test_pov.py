@@ -68,7 +68,7 @@ def validate(design: Design, targets: tuple[ViewTarget, ...], folder, options: d
     """Write the scene (unless ``folder`` has one), render the exact images of the ideal and
     lit figures on POV-Ray's validation lattice (the same rays, so the two must agree to 8-bit
     rounding), and validate; each view's figures gain ``mse_exact`` of that exact render."""
-    from compiler.render.figures import Surface, render_rays
+    from compiler.render.figures import BarField, render_rays
     from compiler.validate.views import LATTICE_SHIFT
 
     scene = folder / f"{design.name}.pov"
@@ -76,7 +76,7 @@ def validate(design: Design, targets: tuple[ViewTarget, ...], folder, options: d
         write_scene(design, folder, geometry=str(options.get("pov_geometry", "mesh")))
     s = int(options.get("supersample", DEFAULTS["supersample"]))
     dist = float((design.spec or {}).get("viewing", {}).get("distance_mm", 350.0))
-    surf = Surface(design.grid, design.heights, design.colors, design.segments)
+    surf = BarField(design.grid, design.heights, design.colors, design.segments)
     exact = {t.name: {"ideal": render_rays(surf, t.azimuth, t.elevation, *t.alpha.shape, s,
                                            shift=LATTICE_SHIFT),
                       "lit": render_rays(surf, t.azimuth, t.elevation, *t.alpha.shape, max(1, s // 2),
@@ -238,11 +238,11 @@ def test_segments_are_visible_in_povray(tmp_path):
     with_seg = render_exact(h, colors, rays, d.segments)
     without = render_exact(h, colors, rays)
     assert np.abs(with_seg - without).max() > 0.5  # the segment shows in this view
-    from compiler.render.figures import Surface, render_rays
+    from compiler.render.figures import BarField, render_rays
     from compiler.validate.views import LATTICE_SHIFT
 
     # the target: the exact render on POV-Ray's validation lattice (3 x 3, shifted)
-    same = render_rays(Surface(g, h, colors, d.segments), 0.0, 30.0, *hw, 3, shift=LATTICE_SHIFT)
+    same = render_rays(BarField(g, h, colors, d.segments), 0.0, 30.0, *hw, 3, shift=LATTICE_SHIFT)
     t = ViewTarget.of("side", 0.0, 30.0, same, np.ones(hw))
     m = validate(d, (t,), tmp_path, {"photo": False, "sweep": False, "supersample": 3})
     assert m["views"]["side"]["agree_frac_2_255"] == 1.0
@@ -362,9 +362,9 @@ def dense_disagreements(design: Design, targets, views: dict, seed: int = 4242, 
     rays per pixel, another seed) does not reproduce within 0.3 dB: [(view, figure, got, dense)]."""
     from compiler.build.metrics import psnr as psnr_of
     from compiler.model.viewing import Viewing
-    from compiler.render.figures import Surface, figure_images
+    from compiler.render.figures import BarField, figure_images
 
-    surf = Surface(design.grid, design.heights, design.colors, design.segments)
+    surf = BarField(design.grid, design.heights, design.colors, design.segments)
     vw = (design.spec or {}).get("viewing") or {}
     viewing = Viewing(float(vw.get("cone_deg", 5.0)),
                       math.inf if vw.get("distance_mm") == "inf" else float(vw.get("distance_mm", 350.0)),
@@ -538,13 +538,13 @@ def test_povray_persp_and_lit_agree_with_the_exact_renderer(tmp_path, geometry, 
     with the same rays (one per POV-Ray pixel centre): 99% of pixels within 4/255."""
     from dataclasses import replace as dc_replace
 
-    from compiler.render.figures import Surface, render_rays
+    from compiler.render.figures import BarField, render_rays
 
     rng = np.random.default_rng(21)
     d = random_design(rng, nx=7, ny=6, n_seg=8, views=[(270.0, 40.0), (33.0, 55.0), (150.0, 30.0)])
     d = dc_replace(d, spec={"viewing": {"distance_mm": 120.0, "cone_deg": 5.0, "light": "overcast"}})
     write_scene(d, tmp_path, geometry=geometry)
-    surf = Surface(d.grid, d.heights, d.colors, d.segments)
+    surf = BarField(d.grid, d.heights, d.colors, d.segments)
     hgt, wid = 18, 21
     with PovRunner(tmp_path / "rand.pov") as pov:
         for k, v in enumerate(d.views):

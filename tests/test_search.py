@@ -137,7 +137,7 @@ def test_the_border_strip_of_a_repeating_design_is_optimised_with_the_plate():
     (another seed) agrees that the plate got better.  Without the option nothing changes."""
     from compiler.build.metrics import figures_of
     from compiler.optimize.border import border_width
-    from compiler.render.figures import Surface
+    from compiler.render.figures import BarField
 
     p = _cmyk_repeat()
     plain = optimize(p, OptimizeConfig(0, "draft", 600.0, {}))
@@ -157,7 +157,7 @@ def test_the_border_strip_of_a_repeating_design_is_optimised_with_the_plate():
         not np.array_equal(bordered.colors, plain.colors)
 
     def ideal(out) -> float:
-        surf = Surface(p.grid, out.heights, out.colors, out.segments)
+        surf = BarField(p.grid, out.heights, out.colors, out.segments)
         return float(np.mean([figures_of(surf, t, p.viewing, 7, k)[0]["mse_ideal"]
                               for k, t in enumerate(p.views)]))
 

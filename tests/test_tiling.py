@@ -617,7 +617,7 @@ def test_halo_grows_with_the_cone_and_the_near_eye():
 def test_tile_keeps_the_plates_eye():
     """A tile's persp rays at the anchors of its box are the plate's rays at the same anchors
     (negative control: an eye recentred on the box differs)."""
-    from compiler.model.viewing import sample_rays
+    from compiler.render.sampling import sample_rays
 
     p = replace(make_problem(24), viewing=_person())
     t = plan_tiles(p, 8).tiles[0]

@@ -458,7 +458,7 @@ def test_canvas_matches_on_a_non_square_plate(browser: Browser, tmp_path: Path) 
     """A Design made here (24 x 16 bars of 1.5 mm, side segments, odd angles, a near eye at
     120 mm) with its references rendered here by render.figures, so no build is needed; its
     colours are dark, so that a pinhole crack in the canvas would show as a bright pixel."""
-    from compiler.render.figures import Surface, render_rays
+    from compiler.render.figures import BarField, render_rays
 
     rng = np.random.default_rng(7)
     g = Grid(36.0, 24.0, 24, 16, 1.2)
@@ -473,7 +473,7 @@ def test_canvas_matches_on_a_non_square_plate(browser: Browser, tmp_path: Path) 
     hgt, wid = 32, 48
     targets = tuple(ViewTarget.of(v.name, v.azimuth, v.elevation, np.full((hgt, wid, 3), 0.5),
                                   np.ones((hgt, wid))) for v in views)
-    surface = Surface(g, h, d.colors, segs)
+    surface = BarField(g, h, d.colors, segs)
     (tmp_path / "renders").mkdir()
     for v in views:
         for kind, dist, lit in (("ideal", math.inf, False), ("persp", 120.0, False), ("lit", 120.0, True)):

@@ -26,11 +26,12 @@ import pytest
 from compiler.build.metrics import psnr, weighted_mse
 from compiler.model.color import srgb_decode, srgb_encode
 from compiler.model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid, view_dir
-from compiler.model.viewing import Viewing, cone_directions, sample_rays
+from compiler.model.viewing import Viewing, cone_directions
 from compiler.render import reference
 from compiler.render.exact import trace_hits
-from compiler.render.figures import Surface, figure_images, hits_of, render_rays
+from compiler.render.figures import BarField, figure_images, hits_of, render_rays
 from compiler.render.rays import trace_rays, trace_view
+from compiler.render.sampling import sample_rays
 from compiler.render.sky import irradiance, irradiance_reference, nudged, sky_directions
 
 #: (azimuth, elevation): axis-aligned, arbitrary, straight up
@@ -93,7 +94,7 @@ def test_compiled_hits_are_the_reference_hits(monkeypatch, kernel, az, el, dist,
     monkeypatch.setenv("PARALLAX_KERNEL", kernel)
     g, h, c, rng = design(2)
     rs = sample_rays(g, az, el, 10, 12, 2, dist, rng)
-    got = hits_of(Surface(g, h, c, (), periodic), rs, 5.0)
+    got = hits_of(BarField(g, h, c, (), periodic), rs, 5.0)
     idx = np.random.default_rng(0).choice(rs.n_rays, 40, replace=False)
     cell, face, z = _reference_hits(g, h, rs, idx, periodic)
     np.testing.assert_array_equal(got.cell[idx], cell)
@@ -101,7 +102,7 @@ def test_compiled_hits_are_the_reference_hits(monkeypatch, kernel, az, el, dist,
     np.testing.assert_allclose(got.z[idx], z, atol=1e-9)
     if kernel == "numba":
         monkeypatch.setenv("PARALLAX_KERNEL", "numpy")
-        want = hits_of(Surface(g, h, c, (), periodic), rs, 5.0)
+        want = hits_of(BarField(g, h, c, (), periodic), rs, 5.0)
         for f in ("cell", "face", "z", "x", "y"):
             np.testing.assert_array_equal(getattr(got, f), getattr(want, f))
     if el < 90:
@@ -168,7 +169,7 @@ def test_known_answers_of_the_sky():
 @pytest.mark.parametrize(("az", "el"), [(270.0, 40.0), (33.0, 55.0)])
 def test_lit_persp_render_agrees_with_the_slow_reference(az, el):
     g, h, c, rng = design(5, 4, 4)
-    surf = Surface(g, h, c)
+    surf = BarField(g, h, c)
     rs = sample_rays(g, az, el, 4, 4, 2, 80.0, rng)
     from compiler.render.figures import shade_rays
 
@@ -188,7 +189,7 @@ def test_flat_plate_lit_is_its_colours():
     g = Grid(8.0, 8.0, 8, 8, 1.0)
     rng = np.random.default_rng(6)
     c = rng.uniform(0, 1, (8, 8, 3))
-    surf = Surface(g, np.full((8, 8), 1e-6), c)
+    surf = BarField(g, np.full((8, 8), 1e-6), c)
     for az, el in VIEWS:
         ideal = render_rays(surf, az, el, 8, 8, 4, rng=np.random.default_rng(1))
         lit = render_rays(surf, az, el, 8, 8, 4, 350.0, True, np.random.default_rng(1))
@@ -228,14 +229,14 @@ def _overfitted(seed: int = 7):
     rays = trace_view(g, 270.0, 40.0, 5.0, 8, 8, 4)
     t = ViewTarget.of("v", 270.0, 40.0, target, np.ones((8, 8)))
     top, segs, _ = fit_segments(h, c, [rays], [t], np.ones(1), 0.05)
-    return Surface(g, h, top, segs), target
+    return BarField(g, h, top, segs), target
 
 
 @pytest.mark.parametrize("figure", ["ideal", "cone", "persp", "lit"])
 def test_figures_are_area_faithful(figure):
     g, h, c, rng = design(8, 8, 8, 1.25)
     target = rng.uniform(0, 1, (8, 8, 3))
-    surf = Surface(g, h, c)
+    surf = BarField(g, h, c)
     vals = [_figure_psnr(surf, target, 270.0, 40.0, s, figure, 100 + s) for s in (8, 12, 16)]
     assert max(vals) - min(vals) <= 0.3, vals
 
@@ -263,14 +264,14 @@ def test_segment_boundaries_clear_of_every_lattice_row(elevation):
     from types import SimpleNamespace
 
     from compiler.optimize.schedule import segment_phase
-    from compiler.render.figures import Surface, hits_of
+    from compiler.render.figures import BarField, hits_of
 
     rng = np.random.default_rng(4)
     g = Grid(10.0, 10.0, 8, 8, 1.0)
     h = rng.uniform(2.0, 5.0, g.shape)
     seg = g.w * math.tan(math.radians(elevation)) / 2
     phase = segment_phase(SimpleNamespace(layer_mm=None), seg)
-    surf = Surface(g, h, np.zeros((8, 8, 3)))
+    surf = BarField(g, h, np.zeros((8, 8, 3)))
 
     def closest(phase_mm: float) -> float:
         worst = math.inf

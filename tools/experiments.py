@@ -100,11 +100,11 @@ def measure(problem: Problem, h: np.ndarray, c: np.ndarray, segments: tuple = ()
     The exact MSE is the ideal figure of ../shared/viewing.md, area-faithful: 16 x 16
     stratified jittered rays per pixel with a seed no optimiser uses (compiler.build.metrics)."""
     from compiler.build.metrics import figures_of, weighted_mse  # noqa: F401
-    from compiler.render.figures import Surface, render_rays
+    from compiler.render.figures import BarField, render_rays
 
     _, coarse = rays_of(problem)
     w = equal_weights(problem)
-    surf = Surface(problem.grid, h, c, segments)
+    surf = BarField(problem.grid, h, c, segments)
     per = []
     for k, t in enumerate(problem.views):
         img = render_rays(surf, t.azimuth, t.elevation, *t.alpha.shape, 16,
@@ -718,7 +718,7 @@ def sec_hard(st: Study) -> str:
     import hard_cases
 
     from compiler.build.metrics import figures_of, floor_colors
-    from compiler.render.figures import Surface
+    from compiler.render.figures import BarField
 
     md = ["## Hard specs against their floors (issue 14)\n\n",
           "Each case is a 24 x 24 design of 1.25 mm bars for the person of ../shared/viewing.md (cone 5 deg, "
@@ -748,7 +748,7 @@ def sec_hard(st: Study) -> str:
             continue
         wall = time.perf_counter() - clock
         g = prob.grid
-        floor = Surface(g, np.full(g.shape, prob.h_min), floor_colors(prob.views, g))
+        floor = BarField(g, np.full(g.shape, prob.h_min), floor_colors(prob.views, g))
         low = [figures_of(floor, t, prob.viewing, SEED, k)[0] for k, t in enumerate(prob.views)]
         cells = []
         for level in levels:
@@ -756,7 +756,7 @@ def sec_hard(st: Study) -> str:
                 cells.append("—")
                 continue
             h, c, _, segs = out.by_level[level]
-            surf = Surface(g, h, c, segs)
+            surf = BarField(g, h, c, segs)
             figs = [figures_of(surf, t, prob.viewing, SEED, k)[0] for k, t in enumerate(prob.views)]
             mi = min(f["psnr_ideal"] - lo["psnr_ideal"] for f, lo in zip(figs, low, strict=True))
             ml = min(f["psnr_lit"] - lo["psnr_lit"] for f, lo in zip(figs, low, strict=True))

@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 from compiler.build.metrics import figures_of  # noqa: E402
 from compiler.build.problem import to_problem  # noqa: E402
 from compiler.optimize import optimize  # noqa: E402
-from compiler.render.figures import Surface  # noqa: E402
+from compiler.render.figures import BarField  # noqa: E402
 from compiler.spec import load_spec, load_targets  # noqa: E402
 
 REFRESH = {"every iteration": 1, "every 5 (default)": 5, "once per phase": 0}
@@ -42,7 +42,7 @@ def main() -> int:
             out = optimize(problem, replace(cfg, options={**cfg.options, "light_refresh": every}))
             wall = time.perf_counter() - t0
             phases = [r["exact_mse"] for r in out.history if r["stage"].endswith(":phase")]
-            surf = Surface(spec.grid, out.heights, out.colors, out.segments)
+            surf = BarField(spec.grid, out.heights, out.colors, out.segments)
             lit = [figures_of(surf, t, spec.viewing, spec.optimize.seed, k)[0]["psnr_lit"]
                    for k, t in enumerate(targets)]
             drops = sum(1 for a, b in itertools.pairwise(phases) if b > a)

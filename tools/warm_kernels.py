@@ -31,7 +31,7 @@ def warm() -> list[str]:
 
     from compiler.model.geometry import Grid
     from compiler.render import faces, smooth, smooth_nb
-    from compiler.render.figures import Surface, render_rays
+    from compiler.render.figures import BarField, render_rays
     from compiler.render.rays import trace_view
 
     rng = np.random.default_rng(0)
@@ -53,7 +53,7 @@ def warm() -> list[str]:
                 ran.append(f"smooth+faces {kind} ({twin})")
     finally:
         smooth_nb.PARALLEL_SLOTS, smooth_nb.REDUCE_PARALLEL = saved
-    render_rays(Surface(grid, heights, colors), 30.0, 40.0, 4, 4, 2, distance_mm=300.0, lit=True)
+    render_rays(BarField(grid, heights, colors), 30.0, 40.0, 4, 4, 2, distance_mm=300.0, lit=True)
     ran.append("trace_hits_nb + irradiance_nb")
     return ran
 

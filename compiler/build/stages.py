@@ -284,27 +284,26 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
     """-> the figures of ../shared/viewing.md of every view (ideal, cone, persp, lit, and the
     floor's), exact renders jittered with a seed the optimiser never used, and the renders
     (``renders/<view>-ideal.png``, ``-persp.png``, ``-lit.png``, ``-cone.png``: the cone's worst)."""
-    from ..render.figures import Surface
+    from ..model.surface import surface_of
+    from ..render.figures import BarField
 
     (tmp / outputs.RENDERS).mkdir(exist_ok=True)
     viewing = spec.viewing
-    surface: Any = Surface(design.grid, design.heights, design.colors, design.segments)
-    render, shape = None, None
-    if design.caps is not None:  # the exact renderer of capped bars (render/capped.py)
-        from ..model.surface import surface_of
-        from ..render.capfigures import LIT_MODEL, capped_figure_images
+    surface = surface_of(design)  # figure_images renders every shape (capped: render/capped.py)
+    shape = None
+    if design.caps is not None:
+        from ..render.capfigures import LIT_MODEL
 
-        surface, render = surface_of(design), capped_figure_images
         shape = {"kept": design.caps.shape, "renderer": "render/capped.py", "lit_model": LIT_MODEL,
                  "viewer": "not written: the report's 3D viewer draws flat bars only"}
     g = design.grid
-    floor = Surface(g, np.full(g.shape, spec.surface.height_mm[0]), floor_colors(targets, g))
+    floor = BarField(g, np.full(g.shape, spec.surface.height_mm[0]), floor_colors(targets, g))
     images: dict[str, dict[str, np.ndarray]] = {}
     views: dict[str, dict[str, float]] = {}
     total = {f: 0.0 for f in FIGURE_SAMPLES}
     wsum = 0.0
     for k, t in enumerate(targets):
-        figs, ims = figures_of(surface, t, viewing, spec.optimize.seed, k, render=render)
+        figs, ims = figures_of(surface, t, viewing, spec.optimize.seed, k)
         low, _ = figures_of(floor, t, viewing, spec.optimize.seed, k)
         for f in FIGURE_SAMPLES:
             assert math.isfinite(figs[f"mse_{f}"]) and 0 <= figs[f"mse_{f}"] <= 1, (t.name, f, figs)

@@ -23,7 +23,7 @@ from ..model.color import srgb_decode, srgb_encode
 from ..model.design import Segment
 from ..model.geometry import FACE_TOP, Grid
 from ..render.exact import Hits, shade
-from ..render.figures import Surface, hits_of
+from ..render.figures import BarField, hits_of
 from ..render.sky import irradiance
 from .colors import box_lsq
 from .lighting import exact_gain
@@ -41,7 +41,7 @@ class Seen:
 
 def look(heights: np.ndarray, grid: Grid, terms: list[Term], periodic: bool = False) -> list[Seen]:
     """Hits (and sky irradiance for lit terms) of every term's rays."""
-    surf = Surface(grid, heights, np.zeros((*heights.shape, 3)), (), periodic)
+    surf = BarField(grid, heights, np.zeros((*heights.shape, 3)), (), periodic)
     h_max = float(np.max(heights))
     out = []
     for t in terms:

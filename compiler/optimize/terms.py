@@ -24,8 +24,9 @@ import numpy as np
 
 from ..model.geometry import Grid
 from ..model.problem import Problem, ViewTarget
-from ..model.viewing import RaySet, Viewing, cone_directions, sample_rays
+from ..model.viewing import Viewing, cone_directions
 from ..render.rays import ViewRays, trace_rays
+from ..render.sampling import RaySet, sample_rays
 
 #: share of each kind of term in a view's weight
 MIX = {"ideal": 0.3, "cone": 0.3, "lit": 0.4}

@@ -7,7 +7,7 @@ planes), and coming from the viewer it first meets the column with the largest t
 constraint that bounds t_far is the face it hits (a wall, the flat top or a cap face).  The
 candidate columns of a ray are the cells rays.trace_rays lists for it (the paper's slice, with
 the reach of the tallest cap), so the rays and anchors are those of the exact bar renderer
-(viewing.sample_rays); with every cap of height 0 the hits are today's (render/exact.py).
+(sampling.sample_rays); with every cap of height 0 the hits are today's (render/exact.py).
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ import numpy as np
 
 from ..model.color import srgb_decode, srgb_encode
 from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY
-from ..model.viewing import RaySet, sample_rays
 from .exact import Hits
 from .rays import trace_rays
+from .sampling import RaySet, sample_rays
 
 #: an intersection interval shorter than this (mm along the ray) is a graze, not a hit
 GRAZE = 1e-12
@@ -122,7 +122,7 @@ def render_capped(surface: Any, azimuth: float, elevation: float, height: int, w
                   s: int, distance_mm: float = math.inf, rng: np.random.Generator | None = None,
                   shift: tuple[float, float] | None = None, lit: Any = None) -> np.ndarray:
     """Image (height, width, 3) sRGB of a capped surface: each pixel the mean of its s x s
-    rays (viewing.sample_rays: jittered by ``rng``, else the lattice moved by ``shift``).
+    rays (sampling.sample_rays: jittered by ``rng``, else the lattice moved by ``shift``).
     ``lit``, if given, is a function (surface, hits) -> irradiance (N,) applied in linear
     light (the lit figure)."""
     step = max(1, BLOCK_RAYS // max(1, width * s * s))

@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 
 from ..model.surface import FACE_NORMALS
-from ..model.viewing import RaySet
 from .capped import clip_intervals
 from .rays import trace_rays
+from .sampling import RaySet
 from .sky import SKY_N, sky_directions
 
 #: a shadow ray's interval inside a column shorter than this (mm) does not block it

@@ -4,7 +4,7 @@ Every figure is a hard-visibility render (exact.py's hits and shading) of the vi
 plate-anchored pixel grid with s x s rays per pixel: orthographic along the view (ideal), along
 each of the four cone directions (cone), from the near eye (persp), and from the near eye with
 the overcast sky's irradiance applied in linear light (lit, sky.py).  Anchors are stratified
-and jittered by a seeded Generator (``viewing.sample_rays``), so an estimate does not depend
+and jittered by a seeded Generator (``sampling.sample_rays``), so an estimate does not depend
 on where a fixed lattice of samples falls; the compiled traversal (trace_nb.py) finds the hits
 unless ``PARALLAX_KERNEL=numpy`` asks for the NumPy reference (rays.trace_rays +
 exact.trace_hits).  Views are rendered in blocks of image rows (memory bounded).
@@ -19,10 +19,12 @@ import numpy as np
 
 from ..model.color import srgb_decode, srgb_encode
 from ..model.geometry import Grid
-from ..model.viewing import RaySet, Viewing, cone_directions, sample_rays
+from ..model.surface import Surface
+from ..model.viewing import Viewing, cone_directions
 from .exact import Hits, shade, trace_hits
 from .kernel import compiled
 from .rays import reach_of, trace_rays
+from .sampling import RaySet, sample_rays
 from .sky import irradiance
 
 #: rays per block of image rows
@@ -30,9 +32,12 @@ BLOCK_RAYS = 1 << 17
 
 
 @dataclass(frozen=True)
-class Surface:
-    """What the renders need of a design: heights (ny, nx) mm above the base, bar colours
-    (ny, nx, 3) sRGB, side segments (design.Segment), the grid, and whether it repeats."""
+class BarField:
+    """Flat-topped bars as the exact renderer reads them: heights (ny, nx) mm above the base,
+    bar colours (ny, nx, 3) sRGB, side segments (design.Segment), the grid, and whether the
+    field repeats (a periodic unit: rays wrap around it).  A design's bars are its
+    ``model.surface.surface_of(design)``; a BarField is for what is not a design (a floor, a
+    repeating unit, a test's heights)."""
 
     grid: Grid
     heights: np.ndarray
@@ -40,9 +45,24 @@ class Surface:
     segments: tuple = ()
     periodic: bool = False
 
+    @staticmethod
+    def of(surface: Surface) -> BarField:
+        """The bars of a flat-topped model surface (``shape == "bars"``), not repeating."""
+        assert surface.shape == "bars", f"not flat bars: {surface.shape!r}"
+        return BarField(surface.grid, surface.heights, surface.colors, surface.segments)
 
-def hits_of(surface: Surface, rays: RaySet, h_max: float) -> Hits:
-    """What every ray meets first, with the hit points' plate coordinates."""
+
+#: what the render entry points take: a model Surface (any shape) or a BarField
+Renderable = BarField | Surface
+
+
+def _bars(surface: Renderable) -> BarField:
+    return surface if isinstance(surface, BarField) else BarField.of(surface)
+
+
+def hits_of(surface: Renderable, rays: RaySet, h_max: float) -> Hits:
+    """What every ray of flat bars meets first, with the hit points' plate coordinates."""
+    surface = _bars(surface)
     g = surface.grid
     if compiled():
         from .trace_nb import trace_hits_nb
@@ -60,8 +80,9 @@ def hits_of(surface: Surface, rays: RaySet, h_max: float) -> Hits:
     return Hits(cell=cell, face=face, z=z, x=rays.px + rays.ux * s, y=rays.py + rays.uy * s)
 
 
-def shade_rays(surface: Surface, rays: RaySet, lit: bool, h_max: float) -> np.ndarray:
+def shade_rays(surface: Renderable, rays: RaySet, lit: bool, h_max: float) -> np.ndarray:
     """Seen colour (N, 3) sRGB of every ray: flat, or lit by the overcast sky."""
+    surface = _bars(surface)
     hits = hits_of(surface, rays, h_max)
     rgb = shade(hits, surface.colors, surface.segments)
     if not lit:
@@ -71,12 +92,13 @@ def shade_rays(surface: Surface, rays: RaySet, lit: bool, h_max: float) -> np.nd
     return srgb_encode(srgb_decode(rgb) * e[:, None])
 
 
-def render_rays(surface: Surface, azimuth: float, elevation: float, height: int, width: int,
+def render_rays(surface: Renderable, azimuth: float, elevation: float, height: int, width: int,
                 s: int, distance_mm: float = math.inf, lit: bool = False,
                 rng: np.random.Generator | None = None, shift: tuple[float, float] | None = None,
                 ) -> np.ndarray:
     """Image (height, width, 3) sRGB: each pixel the mean of its s x s rays' seen colours
-    (jittered by ``rng``, else on the lattice of viewing.sample_rays moved by ``shift``)."""
+    (jittered by ``rng``, else on the lattice of sampling.sample_rays moved by ``shift``)."""
+    surface = _bars(surface)
     h_max = float(np.max(surface.heights))
     step = max(1, BLOCK_RAYS // max(1, width * s * s))
     out = np.empty((height, width, 3))
@@ -89,10 +111,16 @@ def render_rays(surface: Surface, azimuth: float, elevation: float, height: int,
     return out
 
 
-def figure_images(surface: Surface, azimuth: float, elevation: float, height: int, width: int,
+def figure_images(surface: Renderable, azimuth: float, elevation: float, height: int, width: int,
                   s: int, figure: str, viewing: Viewing, rng: np.random.Generator | None = None
                   ) -> list[np.ndarray]:
-    """The render(s) of one figure: one image, four for the cone."""
+    """The render(s) of one figure: one image, four for the cone.  A model Surface of another
+    shape than flat bars is rendered by its exact renderer (capped bars: render/capfigures.py)."""
+    if not isinstance(surface, BarField) and surface.shape != "bars":
+        from .capfigures import capped_figure_images
+
+        return capped_figure_images(surface, azimuth, elevation, height, width, s, figure, viewing,
+                                    rng)
     if figure == "ideal":
         return [render_rays(surface, azimuth, elevation, height, width, s, rng=rng)]
     if figure == "cone":

@@ -17,7 +17,7 @@ Invalid slots (outside the footprint, beyond reach, or zero-length corner grazes
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -29,11 +29,8 @@ from ..model.geometry import (
     FACE_PY,
     FACE_TOP,
     Grid,
-    horizontal_dir,
-    pixel_anchors,
-    tan_elevation,
 )
-from ..model.viewing import RaySet
+from .sampling import RaySet, sample_rays
 
 #: a slot is degenerate (a ray grazing a vertical corner edge) below this length, in bar widths
 _ZERO_LEN = 1e-9
@@ -155,7 +152,7 @@ def reach_of(grid: Grid, tan_el: np.ndarray, h_max: float, periodic: bool) -> np
 
 def trace_rays(grid: Grid, rays: RaySet, h_max: float, periodic: bool = False,
                dtype: type = np.float64) -> ViewRays:
-    """Trace rays with a direction each (``compiler.model.viewing.RaySet``) through the grid.
+    """Trace rays with a direction each (``render.sampling.RaySet``) through the grid.
 
     The general form of ``trace_view``: the same slots, with per-ray horizontal direction and
     rise (cone directions are constant per view, a near eye's rays are not).
@@ -220,14 +217,6 @@ def trace_view(
     """
     height = grid.ny if height is None else height
     width = grid.nx if width is None else width
-    px, py = pixel_anchors(grid, height, width, s, shift, rows)
-    if rows is not None:
-        height = rows[1] - rows[0]
-    n = px.size
-    ux, uy = horizontal_dir(azimuth)
-    rs = RaySet(height, width, s, px.ravel(), py.ravel(), np.full(n, ux), np.full(n, uy),
-                np.full(n, tan_elevation(elevation)))
+    rs = sample_rays(grid, azimuth, elevation, height, width, s, rows=rows, shift=shift)
     out = trace_rays(grid, rs, h_max, periodic, dtype)
-    return ViewRays(grid=grid, azimuth=float(azimuth), elevation=float(elevation),
-                    height=out.height, width=out.width, s=s, cell=out.cell, off=out.off,
-                    off_out=out.off_out, face=out.face, periodic=periodic)
+    return replace(out, azimuth=float(azimuth), elevation=float(elevation))

@@ -19,9 +19,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.geometry import FACE_NX, FACE_NY, FACE_PX, FACE_PY, FACE_TOP, Grid
-from ..model.viewing import SKY_N, RaySet, sky_directions
+from ..model.viewing import SKY_N, sky_directions
 from .kernel import compiled
 from .rays import reach_of, trace_rays
+from .sampling import RaySet
 
 #: side points are moved this many bar widths off their face, into the neighbouring cell
 NUDGE = 1e-7
