@@ -30,7 +30,7 @@ from compiler.model.viewing import Viewing, cone_directions
 from compiler.render import reference
 from compiler.render.exact import trace_hits
 from compiler.render.figures import BarField, figure_images, hits_of, render_rays
-from compiler.render.rays import trace_rays, trace_view
+from compiler.render.rays import trace_view
 from compiler.render.sampling import sample_rays
 from compiler.render.sky import irradiance, irradiance_reference, nudged, sky_directions
 
@@ -65,14 +65,11 @@ def _reference_hits(g: Grid, h: np.ndarray, rs, idx: np.ndarray, periodic: bool)
 @pytest.mark.parametrize(("az", "el"), VIEWS)
 @pytest.mark.parametrize("periodic", [False, True])
 def test_one_direction_rays_are_trace_view(az, el, periodic):
-    """trace_view's slot arrays (and the RaySet route, which must give the same slots) meet,
-    ray by ray, the bar, face and height the reference renderer finds with its own anchors
+    """trace_view's slot arrays (sampling.sample_rays' lattice traced by trace_rays) meet, ray
+    by ray, the bar, face and height the reference renderer finds with its own anchors
     (render_reference / _tile: the sub-cell centres of geometry.md)."""
     g, h, _, _ = design(1)
     a = trace_view(g, az, el, 5.0, 7, 9, 3, periodic)
-    b = trace_rays(g, sample_rays(g, az, el, 7, 9, 3), 5.0, periodic)
-    for f in ("cell", "off", "off_out", "face"):
-        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     got = trace_hits(h, a)
     ref = (reference.render_reference_tile if periodic else reference.render_reference)(
         h, np.zeros((*h.shape, 3)), g, az, el, 7, 9, 3)
@@ -285,3 +282,32 @@ def test_segment_boundaries_clear_of_every_lattice_row(elevation):
 
     assert closest(phase) > 1e-3
     assert closest(0.0) < 1e-9
+
+
+def test_model_surface_renders_as_its_bars_and_caps_by_their_renderer():
+    """One render entry point: figure_images of a design's model Surface (surface_of) is the
+    BarField render of its arrays bit for bit, and a capped Surface (model/caps.py) is rendered
+    by capfigures (issue 22's exact renderer), not as flat bars; model/viewing.py holds no rays
+    (they are render/sampling.py's)."""
+    from compiler.model import viewing as viewing_module
+    from compiler.model.caps import Ridges
+    from compiler.model.design import Design
+    from compiler.model.surface import surface_of
+    from compiler.render.capfigures import capped_figure_images
+
+    g, h, c, _ = design(6, 6, 5)
+    v = Viewing()
+    d = Design("s", g, h, c)
+    for fig in ("ideal", "cone", "lit"):
+        got = figure_images(surface_of(d), 30.0, 50.0, 5, 6, 2, fig, v, np.random.default_rng(3))
+        want = figure_images(BarField(g, h, c), 30.0, 50.0, 5, 6, 2, fig, v, np.random.default_rng(3))
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)
+    rng = np.random.default_rng(9)
+    ridges = Ridges(g, h, c, np.full(g.shape, 0.8), "x", rng.random((*g.shape, 2, 3)))
+    got = figure_images(ridges, 30.0, 50.0, 5, 6, 2, "persp", v, np.random.default_rng(4))
+    want = capped_figure_images(ridges, 30.0, 50.0, 5, 6, 2, "persp", v, np.random.default_rng(4))
+    flat = figure_images(BarField(g, h, c), 30.0, 50.0, 5, 6, 2, "persp", v, np.random.default_rng(4))
+    np.testing.assert_array_equal(got[0], want[0])
+    assert np.abs(got[0] - flat[0]).max() > 0.05  # the caps are seen
+    assert not any(hasattr(viewing_module, n) for n in ("RaySet", "sample_rays", "jittered_anchors"))
