@@ -276,7 +276,8 @@ def cmd_build(args: argparse.Namespace) -> int:
             continue
         views = ", ".join(f"{n} ideal {m['psnr_ideal']:.1f} / lit {m['psnr_lit']:.1f} dB"
                           for n, m in res.metrics["views"].items())
-        alike = "".join(f"; not distinct: {v} {f} looks like {o}" for v, f, o in res.metrics.get("not_distinct", []))
+        alike = ", ".join(f"{v} {f} looks like {o}" for v, f, o in res.metrics.get("not_distinct", []))
+        alike = f"; not distinct: {alike}" if alike else ""
         _say(args, f"built {res.out_dir} ({views}{alike})")
         if args.verbose:
             for stage, t in res.timings.items():
