@@ -75,3 +75,26 @@ def test_scad_export_of_a_capped_design_is_its_manifold_mesh(tmp_path: Path) -> 
     run_openscad(tmp_path, "-o", "preview.png", "--imgsize=320,240", "--autocenter", "--viewall", str(scad))
     img = np.asarray(Image.open(tmp_path / "preview.png").convert("RGB"))
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 40, "preview draws the coloured cap faces"
+
+
+@pytest.mark.step
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_step_of_a_capped_design_is_one_valid_coloured_solid(tmp_path: Path, axis: str) -> None:
+    pytest.importorskip("OCP")
+    from test_emit_step import read_step, write
+
+    d = capped_design(axis=axis, seed=1)
+    path = write(d, tmp_path, step_writer="text")
+    got = read_step(path)
+    assert len(got["solids"]) == 1, list(got["solids"])
+    (s,) = got["solids"].values()
+    assert s["valid"], "BRepCheck_Analyzer: the solid is valid"
+    assert s["volume"] == pytest.approx(analytic_volume(d), rel=1e-9)
+    g = d.grid
+    top = g.base + float(np.max(d.heights + d.caps.heights))
+    np.testing.assert_allclose(got["bbox"], [[0, 0, 0], [g.size_x, g.size_y, top]], atol=1e-6)
+    want = {tuple(np.round(c, 3)) for c in np.asarray(design_mesh(d).face_colors)}
+    seen = {tuple(np.round(c, 3)) for _, c in s["faces"]}
+    assert seen == want, "every face colour of the mesh is on a face, and no other"
+    assert s["n_faces"] < len(design_mesh(d).faces) / 2, "faces are merged planar polygons, not triangles"
+    assert write(d, tmp_path / "again", step_writer="xcaf").read_bytes() == path.read_bytes()

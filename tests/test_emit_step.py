@@ -157,7 +157,9 @@ def read_step(path: Path) -> dict:
     while ex.More():
         solid = ex.Current()
         sub = TDF_Label()
-        assert shapes.FindSubShape(part, solid, sub), "solid without its own label"
+        if not shapes.FindSubShape(part, solid, sub):  # a file of one solid: the part is it
+            assert part_shape.IsSame(solid), "solid without its own label"
+            sub = part
         faces, n_faces = [], 0
         fx = TopExp_Explorer(solid, TopAbs_FACE)
         while fx.More():

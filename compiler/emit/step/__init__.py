@@ -48,6 +48,10 @@ def emit(ctx: EmitContext) -> list[Path]:
             f"step out of outputs",
         )
     path = Path(ctx.out_dir) / f"{design.name}.step"
+    if design.caps is not None:
+        from .capped import write_step_capped
+
+        return [write_step_capped(design, path)]
     if writer == "text":
         from .text import write_step_text
 

@@ -13,6 +13,8 @@ TIMESTAMP = "1970-01-01T00:00:00"
 
 def solid_count(design: Design) -> int:
     """Number of solids the STEP file of ``design`` holds (bars + base)."""
+    if design.caps is not None:
+        return 1  # one closed solid of planar faces (step/capped.py)
     ny, nx = design.grid.shape
     return nx * ny + 1
 
