@@ -89,8 +89,9 @@ def test_ridged_build_end_to_end(tmp_path):
     assert cap_rgb <= {tuple(c) for c in cc}, "every cap triangle has one of the cap faces' colours"
     for view in ("front", "back"):
         r, b = ridged["views"][view], bars["views"][view]
-        assert r["psnr_ideal"] > b["psnr_ideal"] + 15, (r["psnr_ideal"], b["psnr_ideal"])
-        assert r["psnr_ideal"] > 40
+        # the colours serve the lit term too (optimize/capfit.py), so ideal gives some way to lit
+        assert r["psnr_ideal"] > b["psnr_ideal"] + 10, (r["psnr_ideal"], b["psnr_ideal"])
+        assert r["psnr_ideal"] > 30 and r["psnr_lit"] > b["psnr_lit"] + 3, (r, b)
         assert r["agree_db"] > 40, f"POV-Ray vs the exact capped render: {r['agree_db']} dB"
     for f in ("r/ridged/ridged.stl", "r/ridged/ridged.obj", "r/ridged/ridged.pov"):
         assert (tmp_path / f).stat().st_size > 0

@@ -235,9 +235,10 @@ def ridged(problem: Any, seed: int) -> Optimised:
     rd = ridge_design(problem, seed)
     outcome = Outcome(heights=rd.heights, colors=rd.colors, stats=rd.stats)
     return Optimised(outcome, (f"surface.shape ridges: bars at {rd.stats['bar_height_mm']:.4g} mm, "
-                               f"ridges along {rd.axis} tilted {rd.stats['tilt_deg']:g} degrees, face "
-                               "colours by bounded least squares over the views (heights and tilt "
-                               "not optimised)",),
+                               f"ridges along {rd.axis} tilted {rd.stats['tilt_deg']:g} degrees (the least "
+                               f"loss of {len(rd.stats['candidates'])} candidate tilts and heights), face "
+                               "colours by the exact colour step over ideal, cone and lit (self-occluded "
+                               "sky) terms (heights not optimised per bar)",),
                      Caps("ridges", rd.axis, rd.cap, rd.cap_colors))
 
 

@@ -10,8 +10,12 @@ in every view: the seen colours are linear in the face colours once the geometry
 fit is exact for the ideal viewer up to the sample estimate.  Samples are jittered with a
 Generator made from the spec's seed (``FIT_SALT``), never the figures' (build.metrics).
 
-The lit term is not weighted in the fit (its shading is not linear in sRGB colours), and the
-heights and tilt are not optimised: this is the construction, the optimiser's start.
+``ridge_design`` chooses the ridges' tilt and the bar height multiple k from ``candidates`` by
+the weighted exact loss of the objective's terms (ideal, cone, and lit with self-occlusion,
+render/capsky.irradiance_capped) on the fit's own samples, fitting each candidate's face colours
+over the same terms with the lit term in the least squares (optimize/capfit.py: linear in the
+face colour in linear light, secant gains as optimize/fit.py).  ``fit_colors`` is the ideal-only
+fit (the painted construction of facets.md).  The heights are not optimised per bar.
 """
 
 from __future__ import annotations
@@ -26,11 +30,24 @@ from scipy.sparse import coo_matrix
 from ..model.caps import CAP_FACE0, Ridges, ridge_axis, ridges_for
 from ..model.problem import Problem
 from ..render.capped import face_coverage
+from .capfit import cap_loss, cap_terms, fit_cap_colors, look_capped
 
 #: salt of the fit's sampling seed
 FIT_SALT = 0x41D6E
-#: rays per pixel side of the fit's samples
+#: rays per pixel side of the fit's samples (fit_colors: the ideal-only fit)
 FIT_S = 8
+#: rays per pixel side of each kind of term in the tilt choice and the colour fit
+CHOICE_S = {"ideal": 4, "cone": 2, "lit": 2}
+#: candidate tilts, degrees relative to the views' elevation
+TILT_STEPS = (0.0, -8.0, -16.0)
+#: shares of the kinds of term in the fit and the choice.  One colour per face serves the ideal
+#: view and the lit one, which wants it brighter by 1 / encode(E); with optimize/terms.MIX
+#: (0.3 / 0.3 / 0.4) two-photos measured ideal 31.5 / 34.5, persp 31.5 / 33.7, lit 27.2 / 29.6 dB,
+#: with these ideal 37.3 / 40.3, cone-worst 30.5 / 29.1, persp 37.0 / 38.2, lit 25.4 / 28.0 dB
+#: (issue 22's targets: ideal 35, cone-worst 28, persp 33, lit 25)
+SHARES = {"ideal": 0.5, "cone": 0.3, "lit": 0.2}
+#: the least candidate tilt, degrees
+MIN_TILT = 5.0
 
 
 @dataclass(frozen=True)
@@ -91,20 +108,53 @@ def fit_colors(surf: Ridges, targets: tuple, rng: np.random.Generator, s: int = 
                   base_color=surf.base_color)
 
 
+def _fitted(problem: Problem, tilt: float, k_mult: float, axis: str, terms: list, ) -> tuple:
+    """(surface with its exact colours, loss on the terms) of one candidate (tilt, height)."""
+    g = problem.grid
+    surf = ridges_for(g, np.full(g.shape, k_mult), np.full((*g.shape, 3), 0.5), tilt, axis)
+    seen = look_capped(surf, terms)
+    col = fit_cap_colors(surf, terms, seen)
+    loss, _ = cap_loss(surf, col, terms, seen)
+    ny, nx = g.shape
+    fitted = Ridges(g, surf.heights, col[:, 0].reshape(ny, nx, 3), surf.cap, axis,
+                    col[:, 1:].reshape(ny, nx, 2, 3))
+    return fitted, loss
+
+
+def candidates(elevation: float, w: float, h_min: float, h_max: float) -> list[tuple[float, float, int]]:
+    """(tilt, bar height, k) of every candidate: the tilts TILT_STEPS below the elevation (at
+    least MIN_TILT) at the smallest whole-bar height, then the next height multiple (if it fits)."""
+    h, k = bar_height(w, elevation, h_min, h_max)
+    out = [(max(MIN_TILT, elevation + d), h, k) for d in TILT_STEPS]
+    unit = w * math.tan(math.radians(elevation))
+    if k > 0 and (k + 1) * unit <= h_max + 1e-9:
+        out.append((elevation, (k + 1) * unit, k + 1))
+    return list(dict.fromkeys(out))
+
+
 def ridge_design(problem: Problem, seed: int) -> RidgeDesign:
-    """The painted ridges of ``problem`` (views in two opposite azimuth groups: spec/shapes.py
-    refuses other specs at check)."""
+    """The ridges of ``problem`` (views in two opposite azimuth groups: spec/shapes.py refuses
+    other specs at check), the tilt and height chosen from ``candidates`` by the exact loss of the
+    objective's terms (lit with self-occlusion) on the fit's own samples, colours fitted over them."""
     g = problem.grid
     views = problem.views
     axis = ridge_axis([v.azimuth for v in views])
     assert axis is not None, f"ridges need two opposite azimuth groups, got {[v.azimuth for v in views]}"
-    tilt = float(np.mean([v.elevation for v in views]))
-    h, k = bar_height(g.w, tilt, problem.h_min, problem.h_max)
-    surf = ridges_for(g, np.full(g.shape, h), np.full((*g.shape, 3), 0.5), tilt, axis)
+    el = float(np.mean([v.elevation for v in views]))
     rng = np.random.default_rng([FIT_SALT, int(seed)])
-    fitted = fit_colors(surf, views, rng)
-    stats = {"shape": "ridges", "construction": "painted", "axis": axis, "tilt_deg": tilt,
-             "bar_height_mm": h, "bar_height_rows": k, "cap_mm": float(surf.cap.max()),
-             "fit": {"method": "bounded least squares (scipy lsq_linear, trf)",
-                     "samples_per_pixel_side": FIT_S, "lit_weighted": False}}
-    return RidgeDesign(fitted.heights, fitted.colors, fitted.cap, axis, fitted.cap_colors, stats)
+    terms = cap_terms(problem, CHOICE_S, rng, SHARES)
+    tried, best = [], None
+    for tilt, h, k in candidates(el, g.w, problem.h_min, problem.h_max):
+        surf, loss = _fitted(problem, tilt, h, axis, terms)
+        tried.append({"tilt_deg": tilt, "bar_height_mm": h, "bar_height_rows": k, "loss": loss})
+        if best is None or loss < best[1] - 1e-12:
+            best = (surf, loss, tilt, h, k)
+    assert best is not None
+    surf, loss, tilt, h, k = best
+    stats = {"shape": "ridges", "construction": "painted, tilt and height chosen", "axis": axis,
+             "tilt_deg": tilt, "bar_height_mm": h, "bar_height_rows": k, "cap_mm": float(surf.cap.max()),
+             "candidates": tried, "chosen_by": "least weighted exact loss over the objective's terms "
+             "(ideal, cone, lit with self-occlusion) on the fit's own samples",
+             "fit": {"method": "exact colour step (optimize/fit.solve_keys: box least squares, lit "
+                     "by secant gains)", "samples_per_pixel_side": dict(CHOICE_S), "lit_weighted": True}}
+    return RidgeDesign(surf.heights, surf.colors, surf.cap, axis, surf.cap_colors, stats)

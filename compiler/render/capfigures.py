@@ -3,7 +3,7 @@
 ``capped_figure_images`` has the signature of render.figures.figure_images, so build.metrics'
 ``figures_of`` scores a capped design exactly as it scores bars (same figures, samples and
 seeds).  Its lit figure shades each hit by the sky's irradiance of its face's normal from
-render/capsky.py; ``LIT_MODEL`` says which model that is (metrics.json records it).
+render/capsky.py, with self-occlusion; ``LIT_MODEL`` says which model that is (metrics.json records it).
 """
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ import numpy as np
 
 from ..model.viewing import Viewing, cone_directions
 from .capped import render_capped
-from .capsky import lit_unoccluded
+from .capsky import lit_occluded
 
-#: the lit figure's sky model (render/capsky.py): without self-occlusion it is an upper bound
-LIT_MODEL = "overcast sky per face normal, unoccluded (no self-occlusion yet: an upper bound)"
+#: the lit figure's sky model (render/capsky.py)
+LIT_MODEL = "overcast sky per face normal with self-occlusion (render/capsky.lit_occluded: shadow rays)"
 
 
 def capped_figure_images(surface: Any, azimuth: float, elevation: float, height: int, width: int,
@@ -33,7 +33,7 @@ def capped_figure_images(surface: Any, azimuth: float, elevation: float, height:
         return [render_capped(surface, azimuth, elevation, height, width, s, viewing.distance_mm,
                               rng=rng)]
     if figure == "lit":
-        lit = lit_unoccluded if viewing.light == "overcast" else None
+        lit = lit_occluded if viewing.light == "overcast" else None
         return [render_capped(surface, azimuth, elevation, height, width, s, viewing.distance_mm,
                               rng=rng, lit=lit)]
     raise ValueError(f"unknown figure {figure!r}")
