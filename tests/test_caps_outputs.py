@@ -6,6 +6,7 @@ ties and checkerboard corners occur; nothing to regenerate."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -98,3 +99,80 @@ def test_step_of_a_capped_design_is_one_valid_coloured_solid(tmp_path: Path, axi
     assert seen == want, "every face colour of the mesh is on a face, and no other"
     assert s["n_faces"] < len(design_mesh(d).faces) / 2, "faces are merged planar polygons, not triangles"
     assert write(d, tmp_path / "again", step_writer="xcaf").read_bytes() == path.read_bytes()
+
+
+def _targets(d: Design) -> tuple:
+    from compiler.model.problem import ViewTarget
+
+    rng = np.random.default_rng(5)
+    return tuple(ViewTarget.of(name, az, 40.0, rng.uniform(0, 1, (8, 8, 3)), np.ones((8, 8)))
+                 for name, az in (("front", 270.0), ("back", 90.0)))
+
+
+def _decoded(data: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """viewer.js's buildGeometry in NumPy: (triangles (T, 3, 3) mm, colour (T, 3), sky (T, 3))."""
+    import base64
+
+    def arr(key: str, dtype: str) -> np.ndarray:
+        return np.frombuffer(base64.b64decode(data[key]), dtype)
+
+    runs = arr("runs", "<u2").reshape(-1, 2).astype(np.int64)
+    color = arr("color", "u1").reshape(-1, 3)
+    pos = np.concatenate([arr("xy", "<u2").reshape(-1, 2) * data["unit"], arr("z", "<f4")[:, None]], axis=1)
+    pos[:, 1] += data["dy"]
+    tri = arr("tri", "<u2").reshape(-1, 3).astype(np.int64)
+    first_v = np.repeat(np.cumsum(runs[:, 0]) - runs[:, 0], runs[:, 1])
+    idx = tri + first_v[:, None]
+    sky = arr("sky", "<u2") / 65535.0
+    return pos[idx], np.repeat(color, runs[:, 1], axis=0), sky[idx]
+
+
+def _area(tris: np.ndarray) -> np.ndarray:
+    return 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
+
+
+def test_viewer_draws_the_capped_mesh_with_its_colours() -> None:
+    import json
+
+    from compiler.model.color import rgb8
+    from compiler.report.viewer import viewer_data
+
+    d = capped_design(8, seed=3, axis="y")
+    data = viewer_data(d, _targets(d))
+    json.dumps(data, allow_nan=False)
+    tris, col, sky = _decoded(data)
+    assert data["triangles"] == len(tris)
+    assert data["plate"]["h_max"] == pytest.approx(float(np.max(d.heights + d.caps.heights)))
+    assert stl_volume(tris) == pytest.approx(analytic_volume(d), rel=1e-4), "closed, outward, the mesh's solid"
+    m = design_mesh(d)
+    mt = np.asarray(m.vertices)[np.asarray(m.faces)]
+    want = {}
+    for c, a in zip(map(tuple, rgb8(m.face_colors)), _area(mt), strict=True):
+        want[c] = want.get(c, 0.0) + a
+    got = {}
+    for c, a in zip(map(tuple, col), _area(tris), strict=True):
+        got[c] = got.get(c, 0.0) + a
+    assert set(got) == set(want) and all(got[c] == pytest.approx(want[c], abs=1e-3) for c in want), \
+        "every colour covers the mesh's area of it"
+    # 0 is right at some creases (a wall's foot in a V-groove between two steep cap faces)
+    assert 0.0 <= sky.min() and sky.max() <= 1.0
+    assert np.ptp(sky) > 0.2, "the sky is baked: occluded walls are darker than open cap faces"
+
+
+def test_viewer_sky_of_a_lone_ridge_is_the_open_sky_of_each_face() -> None:
+    from compiler.render.capsky import unoccluded_irradiance
+    from compiler.report.viewer import viewer_data
+
+    g = Grid(2.0, 2.0, 1, 1, 1.0)
+    caps = Caps("ridges", "x", np.array([[1.5]]), np.array([[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]]))
+    d = Design("lone", g, np.array([[2.0]]), np.array([[[0.0, 1.0, 0.0]]]), caps=caps)
+    tris, col, sky = _decoded(viewer_data(d, _targets(d)))
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    above = tris[:, :, 2].min(axis=1) >= g.base - 1e-9
+    expect = unoccluded_irradiance(n)
+    np.testing.assert_allclose(sky[above], np.repeat(expect[above, None], 3, axis=1), atol=1e-4)
+    cap = above & (np.abs(n[:, 2]) > 0.1) & (np.abs(n[:, 2]) < 0.99)
+    assert cap.sum() >= 2 and {tuple(c) for c in col[cap]} == {(255, 0, 0), (0, 0, 255)}
+    tilt = math.atan2(1.5, 1.0)  # ridge 1.5 mm over a half width of 1 mm
+    assert expect[cap] == pytest.approx((1 + math.cos(tilt)) / 2, abs=0.02)

@@ -386,7 +386,10 @@ def _viewing(design: Design) -> tuple[float | None, str]:
 
 
 def viewer_data(design: Design, targets: tuple) -> dict[str, Any]:
-    """What viewer.js draws: plate, views, eye, and the quads with their baked sky (JSON-able)."""
+    """What viewer.js draws: plate, views, eye, and the quads with their baked sky (JSON-able);
+    a capped design (issue 22) as its capped mesh's faces (report/capview.py)."""
+    if design.caps is not None:
+        return _capped_data(design, targets)
     shown, f, dy = decimated(design)
     w = shown.grid.w
     q = quads_of(shown)
@@ -419,10 +422,33 @@ def viewer_data(design: Design, targets: tuple) -> dict[str, Any]:
     }
 
 
+def _capped_data(design: Design, targets: tuple) -> dict[str, Any]:
+    """viewer_data of a capped design: the capped mesh's triangles, face by face, sky baked
+    with render/capsky.irradiance_capped (no decimation: capped designs have at most MAX_BARS)."""
+    from .capview import capped_geometry, capped_sky, pack_capped
+
+    g = design.grid
+    assert g.nx * g.ny <= MAX_BARS, "capped designs are not decimated"
+    geo = capped_geometry(design)
+    sky = capped_sky(design, geo)
+    packed = pack_capped(geo)
+    dist, light = _viewing(design)
+    notes = [f"Capped bars ({design.caps.shape}): the capped mesh's {packed['triangles']:,} triangles, "
+             f"sky lighting (with self-occlusion) baked at their {packed['vertices']:,} vertices."]
+    return {
+        "format": "parallax-viewer/1", "name": design.name,
+        "plate": {"size_x": g.size_x, "size_y": g.size_y, "base": g.base, "nx": g.nx, "ny": g.ny,
+                  "h_max": float(np.max(design.heights + design.caps.heights))},
+        "views": [{"name": t.name, "azimuth": float(t.azimuth), "elevation": float(t.elevation),
+                   "width": int(t.rgb.shape[1]), "height": int(t.rgb.shape[0])} for t in targets],
+        "distance_mm": dist, "light": light, "decimate": 1, "sky_level": 1, "notes": notes, "dy": 0.0,
+        **packed, "sky": _b64(np.rint(sky * 65535.0), "<u2"),
+    }
+
+
 def write_viewer(design: Design, targets: tuple, out_dir: Path) -> dict[str, Any] | None:
     """Write ``out_dir/viewer/`` and return what the report template needs, or None when
-    three.js is not installed, there is no view, or the design is capped (issue 22: the viewer
-    draws flat bars only), the report then having no viewer.
+    three.js is not installed or there is no view, the report then having no viewer.
 
     Returns
     -------
@@ -432,8 +458,6 @@ def write_viewer(design: Design, targets: tuple, out_dir: Path) -> dict[str, Any
     """
     three = find_three()
     if three is None or not _VIEWER_JS.is_file() or not targets:
-        return None
-    if design.caps is not None:  # the viewer draws flat bars only: no viewer rather than a wrong one
         return None
     out = Path(out_dir)
     (out / FOLDER).mkdir(parents=True, exist_ok=True)
