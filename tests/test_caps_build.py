@@ -46,8 +46,6 @@ def _spec(tmp_path: Path, shape: str = "ridges", outputs: str = "3mf, stl, obj, 
 
 @pytest.mark.parametrize("edit, needle", [
     (lambda t: t.replace("azimuth: 90", "azimuth: 0"), "two opposite azimuth groups"),
-    (lambda t: t.replace("outputs: [3mf", "outputs: [step, 3mf"), "outputs: step is not yet written"),
-    (lambda t: t.replace("outputs: [3mf", "outputs: [scad, 3mf"), "outputs: scad is not yet written"),
     (lambda t: t.replace("shape: ridges", "shape: pyramids"), "must be one of bars, ridges"),
     (lambda t: t + "printer: {palette: ['#ffffff', '#000000']}\n", "printer.palette"),
     (lambda t: t + "validate: {pov_geometry: boxes}\n", "pov_geometry"),
@@ -60,6 +58,12 @@ def test_check_refuses_what_ridges_cannot_build(tmp_path, edit, needle):
         load_spec(p)
     assert "surface.shape" in str(e.value) and needle in str(e.value), str(e.value)
     assert "\n" not in str(e.value)
+
+
+def test_check_accepts_every_output_for_ridges(tmp_path):
+    """Every output format draws capped bars (issue 22): check accepts them all, as build builds them."""
+    p = _spec(tmp_path, outputs="scad, step, 3mf, stl, obj, pov")
+    assert set(load_spec(p).outputs) == {"scad", "step", "3mf", "stl", "obj", "pov"}
 
 
 def test_default_shape_leaves_the_resolved_spec_as_it_was(tmp_path):

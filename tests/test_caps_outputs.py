@@ -138,7 +138,7 @@ def test_viewer_draws_the_capped_mesh_with_its_colours() -> None:
     from compiler.report.viewer import viewer_data
 
     d = capped_design(8, seed=3, axis="y")
-    data = viewer_data(d, _targets(d))
+    data = viewer_data(d, _targets(d), design_mesh(d))
     json.dumps(data, allow_nan=False)
     tris, col, sky = _decoded(data)
     assert data["triangles"] == len(tris)
@@ -166,7 +166,7 @@ def test_viewer_sky_of_a_lone_ridge_is_the_open_sky_of_each_face() -> None:
     g = Grid(2.0, 2.0, 1, 1, 1.0)
     caps = Caps("ridges", "x", np.array([[1.5]]), np.array([[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]]))
     d = Design("lone", g, np.array([[2.0]]), np.array([[[0.0, 1.0, 0.0]]]), caps=caps)
-    tris, col, sky = _decoded(viewer_data(d, _targets(d)))
+    tris, col, sky = _decoded(viewer_data(d, _targets(d), design_mesh(d)))
     n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     above = tris[:, :, 2].min(axis=1) >= g.base - 1e-9
@@ -176,3 +176,32 @@ def test_viewer_sky_of_a_lone_ridge_is_the_open_sky_of_each_face() -> None:
     assert cap.sum() >= 2 and {tuple(c) for c in col[cap]} == {(255, 0, 0), (0, 0, 255)}
     tilt = math.atan2(1.5, 1.0)  # ridge 1.5 mm over a half width of 1 mm
     assert expect[cap] == pytest.approx((1 + math.cos(tilt)) / 2, abs=0.02)
+
+
+@pytest.mark.slow
+@pytest.mark.step
+def test_ridged_build_writes_scad_step_and_viewer_of_one_surface(tmp_path: Path) -> None:
+    """check accepts scad and step for ridges (spec/shapes.py) and build writes them, each the
+    3MF's surface: the same volume in the STEP solid, the .scad's polyhedron and the viewer."""
+    pytest.importorskip("OCP")
+    import json
+
+    from test_caps_build import _spec
+    from test_emit_3mf import read_3mf
+    from test_emit_step import read_step
+
+    from compiler.build import pipeline
+    from compiler.report.viewer import find_three
+
+    metrics = pipeline.compile_spec(_spec(tmp_path, outputs="scad, step, 3mf"), tmp_path / "out").metrics
+    out = tmp_path / "out" / "ridged"
+    assert metrics["shape"]["kept"] == "ridges"
+    verts, tris, _, _ = read_3mf(out / "ridged.3mf")
+    volume = stl_volume(np.asarray(verts)[np.asarray(tris)])
+    (s,) = read_step(out / "ridged.step")["solids"].values()
+    assert s["valid"] and s["volume"] == pytest.approx(volume, rel=1e-6)
+    assert "CAP_PREVIEW" in (out / "ridged.scad").read_text()
+    if find_three() is not None:
+        text = (out / "viewer" / "data.js").read_text()
+        data = json.loads(text[text.index("{"):text.rindex("}") + 1])
+        assert stl_volume(_decoded(data)[0]) == pytest.approx(volume, rel=1e-4)

@@ -314,14 +314,14 @@ def test_text_writer_reads_back_as_the_occt_file(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("zs", [[1.0, 2.25], [1.0, 1.5, 2.25], [0.0, 0.1, 0.2, 1.0, 3.5]])
 def test_text_writer_template_equals_generic_path(zs: list[float]) -> None:
-    from compiler.emit.step.text import _Text
+    from compiler.emit.step.text import Text
 
-    generic, templated = _Text(100), _Text(100)
+    generic, templated = Text(100), Text(100)
     expected = generic.split_box("bar_1_2", 0.5, 1.0, 1.0, 1.5, zs)
     assert templated.templated_box("bar_1_2", 0.5, 1.0, 1.0, 1.5, zs) == expected
     assert templated.lines == ["\n".join(generic.lines)] and templated.next == generic.next
     if len(zs) == 2:
-        boxed = _Text(100)
+        boxed = Text(100)
         assert boxed.box("bar_1_2", 0.5, 1.0, 1.0, 1.5, *zs) == expected[0]
         assert boxed.lines == templated.lines
 
@@ -353,11 +353,11 @@ def one_bar_design(n: int) -> Design:
 def test_every_slab_count_writes_step(tmp_path: Path) -> None:
     """Issue 25 item 0: some slab counts (12, 20, ...) made the box template's sentinel
     numbers collide and the emit stage fail; every count must template and write."""
-    from compiler.emit.step.text import _box_template, _Text, write_step_text
+    from compiler.emit.step.text import Text, _box_template, write_step_text
 
     for n in [*range(1, EVERY_SLAB_COUNT + 1), *LARGER_SLAB_COUNTS]:
         zs = [1.0 + 3.0 * k / n for k in range(n + 1)]
-        generic, templated = _Text(15), _Text(15)
+        generic, templated = Text(15), Text(15)
         expected = generic.split_box("bar_0_0", 0.0, 0.0, 0.5, 0.5, zs)
         assert templated.templated_box("bar_0_0", 0.0, 0.0, 0.5, 0.5, zs) == expected, n
         assert templated.lines == ["\n".join(generic.lines)], n
@@ -367,10 +367,10 @@ def test_every_slab_count_writes_step(tmp_path: Path) -> None:
 
 
 def test_sentinel_texts_distinct_for_many_counts() -> None:
-    from compiler.emit.step.text import _real, _sentinels
+    from compiler.emit.step.text import _sentinels, real
 
     for n in range(1, 1500):
-        texts = {_real(v) for v in _sentinels(n)[2]} | {"0.", "1.", "-1."}
+        texts = {real(v) for v in _sentinels(n)[2]} | {"0.", "1.", "-1."}
         assert len(texts) == 2 * n + 7 + 3, n
 
 

@@ -296,7 +296,7 @@ def exact_metrics(spec: Spec, design: Design, targets: tuple[ViewTarget, ...],
         from ..render.capfigures import LIT_MODEL
 
         shape = {"kept": design.caps.shape, "renderer": "render/capped.py", "lit_model": LIT_MODEL,
-                 "viewer": "not written: the report's 3D viewer draws flat bars only"}
+                 "viewer": "report/capview.py: the capped mesh, sky with self-occlusion"}
     g = design.grid
     floor = BarField(g, np.full(g.shape, spec.surface.height_mm[0]), floor_colors(targets, g))
     images: dict[str, dict[str, np.ndarray]] = {}
@@ -507,7 +507,12 @@ def report(design: Design, targets: tuple[ViewTarget, ...], optimised: Optimised
     (tmp / outputs.DESIGN_JSON).write_text(design.to_json(), encoding="utf-8")
     (tmp / outputs.METRICS_JSON).write_text(canonical_json(metrics), encoding="utf-8")
     history = list(optimised.outcome.history)
-    path = write_report(design, targets, metrics, history, tmp)
+    capped = None  # the report's viewer draws a capped design's mesh (issue 22)
+    if design.caps is not None:
+        from ..mesh.shaped import design_mesh
+
+        capped = mesh.mesh if mesh.mesh is not None else design_mesh(design)
+    path = write_report(design, targets, metrics, history, tmp, capped)
     return Reported(metrics, (outputs.DESIGN_JSON, outputs.METRICS_JSON, inside(tmp, Path(path))))
 
 

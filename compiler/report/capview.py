@@ -1,6 +1,7 @@
 """The report's 3D viewer for capped designs (``Design.caps``, issue 22): what viewer.js draws.
 
-viewer.js reads runs of triangles, each with one colour, vertices on a lattice of ``unit`` mm
+The build passes the capped mesh (mesh.capped, the mesh every output draws; the report may
+not import the mesher).  viewer.js reads runs of triangles, each with one colour, vertices on a lattice of ``unit`` mm
 in x and y (uint16) with z as float32, and the sky's irradiance per vertex (report/viewer.py's
 ``pack`` layout).  For a capped design the triangles are the capped mesh's (mesh.capped, the
 mesh every output draws), one run per face of one cell (a cap face, a wall, the base's bottom
@@ -16,6 +17,7 @@ the bars' viewer gives the base walls.
 
 from __future__ import annotations
 
+import base64
 import math
 from typing import Any
 
@@ -47,19 +49,33 @@ def _runs(cell: np.ndarray, face: np.ndarray, rgb: np.ndarray, normal: np.ndarra
     return run.ravel()
 
 
-def capped_geometry(design: Design) -> dict[str, Any]:
-    """Runs of the capped mesh: ``run_of_vertex`` (V,), ``xyz`` (V, 3) mm, ``cell``/``face``
-    (V,) of each vertex's face, ``triangles`` (T, 3) viewer vertex ids (outward), ``color``
-    (R, 3) uint8 and ``unit`` (mm)."""
-    from ..mesh.capped import capped_mesh
+def _cells_and_faces(design: Design, v: np.ndarray, f: np.ndarray, n: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(cell, face id) (T,) of every triangle: the column just inside it (its centroid moved a
+    hair against its normal; -1 below the anchor plane: the base) and that column's face with
+    the triangle's normal (render/capsky.face_normals)."""
+    from ..render.capsky import face_normals
 
-    surf = surface_of(design)
-    mesh, cell, face = capped_mesh(surf)
+    g = design.grid
+    inner = v[f].mean(axis=1) - 1e-6 * g.w * n
+    c = np.clip(np.floor(inner[:, 0] / g.w), 0, g.nx - 1).astype(np.int64)
+    r = np.clip(np.floor((g.size_y - inner[:, 1]) / g.w), 0, g.ny - 1).astype(np.int64)
+    cell = r * g.nx + c
+    table = face_normals(surface_of(design))[cell]  # (T, kinds, 3)
+    face = np.argmax(np.einsum("tkj,tj->tk", table, n), axis=1)
+    return np.where(inner[:, 2] > g.base, cell, -1), np.where(inner[:, 2] > g.base, face, -1)
+
+
+def capped_geometry(design: Design, mesh: Any) -> dict[str, Any]:
+    """Runs of ``mesh`` (the build's capped mesh: vertices, outward faces, face_colors):
+    ``run_of_vertex`` (V,), ``xyz`` (V, 3) mm, ``cell``/``face`` (V,) of each vertex's face,
+    ``triangles`` (T, 3) viewer vertex ids (outward), ``color`` (R, 3) uint8, ``unit`` (mm)."""
     v = np.asarray(mesh.vertices, np.float64)
     f = np.asarray(mesh.faces, np.int64)
     rgb = rgb8(mesh.face_colors)
     n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cell, face = _cells_and_faces(design, v, f, n)
     run = _runs(cell, face, rgb, n)
     order = np.argsort(run, kind="stable")
     run, f, cell, face, rgb = run[order], f[order], cell[order], face[order], rgb[order]
@@ -94,11 +110,13 @@ def capped_sky(design: Design, geo: dict[str, Any]) -> np.ndarray:
     return np.clip(e, 0.0, 1.0)
 
 
+def _b64(a: np.ndarray, dtype: str) -> str:
+    return base64.b64encode(np.ascontiguousarray(a, dtype).tobytes()).decode("ascii")
+
+
 def pack_capped(geo: dict[str, Any]) -> dict[str, Any]:
     """``geo`` in viewer.pack's layout (base64 fields ``runs``, ``color``, ``xy``, ``z``, ``tri``)
     and its counts (``quads``: runs, ``vertices``, ``triangles``, ``unit``)."""
-    from .viewer import _b64
-
     run, tri = geo["run_of_vertex"], geo["triangles"]
     starts = np.searchsorted(run, np.arange(run.max() + 1))
     n_v = np.bincount(run)

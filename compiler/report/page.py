@@ -285,7 +285,7 @@ def _print_section(design: Design, out_dir: Path) -> dict[str, Any] | None:
 
 
 def write_report(design: Design, targets: tuple, metrics: dict, history: list[dict],
-                 out_dir: Path) -> Path:
+                 out_dir: Path, mesh: Any = None) -> Path:
     """Write ``out_dir/report.html`` (and its images in ``out_dir/renders/``).
 
     Parameters
@@ -296,6 +296,7 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
         per-view dict; ``metrics["mesh"]["triangles"]`` is used when present.
     history : list of dict with ``step``, ``loss`` and optionally ``exact_mse``.
     out_dir : Path of the build folder.
+    mesh : a capped design's mesh (mesh.shaped.design_mesh) for the 3D viewer, or None.
 
     Returns
     -------
@@ -320,7 +321,7 @@ def write_report(design: Design, targets: tuple, metrics: dict, history: list[di
         undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
     )
     path = out_dir / REPORT_HTML
-    viewer = write_viewer(design, targets, out_dir)
+    viewer = write_viewer(design, targets, out_dir, mesh)  # mesh: a capped design's (issue 22)
     # list files before writing the page, then add the page itself
     files = _files(out_dir)
     html = env.get_template(_TEMPLATE.name).render(

@@ -385,11 +385,11 @@ def _viewing(design: Design) -> tuple[float | None, str]:
     return (v.distance_mm if v.near else None), v.light
 
 
-def viewer_data(design: Design, targets: tuple) -> dict[str, Any]:
+def viewer_data(design: Design, targets: tuple, mesh: Any = None) -> dict[str, Any]:
     """What viewer.js draws: plate, views, eye, and the quads with their baked sky (JSON-able);
-    a capped design (issue 22) as its capped mesh's faces (report/capview.py)."""
+    a capped design (issue 22) as the faces of ``mesh``, its capped mesh (report/capview.py)."""
     if design.caps is not None:
-        return _capped_data(design, targets)
+        return _capped_data(design, targets, mesh)
     shown, f, dy = decimated(design)
     w = shown.grid.w
     q = quads_of(shown)
@@ -422,14 +422,15 @@ def viewer_data(design: Design, targets: tuple) -> dict[str, Any]:
     }
 
 
-def _capped_data(design: Design, targets: tuple) -> dict[str, Any]:
+def _capped_data(design: Design, targets: tuple, mesh: Any) -> dict[str, Any]:
     """viewer_data of a capped design: the capped mesh's triangles, face by face, sky baked
     with render/capsky.irradiance_capped (no decimation: capped designs have at most MAX_BARS)."""
     from .capview import capped_geometry, capped_sky, pack_capped
 
     g = design.grid
+    assert mesh is not None, "a capped design's viewer draws its capped mesh"
     assert g.nx * g.ny <= MAX_BARS, "capped designs are not decimated"
-    geo = capped_geometry(design)
+    geo = capped_geometry(design, mesh)
     sky = capped_sky(design, geo)
     packed = pack_capped(geo)
     dist, light = _viewing(design)
@@ -446,9 +447,10 @@ def _capped_data(design: Design, targets: tuple) -> dict[str, Any]:
     }
 
 
-def write_viewer(design: Design, targets: tuple, out_dir: Path) -> dict[str, Any] | None:
+def write_viewer(design: Design, targets: tuple, out_dir: Path, mesh: Any = None) -> dict[str, Any] | None:
     """Write ``out_dir/viewer/`` and return what the report template needs, or None when
-    three.js is not installed or there is no view, the report then having no viewer.
+    three.js is not installed, there is no view, or the design is capped and ``mesh`` (its
+    capped mesh, which the build passes) is None, the report then having no viewer.
 
     Returns
     -------
@@ -457,13 +459,13 @@ def write_viewer(design: Design, targets: tuple, out_dir: Path) -> dict[str, Any
     (sentences), ``distance`` (text), ``light`` (text), ``lit`` (bool: the sky toggle exists).
     """
     three = find_three()
-    if three is None or not _VIEWER_JS.is_file() or not targets:
+    if three is None or not _VIEWER_JS.is_file() or not targets or (design.caps is not None and mesh is None):
         return None
     out = Path(out_dir)
     (out / FOLDER).mkdir(parents=True, exist_ok=True)
     shutil.copyfile(three, out / THREE_JS)
     shutil.copyfile(_VIEWER_JS, out / VIEWER_JS)
-    data = viewer_data(design, targets)
+    data = viewer_data(design, targets, mesh)
     text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
     (out / VIEWER_DATA_JS).write_text(f"window.PARALLAX_VIEWER = {text};\n", encoding="utf-8",
                                       newline="\n")

@@ -3,9 +3,9 @@
 ``check_shape(spec)`` refuses, with one line naming the key and why, every spec that asks for
 ``surface.shape: ridges`` and something a ridged build cannot yet give: views that are not in
 two opposite azimuth groups on the x or y axis (a ridge has two faces, each turned toward one
-group), a palette or FDM bands, a repeated unit, POV-Ray's boxes scene, and the outputs whose
-writers draw flat bars only (``keys.CAPPED_REFUSED_OUTPUTS``).  So ``check`` accepts exactly
-what ``build`` can build.
+group), a palette or FDM bands, a repeated unit and POV-Ray's boxes scene.  Every output
+format draws capped bars (3MF, STL, OBJ, POV-Ray, OpenSCAD and STEP through the capped mesh).
+So ``check`` accepts exactly what ``build`` can build.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..model.caps import ridge_axis
-from .keys import CAPPED_MAX_BARS, CAPPED_REFUSED_OUTPUTS
+from .keys import CAPPED_MAX_BARS
 
 
 def check_shape(spec: Any) -> None:
@@ -28,10 +28,6 @@ def check_shape(spec: Any) -> None:
         raise spec.error(key, f"{shape} needs views in two opposite azimuth groups on the x or y axis "
                          f"(azimuths 90 and 270, or 0 and 180; each ridge face turns to one group), "
                          f"got azimuths {shown}", "use shape: bars for these views")
-    for fmt in spec.outputs:
-        if fmt in CAPPED_REFUSED_OUTPUTS:
-            raise spec.error(key, f"outputs: {fmt} is not yet written for surface.shape: {shape}",
-                             f"remove {fmt} from outputs (3mf, stl, obj and pov draw the caps)")
     if spec.printer.palette is not None:
         raise spec.error(key, f"printer.palette (filaments, FDM bands) is not yet built for "
                          f"surface.shape: {shape}", "remove the palette (full colour)")

@@ -22,7 +22,7 @@ import numpy as np
 
 from ...model.design import Design
 from ...model.names import NAME_RE
-from .text import _header, _presentation, _real, _Text, _wrap
+from .text import Text, header, presentation, real, wrap
 
 
 def _loop(tris: np.ndarray) -> list[int] | None:
@@ -71,7 +71,7 @@ def _faces(mesh: Any, cell: np.ndarray, face: np.ndarray) -> list[tuple[list[int
     return out
 
 
-def _solid(t: _Text, name: str, verts: np.ndarray, faces: list) -> tuple[int, list[tuple[int, Any]]]:
+def _solid(t: Text, name: str, verts: np.ndarray, faces: list) -> tuple[int, list[tuple[int, Any]]]:
     """MANIFOLD_SOLID_BREP of ``faces`` over ``verts``; (solid id, [(face id, colour)])."""
     vid: dict[int, int] = {}
     edges: dict[tuple[int, int], int] = {}
@@ -91,7 +91,7 @@ def _solid(t: _Text, name: str, verts: np.ndarray, faces: list) -> tuple[int, li
         e = edges.get(key)
         if e is None:
             direction, length = unit(*key)
-            vec = t.add(f"VECTOR('',#{t.direction(direction)},{_real(length)})")
+            vec = t.add(f"VECTOR('',#{t.direction(direction)},{real(length)})")
             line = t.add(f"LINE('',#{t.point(tuple(verts[key[0]]))},#{vec})")
             e = edges[key] = t.add(f"EDGE_CURVE('',#{vertex(key[0])},#{vertex(key[1])},#{line},.T.)")
         return t.add(f"ORIENTED_EDGE('',*,*,#{e},{'.T.' if a < b else '.F.'})")
@@ -99,13 +99,13 @@ def _solid(t: _Text, name: str, verts: np.ndarray, faces: list) -> tuple[int, li
     out = []
     for loop, normal, rgb in faces:
         oes = [oriented_edge(a, b) for a, b in zip(loop, loop[1:] + loop[:1], strict=True)]
-        edge_loop = t.add(f"EDGE_LOOP('',({_wrap(oes)}))")
+        edge_loop = t.add(f"EDGE_LOOP('',({wrap(oes)}))")
         bound = t.add(f"FACE_BOUND('',#{edge_loop},.T.)")
         axis = t.add(f"AXIS2_PLACEMENT_3D('',#{t.point(tuple(verts[loop[0]]))},"
                      f"#{t.direction(tuple(normal.tolist()))},#{t.direction(unit(loop[0], loop[1])[0])})")
         plane = t.add(f"PLANE('',#{axis})")
         out.append((t.add(f"ADVANCED_FACE('',(#{bound}),#{plane},.T.)"), rgb))
-    shell = t.add(f"CLOSED_SHELL('',({_wrap([fid for fid, _ in out])}))")
+    shell = t.add(f"CLOSED_SHELL('',({wrap([fid for fid, _ in out])}))")
     return t.add(f"MANIFOLD_SOLID_BREP('{name}',#{shell})"), out
 
 
@@ -120,14 +120,14 @@ def write_step_capped(design: Design, path: Path) -> Path:
     verts = np.asarray(mesh.vertices, np.float64)
     if not np.all(np.isfinite(verts)):
         raise ValueError("non-finite heights cannot be written to STEP")
-    t = _Text(15)
+    t = Text(15)
     sid, faces = _solid(t, "capped", verts, _faces(mesh, cell, face))
-    ctx = _presentation(t, [(sid, design.base_color)], [(fid, 0, rgb) for fid, rgb in faces])
+    ctx = presentation(t, [(sid, design.base_color)], [(fid, 0, rgb) for fid, rgb in faces])
     t.lines += ["ENDSEC;", "END-ISO-10303-21;"]
     tmp = Path(path).with_name(f".{Path(path).name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "w", encoding="ascii", newline="\n") as fh:
-            fh.write("\n".join(_header(design, [sid], ctx)) + "\n")
+            fh.write("\n".join(header(design, [sid], ctx)) + "\n")
             t.flush(fh)
         os.replace(tmp, path)
     finally:

@@ -36,7 +36,7 @@ _SIDE_NORMALS = ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (-1.0, 0.0,
 _SIDE_FACES = (FACE_NY, FACE_PX, FACE_PY, FACE_NX)  # side j runs from corner j to j + 1
 
 
-def _real(x: float) -> str:
+def real(x: float) -> str:
     """A STEP REAL: 12 significant digits, always with a decimal point, never ``-0.``."""
     s = f"{float(x) + 0.0:.12g}"
     if "e" in s:
@@ -45,12 +45,12 @@ def _real(x: float) -> str:
     return s if "." in s else s + "."
 
 
-def _wrap(ids: list[int]) -> str:
+def wrap(ids: list[int]) -> str:
     refs = [f"#{i}" for i in ids]
     return ",\n    ".join(",".join(refs[k:k + 10]) for k in range(0, len(refs), 10))
 
 
-class _Text:
+class Text:
     """Numbered entity lines of a STEP DATA section."""
 
     def __init__(self, first: int) -> None:
@@ -64,10 +64,10 @@ class _Text:
         return i
 
     def point(self, p: tuple[float, ...]) -> int:
-        return self.add(f"CARTESIAN_POINT('',({_real(p[0])},{_real(p[1])},{_real(p[2])}))")
+        return self.add(f"CARTESIAN_POINT('',({real(p[0])},{real(p[1])},{real(p[2])}))")
 
     def direction(self, d: tuple[float, ...]) -> int:
-        return self.add(f"DIRECTION('',({_real(d[0])},{_real(d[1])},{_real(d[2])}))")
+        return self.add(f"DIRECTION('',({real(d[0])},{real(d[1])},{real(d[2])}))")
 
     def split_box(self, name: str, x0: float, y0: float, x1: float, y1: float,
                   zs: list[float]) -> tuple[int, dict[tuple[int, int], int]]:
@@ -91,7 +91,7 @@ class _Text:
             e = edges.get(key)
             if e is None:
                 direction, length = unit(*key)
-                vec = self.add(f"VECTOR('',#{self.direction(direction)},{_real(length)})")
+                vec = self.add(f"VECTOR('',#{self.direction(direction)},{real(length)})")
                 line = self.add(f"LINE('',#{self.point(verts[key[0]])},#{vec})")
                 e = self.add(f"EDGE_CURVE('',#{vid[key[0]]},#{vid[key[1]]},#{line},.T.)")
                 edges[key] = e
@@ -99,7 +99,7 @@ class _Text:
 
         def face(loop: list[int], normal: tuple[float, ...]) -> int:
             oes = [oriented_edge(a, b) for a, b in zip(loop, loop[1:] + loop[:1], strict=True)]
-            edge_loop = self.add(f"EDGE_LOOP('',({_wrap(oes)}))")
+            edge_loop = self.add(f"EDGE_LOOP('',({wrap(oes)}))")
             bound = self.add(f"FACE_BOUND('',#{edge_loop},.T.)")
             axis = self.add(f"AXIS2_PLACEMENT_3D('',#{self.point(verts[loop[0]])},"
                             f"#{self.direction(normal)},#{self.direction(unit(*loop[:2])[0])})")
@@ -115,7 +115,7 @@ class _Text:
                 a, b = 4 * i + j, 4 * i + (j + 1) % 4
                 sides[(j, i)] = face([a, b, b + 4, a + 4], _SIDE_NORMALS[j])
                 faces.append(sides[(j, i)])
-        shell = self.add(f"CLOSED_SHELL('',({_wrap(faces)}))")
+        shell = self.add(f"CLOSED_SHELL('',({wrap(faces)}))")
         return self.add(f"MANIFOLD_SOLID_BREP('{name}',#{shell})"), sides
 
     def box(self, name: str, x0: float, y0: float, x1: float, y1: float, z0: float,
@@ -131,7 +131,7 @@ class _Text:
                   *(b - a for a, b in itertools.pairwise(zs))]
         base = self.next
         # the slots' values in one list (ids, numbers, name), picked in slot order in C
-        args = (tpl.ids + base).tolist() + [_real(v) for v in values] + [name]
+        args = (tpl.ids + base).tolist() + [real(v) for v in values] + [name]
         self.lines.append(tpl.text % tpl.pick(args))
         self.next += tpl.count
         return base + tpl.count - 1, {k: base + v for k, v in tpl.sides.items()}
@@ -152,7 +152,7 @@ def _sentinels(n: int) -> tuple[tuple[float, float, float, float], list[float], 
     plan numbers (with B = n + 2) x0 = B, y0 = B + 1, x1 - x0 = B + 2, y1 - y0 = B + 3,
     x1 = 2B + 2, y1 = 2B + 4, and the heights start at 2B + 5 and rise by the slab heights.
     All are integers below 2^53 (exact in float64) that no direction component (0, 1, -1)
-    equals, and ``_real`` writes distinct integers below 10^12 as distinct texts.
+    equals, and ``real`` writes distinct integers below 10^12 as distinct texts.
     """
     b = n + 2
     xy = (float(b), float(b + 1), float(2 * b + 2), float(2 * b + 4))
@@ -182,10 +182,10 @@ def _box_template(n: int = 1) -> _Template:
     x1 - x0, y1 - y0, the n + 1 heights, the n slab heights) and the name into ``%s``.
     """
     xy, zs, sentinels = _sentinels(n)
-    probe = _Text(0)
+    probe = Text(0)
     _, sides = probe.split_box("NAME", *xy, zs)
     text = "\n".join(probe.lines).replace("%", "%%")
-    lookup = {_real(v): i for i, v in enumerate(sentinels)}
+    lookup = {real(v): i for i, v in enumerate(sentinels)}
     assert len(lookup) == len(sentinels), "sentinel numbers must have distinct texts"
     token = re.compile(r"#(\d+)|(?<=[(,])(" + "|".join(re.escape(k) for k in lookup)
                        + r")(?=[,)])|'NAME'")
@@ -239,7 +239,7 @@ def _plan(design: Design) -> list[tuple[str, tuple[float, float, float, float], 
     return plan
 
 
-def _solids(t: _Text, design: Design, plan: list | None = None, fh: Any = None
+def _solids(t: Text, design: Design, plan: list | None = None, fh: Any = None
             ) -> tuple[list[tuple[int, Any]], list[tuple[int, int, Any]]]:
     """The base and one box per bar (side faces split at segment heights) written into ``t``
     (and on to ``fh`` as they are made, when given): (solid id, colour) per solid, and
@@ -259,7 +259,7 @@ def _solids(t: _Text, design: Design, plan: list | None = None, fh: Any = None
     return solids, face_colors
 
 
-def _presentation(t: _Text, solids: list[tuple[int, Any]], face_colors: list[tuple[int, int, Any]]
+def presentation(t: Text, solids: list[tuple[int, Any]], face_colors: list[tuple[int, int, Any]]
                   ) -> int:
     """The units context and the colour presentation of every solid and segment face; returns
     the id of the geometric representation context."""
@@ -280,7 +280,7 @@ def _presentation(t: _Text, solids: list[tuple[int, Any]], face_colors: list[tup
     def psa(rgb: Any) -> int:
         key = tuple(round(min(max(float(v), 0.0), 1.0) * 1e6) for v in rgb)
         if key not in styles:
-            col = t.add("COLOUR_RGB('',{},{},{})".format(*(_real(k * 1e-6) for k in key)))
+            col = t.add("COLOUR_RGB('',{},{},{})".format(*(real(k * 1e-6) for k in key)))
             fill_colour = t.add(f"FILL_AREA_STYLE_COLOUR('',#{col})")
             fill = t.add(f"FILL_AREA_STYLE('',(#{fill_colour}))")
             side = t.add(f"SURFACE_SIDE_STYLE('',(#{t.add(f'SURFACE_STYLE_FILL_AREA(#{fill})')}))")
@@ -292,11 +292,11 @@ def _presentation(t: _Text, solids: list[tuple[int, Any]], face_colors: list[tup
     items += [t.add(f"OVER_RIDING_STYLED_ITEM('overriding color',(#{psa(rgb)}),#{fid},"
                     f"#{items[k]})") for fid, k, rgb in face_colors]
     t.lines[mdgpr_line] = (f"#{mdgpr} = MECHANICAL_DESIGN_GEOMETRIC_PRESENTATION_REPRESENTATION("
-                           f"'',(\n    {_wrap(items)}),#{ctx});")
+                           f"'',(\n    {wrap(items)}),#{ctx});")
     return ctx
 
 
-def _header(design: Design, solid_ids: list[int], ctx: int) -> list[str]:
+def header(design: Design, solid_ids: list[int], ctx: int) -> list[str]:
     """The fixed header and the product entities #1..#14."""
     from ... import __version__
 
@@ -315,7 +315,7 @@ def _header(design: Design, solid_ids: list[int], ctx: int) -> list[str]:
         f"#7 = PRODUCT('{design.name}','{design.name}','',(#8));",
         "#8 = PRODUCT_CONTEXT('',#2,'mechanical');",
         "#9 = PRODUCT_DEFINITION_CONTEXT('part definition',#2,'design');",
-        f"#10 = SHAPE_REPRESENTATION('',(\n    {_wrap([11, *solid_ids])}),#{ctx});",
+        f"#10 = SHAPE_REPRESENTATION('',(\n    {wrap([11, *solid_ids])}),#{ctx});",
         "#11 = AXIS2_PLACEMENT_3D('',#12,#13,#14);",
         "#12 = CARTESIAN_POINT('',(0.,0.,0.));",
         "#13 = DIRECTION('',(0.,0.,1.));",
@@ -351,11 +351,11 @@ def write_step_text(design: Design, path: Path, stats: dict[str, float] | None =
     tmp = Path(path).with_name(f".{Path(path).name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "w", encoding="ascii", newline="\n") as fh:
-            fh.write("\n".join(_header(design, ids, nxt)) + "\n")
-            t = _Text(15)
+            fh.write("\n".join(header(design, ids, nxt)) + "\n")
+            t = Text(15)
             solids, face_colors = _solids(t, design, plan, fh)
             assert [sid for sid, _ in solids] == ids, "solid ids differ from the plan"
-            ctx = _presentation(t, solids, face_colors)
+            ctx = presentation(t, solids, face_colors)
             assert ctx == nxt, f"context id {ctx}, planned {nxt}"
             t.lines += ["ENDSEC;", "END-ISO-10303-21;"]
             t.flush(fh)
