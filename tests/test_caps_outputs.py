@@ -205,3 +205,18 @@ def test_ridged_build_writes_scad_step_and_viewer_of_one_surface(tmp_path: Path)
         text = (out / "viewer" / "data.js").read_text()
         data = json.loads(text[text.index("{"):text.rindex("}") + 1])
         assert stl_volume(_decoded(data)[0]) == pytest.approx(volume, rel=1e-4)
+
+
+@pytest.mark.openscad
+@needs_openscad
+def test_scad_customizer_scales_a_capped_design(tmp_path: Path) -> None:
+    """height_scale scales bars and ridges above the base, base_thickness the base: the planar
+    cap faces stay planar (Z is affine above the anchor plane), so the volume is analytic."""
+    d = capped_design(4, seed=2)
+    (scad,) = emit_scad(EmitContext(design=d, out_dir=tmp_path, mesh=None, options={}))
+    run_openscad(tmp_path, "-D", "height_scale=2", "-D", "base_thickness=2", "-o", "s.stl", str(scad))
+    tris = read_stl(tmp_path / "s.stl")
+    g = d.grid
+    above = float(np.sum(d.heights + 0.5 * d.caps.heights))
+    assert stl_volume(tris) == pytest.approx(g.size_x * g.size_y * 2.0 + g.w ** 2 * 2.0 * above, rel=1e-5)
+    assert tris[..., 2].max() == pytest.approx(2.0 + 2.0 * float(np.max(d.heights + d.caps.heights)), abs=1e-4)
