@@ -18,6 +18,12 @@ bar that has segments is split into boxes that tile it exactly: per height inter
 core in the bar colour and a thin skin (``scad_skin`` of the bar width, default 0.05)
 behind each side face whose colour differs.  Volume and outline are exact; the only
 colour error is a strip of width ``skin * w`` at the edges of the bar top.
+
+A capped design (``Design.caps``, issue 22) is drawn from its capped mesh
+(mesh.shaped.design_mesh): the render is that one polyhedron, the preview the same triangles
+grouped by face colour (``CAP_PREVIEW``); parts are all and base, and bar_width,
+base_thickness and height_scale map its points as they map the bars' (Z is affine above the
+anchor plane, so cap faces stay planar).  Bars designs' files are unchanged.
 """
 
 from __future__ import annotations

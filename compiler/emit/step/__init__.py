@@ -1,7 +1,9 @@
 """STEP output, ``<name>.step``: coloured named solids (one ``bar_<r>_<c>`` box per bar, side
 faces split where segments colour them) written as text from per-box templates (``text``,
 the default: 10 to 40 times faster, no OCCT needed) or by OCCT's XCAF (``xcaf``); both files
-read back into the same solids, names, colours, faces and volumes (tests/test_emit_step.py)."""
+read back into the same solids, names, colours, faces and volumes (tests/test_emit_step.py).
+A capped design (``Design.caps``, issue 22) is one closed solid of coloured planar faces from
+its capped mesh (``capped``, either writer)."""
 
 from __future__ import annotations
 
