@@ -1,6 +1,6 @@
 """Issue 22's target for ridges: the two-view ArUco pair (specs/aruco-markers.yaml's markers and
 views) built with ``surface.shape: ridges`` at effort draft decodes both markers with OpenCV's
-ArUco detector in the ideal render and in the lit render of each view, from the exact renderer
+ArUco detector in the ideal, persp (near eye) and lit renders of each view, from the exact renderer
 and from POV-Ray's render of the emitted mesh (the build's renders/ PNGs)."""
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ def test_ridged_aruco_pair_decodes_in_every_render(tmp_path: Path) -> None:
     src = (REPO / "specs" / "aruco-markers.yaml").read_text()
     shutil.copytree(REPO / "specs" / "images", tmp_path / "images")
     text = re.sub(r"^outputs:.*$", "outputs: [3mf, pov]", src, flags=re.M)
-    text = text.replace("  base_mm: 1.0\n", "  base_mm: 1.0\n  shape: ridges\n", 1)
+    if "shape: ridges" not in text:  # the example spec may already be ridged
+        text = text.replace("  base_mm: 1.0\n", "  base_mm: 1.0\n  shape: ridges\n", 1)
     text = re.sub(r"effort: \w+", "effort: draft", text)
     text = re.sub(r"^  segments: true\n", "", text, flags=re.M)
     assert "shape: ridges" in text and "effort: draft" in text
@@ -44,7 +45,7 @@ def test_ridged_aruco_pair_decodes_in_every_render(tmp_path: Path) -> None:
     names = sorted(p.name for p in renders.glob("*.png"))
     found = {}
     for view, want in (("id7", 7), ("id23", 23)):
-        for figure in ("ideal", "lit", "pov-ideal", "pov-lit"):
+        for figure in ("ideal", "persp", "lit", "pov-ideal", "pov-lit"):
             path = renders / (f"{view}.png" if figure == "pov-ideal" else f"{view}-{figure}.png")
             assert path.exists(), (path.name, names)
             found[(view, figure)] = _decodes(path, want)

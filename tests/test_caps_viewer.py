@@ -28,7 +28,8 @@ def test_ridged_canvas_matches_the_compilers_renders(browser, tmp_path: Path) ->
     src = (REPO / "specs" / "aruco-markers.yaml").read_text()
     shutil.copytree(REPO / "specs" / "images", tmp_path / "images")
     text = re.sub(r"^outputs:.*$", "outputs: []", src, flags=re.M)
-    text = text.replace("  base_mm: 1.0\n", "  base_mm: 1.0\n  shape: ridges\n", 1)
+    if "shape: ridges" not in text:  # the example spec may already be ridged
+        text = text.replace("  base_mm: 1.0\n", "  base_mm: 1.0\n  shape: ridges\n", 1)
     text = re.sub(r"^  segments: true\n", "", re.sub(r"effort: \w+", "effort: draft", text), flags=re.M)
     (tmp_path / "aruco-markers.yaml").write_text(text)
     r = run_cli("build", str(tmp_path / "aruco-markers.yaml"), "--out", str(tmp_path / "out"), "-q")
