@@ -83,6 +83,7 @@ class Optimised:
     outcome: Outcome
     notes: tuple[str, ...] = ()
     caps: Caps | None = None
+    shape: Mapping[str, Any] | None = None  # surface.shape auto: the candidates and the one kept
 
     @property
     def timings(self) -> dict[str, float]:
@@ -209,6 +210,12 @@ def optimise(request: Request, spec: Spec, targets: tuple[ViewTarget, ...]) -> O
     progress = request.progress
     if spec.surface.shape == "ridges":
         return ridged(problem, cfg.seed)
+    if spec.surface.shape == "auto":  # the better candidate in the gated figure (issue 22)
+        from .shapechoice import choose_shape
+
+        as_bars = replace(spec, surface=replace(spec.surface, shape="bars"))
+        return choose_shape(spec, targets, lambda: optimise(request, as_bars, targets),
+                            lambda: ridged(problem, cfg.seed), make_design)
     if tile:
         from ..optimize.tiled import driver
 
@@ -484,8 +491,8 @@ def assemble_metrics(optimised: Optimised, exact: ExactMetrics, gate: Gate, mesh
         metrics["notes"] = list(notes)
     if exact.layers is not None:
         metrics["layers"] = dict(exact.layers)
-    if exact.shape is not None:
-        metrics["shape"] = dict(exact.shape)
+    if exact.shape is not None or optimised.shape is not None:
+        metrics["shape"] = {**(exact.shape or {}), **(optimised.shape or {})}
     if stopped:
         metrics["note"] = out.message
     mesh_stats = mesh.stats if mesh.stats is not None else emitted.mesh_stats

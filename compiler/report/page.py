@@ -238,6 +238,9 @@ def _info(design: Design, metrics: dict) -> list[tuple[str, str]]:
         ("colours", f"palette of {len(design.palette)}" if design.palette else "full colour"),
         ("seed", str(design.seed)),
     ]
+    shape = metrics.get("shape") if isinstance(metrics, dict) else None
+    if isinstance(shape, dict) and "why" in shape:  # surface.shape auto: which was kept and why
+        info.append(("shape", f"{shape['kept']} kept: {shape['why']}"))
     tri = _triangles(metrics)
     info.append(("triangles", f"{tri['total']:,}" if tri["total"] is not None else "n/a"))
     for part in tri["per_part"]:

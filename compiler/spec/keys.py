@@ -42,8 +42,9 @@ NAME_CHARS_CEILING = 200
 TOP_KEYS = ("name", "surface", "printer", "views", "repeat", "optimize", "outputs",
             "base_color", "render", "quality", "validate", "viewing", "limits", "allow_outside")
 SURFACE_KEYS = ("size_mm", "bars", "height_mm", "base_mm", "shape")
-#: surface.shape: flat bars (the paper's), or bars capped by ridges (issue 22)
-SHAPES = ("bars", "ridges")
+#: surface.shape: flat bars (the paper's), bars capped by ridges, or auto: the better of the
+#: candidates that fit the views in the gated figure (issue 22; build/shapechoice.py)
+SHAPES = ("bars", "ridges", "auto")
 #: outputs not yet written for a capped shape (check refuses them)
 CAPPED_REFUSED_OUTPUTS = ("scad", "step")
 #: the most bars of a capped shape: mesh.stream.MESH_STREAM_BARS (capped meshes are not streamed)
