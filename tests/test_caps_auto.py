@@ -101,3 +101,26 @@ def test_auto_builds_are_byte_identical(tmp_path):
     _, b = _build(spec, tmp_path / "b")
     for f in ("metrics.json", "design.json", "auto.3mf"):
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
+
+
+def test_choice_keeps_the_larger_worst_margin_bars_on_a_tie(tmp_path, monkeypatch):
+    """The comparison itself, with the figures given: the worst view's PSNR less its min_psnr."""
+    from dataclasses import dataclass
+
+    from compiler.build import shapechoice
+
+    @dataclass(frozen=True)
+    class Opt:
+        name: str
+        notes: tuple = ()
+        shape: dict | None = None
+
+    spec = load_spec(_spec(tmp_path, extra="quality: {min_psnr: 10}\n"))
+    for bars, ridges, kept in (((20, 30), (25, 22), "ridges"), ((20, 30), (19, 40), "bars"),
+                               ((20, 30), (20, 20), "bars")):
+        given = {k: {"front": f[0], "back": f[1]} for k, f in (("bars", bars), ("ridges", ridges))}
+        monkeypatch.setattr(shapechoice, "gated_figures", lambda spec, d, targets, given=given: given[d])
+        got = shapechoice.choose_shape(spec, (), lambda: Opt("bars"), lambda: Opt("ridges"), lambda s, o: o.name)
+        assert got.name == kept and got.shape["kept"] == kept, (bars, ridges)
+        assert got.shape["candidates"]["bars"]["worst_margin_db"] == min(bars) - 10
+        assert got.notes and kept in got.notes[-1]

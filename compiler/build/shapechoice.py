@@ -73,9 +73,9 @@ def choose_shape(spec: Any, targets: tuple, bars: Callable[[], Any], ridges: Cal
         candidates[name] = {"built": True, f"psnr_{fig}": figures, "worst_margin_db": margin(spec, figures)}
     best = "ridges" if candidates["ridges"]["worst_margin_db"] > candidates["bars"]["worst_margin_db"] else "bars"
     other = "bars" if best == "ridges" else "ridges"
-    why = (f"{best}: worst view {fig} margin {candidates[best]['worst_margin_db']:.2f} dB against "
-           f"{other}'s {candidates[other]['worst_margin_db']:.2f} dB (exact renders on scoring samples "
-           f"the metrics never use)")
+    why = (f"{best}: its worst view's {fig} PSNR less min_psnr is {candidates[best]['worst_margin_db']:.2f} dB, "
+           f"against {candidates[other]['worst_margin_db']:.2f} dB for {other} (exact renders on scoring "
+           f"samples the metrics never use)")
     record = {"requested": "auto", "kept": best, "figure": fig, "why": why, "candidates": candidates}
     kept = built[best]
     return replace(kept, shape=record, notes=(*kept.notes, f"surface.shape auto: {why}"))
