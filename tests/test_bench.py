@@ -66,14 +66,15 @@ def test_section_replaces_the_last_one_and_keeps_the_renderer_tables(tmp_path: P
     md.write_text("# Smooth renderer benchmark\n\n| grid |\n|---|\n| 32 |\n")
     bench_build.write_section(md, bench_build.markdown([_record("photo4-64", 50.0, 800.0)], meta))
     bench_build.write_section(md, bench_build.markdown(
-        [_record("photo4-64", 70.0, 800.0), _record("photo4-128", 200.0, 2500.0)], meta))
+        [_record("photo4-64", 70.0, 600.0), _record("photo4-128", 200.0, 2500.0)], meta))
     text = md.read_text()
     assert text.startswith("# Smooth renderer benchmark\n\n| grid |\n|---|\n| 32 |\n\n## End")
     assert text.count(bench_build.SECTION) == 1
     assert "load average 1.50 at the start and 2.50 at the end" in text
     assert "- photo4-64 (64 x 64 bars" in text and "70.0 s wall (target < 60 s: MISSED" in text
-    assert "900 MB with POV-Ray (target < 1024 MB: met)" in text
-    assert "2600 MB with POV-Ray (target < 2048 MB: MISSED)" in text
+    # issue 24's targets: photo4-64 < 800 MB, photo4-128 < 1.5 GB (bench_build.TARGETS)
+    assert "700 MB with POV-Ray (target < 800 MB: met)" in text
+    assert "2600 MB with POV-Ray (target < 1500 MB: MISSED)" in text
 
 
 @pytest.mark.parametrize("n", [64, 128])

@@ -593,8 +593,9 @@ import compiler.mesh.stream  # noqa: E402, F401
 
 
 def _one_line(err: str) -> str:
-    """The one line of an error (a fake design's floor warning aside)."""
-    lines = [line for line in err.strip().splitlines() if "does not beat its floor" not in line]
+    """The one line of an error (a fake design's floor and distinct warnings aside)."""
+    lines = [line for line in err.strip().splitlines()
+             if "does not beat its floor" not in line and "not distinct (viewing.md" not in line]
     assert len(lines) == 1 and "Traceback" not in err, err
     return lines[0]
 
