@@ -31,8 +31,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import lsq_linear
-from scipy.sparse import coo_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -40,9 +38,10 @@ sys.path.insert(0, str(ROOT))
 from compiler.build.metrics import psnr, weighted_mse  # noqa: E402
 from compiler.mesh.capped import capped_mesh  # noqa: E402
 from compiler.mesh.check import check_mesh  # noqa: E402
-from compiler.model.caps import CAP_FACE0, Ridges, ridges_for  # noqa: E402
+from compiler.model.caps import Ridges, ridges_for  # noqa: E402
 from compiler.model.color import rgb8  # noqa: E402
-from compiler.render.capped import face_coverage, render_capped  # noqa: E402
+from compiler.optimize.ridges import fit_colors as fit_ideal_colors  # noqa: E402
+from compiler.render.capped import render_capped  # noqa: E402
 from compiler.spec import load_spec, load_targets  # noqa: E402
 
 FIT_SEED = 7001
@@ -56,39 +55,10 @@ def ridge_axis(views) -> str:
     return "x" if abs(np.sin(az)) >= abs(np.cos(az)) else "y"
 
 
-def variable_of(keys: np.ndarray, n_kinds: int) -> np.ndarray:
-    """Colour variable of each (cell * n_kinds + face id): 3 per bar (its walls and flat top,
-    cap face 0, cap face 1)."""
-    cell, kind = keys // n_kinds, keys % n_kinds
-    return cell * 3 + np.where(kind >= CAP_FACE0, kind - CAP_FACE0 + 1, 0)
-
-
 def fit_colors(surf: Ridges, targets, s: int = FIT_S, seed: int = FIT_SEED) -> Ridges:
-    """Surface with every face's colour the bounded least-squares fit over all views."""
-    rng = np.random.default_rng(seed)
-    n_kinds = surf.face_table().shape[1]
-    rows, cols, b, wts = [], [], [], []
-    off = 0
-    for t in targets:
-        h, w = t.rgb.shape[:2]
-        pix, keys = face_coverage(surf, t.azimuth, t.elevation, h, w, s, rng=rng)
-        wt = np.sqrt(t.weight * t.alpha.reshape(-1))
-        rows.append(off + pix)
-        cols.append(variable_of(keys, n_kinds))
-        wts.append(wt[pix] / (s * s))
-        b.append(t.rgb.reshape(-1, 3) * wt[:, None])
-        off += h * w
-    n_var = surf.grid.nx * surf.grid.ny * 3
-    a = coo_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))),
-                   shape=(off, n_var)).tocsr()
-    rhs = np.vstack(b)
-    x = np.column_stack([lsq_linear(a, rhs[:, k], bounds=(0.0, 1.0), method="trf",
-                                    lsmr_tol="auto").x for k in range(3)])
-    used = np.zeros(n_var, bool)
-    used[np.unique(a.indices)] = True
-    x = np.where(used[:, None], x, 0.5)  # faces no sample saw
-    x = x.reshape(surf.grid.ny, surf.grid.nx, 3, 3)
-    return Ridges(surf.grid, surf.heights, x[:, :, 0], surf.cap, surf.axis, x[:, :, 1:])
+    """Surface with every face's colour the bounded least-squares fit over all views (the
+    compiler's ideal-only fit, compiler.optimize.ridges.fit_colors, from this tool's seed)."""
+    return fit_ideal_colors(surf, targets, np.random.default_rng(seed), s)
 
 
 def quantised(surf: Ridges) -> Ridges:
