@@ -21,13 +21,12 @@ from typing import Any
 import numpy as np
 
 from ..model.caps import CAP_FACE0
-from ..model.color import srgb_decode, srgb_encode
 from ..model.problem import Problem, ViewTarget
 from ..model.viewing import cone_directions
 from ..render.capped import trace_capped
 from ..render.capsky import irradiance_capped
 from ..render.sampling import RaySet, sample_rays
-from .fit import Seen, solve_keys
+from .fit import Seen, seen_loss, solve_keys
 from .terms import kinds
 
 
@@ -103,16 +102,4 @@ def cap_loss(surface: Any, colors: np.ndarray, terms: list[CapTerm], seen: list[
              ) -> tuple[float, list[float]]:
     """Weighted exact loss over the terms and each term's MSE, faces coloured ``colors``."""
     flat = np.asarray(colors, np.float64).reshape(-1, 3)
-    per, total = [], 0.0
-    for t, sn in zip(terms, seen, strict=True):
-        rgb = flat[cap_keys(surface, sn.hits.cell, sn.hits.face)]
-        if sn.e is not None:
-            rgb = srgb_encode(srgb_decode(rgb) * sn.e[:, None])
-        o = t.origin
-        img = rgb.reshape(o.height, o.width, o.s * o.s, 3).mean(axis=2)
-        a = t.target.alpha
-        wsum = float(a.sum())
-        mse = float((a[..., None] * (img - t.target.rgb) ** 2).sum() / (3.0 * wsum)) if wsum > 0 else 0.0
-        per.append(mse)
-        total += t.weight * mse
-    return total, per
+    return seen_loss(terms, seen, lambda sn: flat[cap_keys(surface, sn.hits.cell, sn.hits.face)])

@@ -15,6 +15,7 @@ exact summed error over the rays that see it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -223,9 +224,16 @@ def exact_loss(heights: np.ndarray, colors: np.ndarray, grid: Grid, terms: list[
     """Weighted exact loss over the terms and each term's MSE (its figure's MSE); ``seen``
     (``look`` at these heights) saves tracing the rays again."""
     seen = look(heights, grid, terms, periodic) if seen is None else seen
+    return seen_loss(terms, seen, lambda sn: shade(sn.hits, colors, segments))
+
+
+def seen_loss(terms: list, seen: list[Seen], colour_of: Callable[[Seen], np.ndarray]
+              ) -> tuple[float, list[float]]:
+    """Weighted exact loss over the terms and each term's MSE, each hit coloured
+    ``colour_of(seen)`` (sRGB (N, 3), before the lit terms' sky); any surface's terms."""
     per, total = [], 0.0
     for t, sn in zip(terms, seen, strict=True):
-        rgb = shade(sn.hits, colors, segments)
+        rgb = colour_of(sn)
         if sn.e is not None:
             rgb = srgb_encode(srgb_decode(rgb) * sn.e[:, None])
         o = t.origin
