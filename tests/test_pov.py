@@ -76,7 +76,15 @@ def validate(design: Design, targets: tuple[ViewTarget, ...], folder, options: d
         write_scene(design, folder, geometry=str(options.get("pov_geometry", "mesh")))
     s = int(options.get("supersample", DEFAULTS["supersample"]))
     dist = float((design.spec or {}).get("viewing", {}).get("distance_mm", 350.0))
-    surf = BarField(design.grid, design.heights, design.colors, design.segments)
+    if design.caps is not None:
+        # capped bars (surface.shape: ridges) through the model's Surface; their self-occluded lit
+        # render costs about 4 s per 1000 pixels at 8 x 8 rays, so 16 rays a side (measured on
+        # two-photos: every figure within 0.2 dB of a 24-per-side estimate)
+        from compiler.model.surface import surface_of
+
+        surf, s = surface_of(design), min(s, 16)
+    else:
+        surf = BarField(design.grid, design.heights, design.colors, design.segments)
     exact = {t.name: {"ideal": render_rays(surf, t.azimuth, t.elevation, *t.alpha.shape, s,
                                            shift=LATTICE_SHIFT),
                       "lit": render_rays(surf, t.azimuth, t.elevation, *t.alpha.shape, max(1, s // 2),
@@ -364,7 +372,15 @@ def dense_disagreements(design: Design, targets, views: dict, seed: int = 4242, 
     from compiler.model.viewing import Viewing
     from compiler.render.figures import BarField, figure_images
 
-    surf = BarField(design.grid, design.heights, design.colors, design.segments)
+    if design.caps is not None:
+        # capped bars (surface.shape: ridges) through the model's Surface; their self-occluded lit
+        # render costs about 4 s per 1000 pixels at 8 x 8 rays, so 16 rays a side (measured on
+        # two-photos: every figure within 0.2 dB of a 24-per-side estimate)
+        from compiler.model.surface import surface_of
+
+        surf, s = surface_of(design), min(s, 16)
+    else:
+        surf = BarField(design.grid, design.heights, design.colors, design.segments)
     vw = (design.spec or {}).get("viewing") or {}
     viewing = Viewing(float(vw.get("cone_deg", 5.0)),
                       math.inf if vw.get("distance_mm") == "inf" else float(vw.get("distance_mm", 350.0)),
