@@ -74,6 +74,14 @@ def test_distinct_is_collected_and_noted(tmp_path: Path, data: dict) -> None:
     """viewing.md section 5: a metrics.json with "distinct" (and a viewcheck.json with its
     "looks like") gives each view's looks_like and a note under both tables; entries without it
     (the committed data, older builds) give no note, so their tables are unchanged."""
+    import copy
+
+    data = copy.deepcopy(data)  # the committed data as older builds wrote it: no looks_like
+    for entry in data["examples"].values():
+        for part in (entry.get("views") or {}, entry.get("viewcheck") or {}):
+            for v in part.values():
+                if isinstance(v, dict):
+                    v.pop("looks_like", None)
     assert "distinct" not in dt.measured_table(data).lower()  # negative control: no field, no note
     name = "two-photos"
     folder = tmp_path / name
