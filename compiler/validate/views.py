@@ -53,6 +53,14 @@ DEFAULTS: dict[str, Any] = {
 #: above this scene size (bytes) POV-Ray runs one process at a time (see `_jobs`)
 JOBS_MAX_SCENE_BYTES = 32 * 2**20
 
+#: lit rays per pixel side at least, for a capped design (issue 22).  A cap's slope facing
+#: away from the eye can be seen nearly edge-on (ridges about as steep as the view's
+#: elevation), as a sliver a few hundredths of a bar wide; a regular lattice of s / 2 rays
+#: per side lands on it in every bar or in none (two-photos ridged, draft: 4 a side put
+#: fruit's rows 1-4 18/255 too bright, psnr_pov_lit 27.25 vs the exact 28.22 dB; 8: 27.85,
+#: 16: 28.06, 24: 28.16).  Bars have no such faces and keep s / 2.
+CAPPED_LIT_SUPERSAMPLE = 16
+
 
 def box_average(image: np.ndarray, s: int) -> np.ndarray:
     """Average s x s blocks: (H*s, W*s, 3) -> (H, W, 3) float64.  An 8-bit image (uint8) is
@@ -84,6 +92,14 @@ def sample_shift(grid: Any, height: int, width: int, s: int) -> tuple[float, flo
         raise BuildError("validate: the sample grid of pixel_anchors is not a shifted regular "
                          "lattice, so one POV-Ray image cannot sample the same rays")
     return float(dx.flat[0]), float(dy.flat[0])
+
+
+def lit_supersample(design: Design, s: int) -> int:
+    """POV-Ray rays per pixel side of the lit figure: s / 2 for bars, at least
+    ``CAPPED_LIT_SUPERSAMPLE`` (and at least s) for a capped design."""
+    if getattr(design, "caps", None) is not None:
+        return max(s, CAPPED_LIT_SUPERSAMPLE)
+    return max(1, s // 2)
 
 
 def sweep_path(views: list[tuple[float, float]], frames: int) -> list[tuple[float, float]]:
@@ -152,7 +168,7 @@ def validate(design: Design, targets: tuple, scene: Path,
     names = [v.name for v in design.views]
     if [t.name for t in targets] != names:
         raise BuildError(f"validate: targets {[t.name for t in targets]} are not the design's views {names}")
-    s_lit = max(1, s // 2)
+    s_lit = lit_supersample(design, s)
     result: dict[str, Any] = {"views": {}, "povray": {"supersample": s, "supersample_lit": s_lit,
                                                       "lattice_shift": list(LATTICE_SHIFT)}}
     jobs = _jobs(opt, scene)
