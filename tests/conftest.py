@@ -163,9 +163,13 @@ def fake_backends(monkeypatch: pytest.MonkeyPatch) -> types.SimpleNamespace:
             EmitContext=EmitContext, EmitOptions=EmitOptions, Skipped=Skipped),
         "compiler.validate.views": types.SimpleNamespace(validate=validate),
     }
-    import compiler
+    import importlib
 
     for name, mod in mods.items():
+        parent, leaf = name.rsplit(".", 1)
+        owner = importlib.import_module(parent)  # the real parent package (compiler, compiler.validate)
         monkeypatch.setitem(sys.modules, name, mod)
-        monkeypatch.setattr(compiler, name.split(".")[1], mod, raising=False)
+        # `from ..validate import views` reads the parent's attribute when the real submodule was
+        # imported earlier in this process (another test): replace it there too
+        monkeypatch.setattr(owner, leaf, mod, raising=False)
     return types.SimpleNamespace(calls=calls, modules=mods)
